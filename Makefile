@@ -1,0 +1,99 @@
+# spo — top-level build. Quick start: `make demo`, `make test`.
+# Every target that needs tools depends on `deps`, which installs what is
+# missing (Debian packages, project venv) and is a no-op when all is there.
+
+SHELL      := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+ROOT       := $(abspath .)
+BUILD      := $(ROOT)/build
+VENV       := $(ROOT)/.venv
+PY         := $(VENV)/bin/python
+PLANT      ?= host_design/examples/paper.toml
+OUT        ?= build/design/paper
+JOBS       ?= 2
+
+export ROOT BUILD VENV PY
+
+# Debian packages the project needs to build and test (issue #2).
+APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
+                libnewlib-arm-none-eabi libglib2.0-0 python3 python3-venv iproute2
+
+.PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
+        bench lint live spy clean help
+
+all: firmware
+
+help:
+	@echo "make demo    design the paper example, run the harness, write figures and a report"
+	@echo "make test    everything CI runs: unit, sanitizer, cross, design and integration tests"
+	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool"
+	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
+	@echo "make bench   benchmarks (design time, observer cycles and footprint)"
+	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
+
+deps: deps-apt deps-venv
+
+deps-apt:
+	@missing=""; for p in $(APT_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "deps: installing Debian packages:$$missing"; \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+
+# The venv is rebuilt only when requirements.txt changes.
+deps-venv: $(VENV)/.stamp
+
+$(VENV)/.stamp: requirements.txt
+	@echo "deps: creating project venv in $(VENV)"
+	@test -x $(PY) || python3 -m venv $(VENV)
+	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@touch $@
+
+firmware: deps
+	$(MAKE) -C firmware lib
+
+cross: deps
+	$(MAKE) -C firmware cross
+
+design: deps
+	$(PY) -m host_design design $(PLANT) --out $(OUT)
+
+# The designs the harness and the integration tests use.
+designs: deps
+	$(PY) -m host_design design host_design/examples/paper.toml --out build/design/paper
+	$(PY) -m host_design design host_design/examples/multinode.toml --out build/design/multinode
+
+lint: deps
+	$(VENV)/bin/ruff check host_design harness tests
+	$(VENV)/bin/ruff format --check host_design harness tests
+
+test: deps
+	$(MAKE) -C tests/firmware test
+	$(MAKE) -C firmware cross
+	$(MAKE) lint
+	$(PY) -m pytest -q tests/host_design
+	$(MAKE) designs
+	$(MAKE) -C harness all
+	$(PY) -m pytest -q tests/harness
+
+demo: designs
+	$(MAKE) -C harness all
+	$(MAKE) -C harness demo
+
+bench: deps designs
+	$(MAKE) -C firmware bench
+	$(PY) -m host_design.bench
+
+live: designs
+	$(MAKE) -C harness all
+	$(MAKE) -C harness live
+
+spy: designs
+	$(MAKE) -C harness spy
+
+clean:
+	rm -rf $(BUILD)
