@@ -106,6 +106,57 @@ typedef struct {
     uint8_t q_coef; /* fixed point: fractional bits of coefficients */
 } spo_config_t;
 
+
+/* Counters and flags for the application (see docs/firmware.md). Counters
+ * saturate at UINT32_MAX instead of wrapping. */
+typedef struct {
+    uint32_t t_us;               /* observer time: last instant flowed to */
+    uint32_t accepted;           /* packets applied as jumps */
+    uint32_t rejected_node;      /* unknown node index */
+    uint32_t rejected_length;    /* count != node block size */
+    uint32_t rejected_nonfinite; /* NaN/Inf value (float build) */
+    uint32_t rejected_stale;     /* timestamp before t_us */
+    uint32_t queue_overflows;    /* packets dropped because the queue was full */
+    uint32_t saturations;        /* fixed-point results clamped to range */
+    uint32_t mati_exceeded_mask; /* bit j: node j silent for longer than its channel's MATI */
+    spo_status_t last_error;     /* most recent non-OK status of any call */
+} spo_diag_t;
+
+/* The instance type spo_observer_t is defined by the implementation below
+ * this line (complete type, so callers can allocate it statically). */
+
+/* --- implementation-defined instance struct goes here --- */
+
+/* Initialise an instance from a configuration at timer tick t0_us. The
+ * configuration must outlive the instance (it is typically const in flash). */
+spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_us);
+
+/* Reception of one packet of node `node`, stamped t_us by the receiver.
+ * Safe from an interrupt handler (single producer): bounded time, no
+ * blocking; the packet is queued and applied by spo_advance. */
+spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
+                         const spo_real_t *values, uint8_t count);
+
+/* Main context (single consumer): apply queued packets in timestamp order,
+ * each as a jump at its own instant, with Euler flow between, up to t_us. */
+spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us);
+
+/* Current estimates x_o (n_x values) and z_o (n_z values). */
+spo_status_t spo_get_estimate(const spo_observer_t *obs, spo_real_t *x, size_t nx,
+                              spo_real_t *z, size_t nz);
+
+/* Held values of a channel: for SLOW/FAST the last received noisy output
+ * (y_hat, n rows of the channel) and the observer output sampled at each
+ * node's last reception (yo_hat); for INPUT the held input u_hat in y_hat
+ * (yo_hat may be NULL). */
+spo_status_t spo_get_held(const spo_observer_t *obs, uint8_t channel, spo_real_t *y_hat,
+                          spo_real_t *yo_hat, size_t n);
+
+/* Diagnostics snapshot; per-node age since last reception. */
+spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag);
+spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age_us,
+                          uint8_t *mati_exceeded);
+
 #ifdef __cplusplus
 }
 #endif
