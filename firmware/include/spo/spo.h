@@ -125,7 +125,83 @@ typedef struct {
 /* The instance type spo_observer_t is defined by the implementation below
  * this line (complete type, so callers can allocate it statically). */
 
-/* --- implementation-defined instance struct goes here --- */
+/* --- implementation-defined instance struct ---------------------------- */
+
+/* Fields shared between the receive context (ISR, producer) and the main
+ * context (consumer). C11 atomics when the compiler has them; otherwise
+ * volatile 32-bit words ordered by the port hook SPO_PORT_BARRIER() (see
+ * docs/firmware.md, "Concurrency contract"). Force the port-hook path with
+ * -DSPO_USE_C11_ATOMICS=0. Both paths give the same struct layout, so a
+ * C++ (or C99) caller may include this header against a C11-built library. */
+#ifndef SPO_USE_C11_ATOMICS
+#if !defined(__cplusplus) && defined(__STDC_VERSION__) && __STDC_VERSION__ >= 201112L && \
+    !defined(__STDC_NO_ATOMICS__)
+#define SPO_USE_C11_ATOMICS 1
+#else
+#define SPO_USE_C11_ATOMICS 0
+#endif
+#endif
+
+#if SPO_USE_C11_ATOMICS
+#include <stdatomic.h>
+typedef _Atomic uint32_t spo_shared_u32_t;
+#else
+typedef volatile uint32_t spo_shared_u32_t;
+#endif
+
+/* One queued packet: values of node `node` stamped t_us. */
+typedef struct {
+    uint32_t t_us;
+    uint8_t node;
+    uint8_t count;
+    spo_real_t values[SPO_MAX_NODE_LEN];
+} spo_packet_t;
+
+/* Counters written only by spo_receive (receive context). The main context
+ * only reads them, so neither context read-modify-writes the other's. */
+typedef struct {
+    spo_shared_u32_t rejected_node;
+    spo_shared_u32_t rejected_length;
+    spo_shared_u32_t rejected_nonfinite;
+    spo_shared_u32_t queue_overflows;
+    spo_shared_u32_t errors;     /* number of non-OK spo_receive calls */
+    spo_shared_u32_t last_error; /* spo_status_t of the most recent one */
+} spo_rx_counters_t;
+
+/* Counters written only by the main context (spo_init, spo_advance). */
+typedef struct {
+    uint32_t accepted;
+    uint32_t rejected_stale;
+    uint32_t saturations;
+    spo_status_t last_error;  /* most recent non-OK status of the main context */
+    uint32_t rx_errors_seen;  /* rx.errors when last_error was recorded */
+    uint8_t has_error;        /* last_error is meaningful */
+} spo_main_counters_t;
+
+typedef struct spo_observer {
+    uint32_t magic;            /* SPO_MAGIC once spo_init succeeded */
+    const spo_config_t *cfg;   /* configuration (flash), outlives the instance */
+    uint32_t t_us;             /* observer time: last instant flowed to */
+    spo_real_t x[SPO_MAX_NX];  /* x_o, slow estimate  [n_x] */
+    spo_real_t z[SPO_MAX_NZ];  /* z_o, fast estimate  [n_z] */
+    spo_real_t ys_hat[SPO_MAX_NY];  /* held noisy slow output   [n_ys] */
+    spo_real_t yos_hat[SPO_MAX_NY]; /* held observer slow output [n_ys] */
+    spo_real_t yf_hat[SPO_MAX_NY];  /* held noisy fast output   [n_yf] */
+    spo_real_t yof_hat[SPO_MAX_NY]; /* held observer fast output [n_yf] */
+    spo_real_t u_hat[SPO_MAX_NU];   /* held input u_s            [n_u] */
+    /* Constant forcing of the flow between jumps (recomputed at each jump):
+     * wx = B1 u + L1s (ys - yos) + L1f (yf - yof), wz likewise with _e. */
+    spo_acc_t wx[SPO_MAX_NX];
+    spo_acc_t wz[SPO_MAX_NZ];
+    uint32_t age_us[SPO_MAX_NODES]; /* time since node's last reception, saturating */
+    spo_main_counters_t main;
+    spo_rx_counters_t rx;
+    /* SPSC ring: free-running indices, slot = index % SPO_QUEUE_LEN. head is
+     * written only by the producer, tail only by the consumer. */
+    spo_shared_u32_t head;
+    spo_shared_u32_t tail;
+    spo_packet_t ring[SPO_QUEUE_LEN];
+} spo_observer_t;
 
 /* Initialise an instance from a configuration at timer tick t0_us. The
  * configuration must outlive the instance (it is typically const in flash). */
