@@ -1,0 +1,16 @@
+# spo firmware library — variables for other Makefiles.
+#   include $(ROOT)/firmware/spo.mk
+# then compile against $(SPO_INC) with $(SPO_WARN), either from source
+# ($(SPO_SRCS), add -DSPO_FIXED=1 for fixed point) or by linking the host
+# archives $(SPO_LIB_F32) / $(SPO_LIB_Q) built by `make -C firmware lib`.
+SPO_DIR     := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ROOT        ?= $(abspath $(SPO_DIR)/..)
+BUILD       ?= $(ROOT)/build
+SPO_INC     := $(SPO_DIR)/include
+SPO_SRCS    := $(SPO_DIR)/src/spo.c
+SPO_HDRS    := $(SPO_INC)/spo/spo.h $(SPO_INC)/spo/spo_scalar.h \
+               $(SPO_DIR)/src/spo_arith.h $(SPO_DIR)/src/spo_port.h
+SPO_WARN    := -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror
+SPO_STD     := -std=c99
+SPO_LIB_F32 := $(BUILD)/firmware/host/libspo_f32.a
+SPO_LIB_Q   := $(BUILD)/firmware/host/libspo_q.a

@@ -1,0 +1,597 @@
+/*
+ * spo — observer runtime. Implements `eqn: observer` of the paper with the
+ * per-node zero-order-hold resets of `eqn: Update rules - Observer`.
+ *
+ * Between receptions the held values (ys_hat, yos_hat, yf_hat, yof_hat,
+ * u_hat) are constant, so the observer flows with the plant's own matrices
+ * plus a constant forcing (wx, wz) that is recomputed at every jump; each
+ * explicit Euler sub-step is then s <- s + h (M s + w).
+ *
+ * One source for both numeric builds: all arithmetic goes through the
+ * spo_s_* operations of spo_arith.h. No heap, no static mutable state.
+ */
+#include "spo/spo.h"
+
+#include <string.h>
+
+#include "spo_arith.h"
+#include "spo_port.h"
+
+#define SPO_MAGIC UINT32_C(0x53504F31) /* "SPO1" */
+#define SPO_QUEUE_MASK (SPO_QUEUE_LEN - 1u)
+/* Largest Euler step: the fixed build represents h in Q31 seconds. */
+#define SPO_MAX_STEP_LIMIT_US UINT32_C(1000000)
+
+/* C99 compile-time checks (negative array size on failure). */
+typedef char spo_check_queue_pow2[((SPO_QUEUE_LEN & SPO_QUEUE_MASK) == 0u && SPO_QUEUE_LEN > 0u)
+                                      ? 1
+                                      : -1];
+typedef char spo_check_rows_fit_mask[(SPO_MAX_NY <= 32u && SPO_MAX_NU <= 32u) ? 1 : -1];
+typedef char spo_check_nodes_fit_mask[(SPO_MAX_NODES <= 32u) ? 1 : -1];
+typedef char spo_check_u8_dims[(SPO_MAX_NX <= 255u && SPO_MAX_NZ <= 255u && SPO_MAX_NY <= 255u &&
+                                SPO_MAX_NU <= 255u && SPO_MAX_NODES <= 255u &&
+                                SPO_MAX_NODE_LEN <= 255u)
+                                   ? 1
+                                   : -1];
+/* Both shared-field paths must give the C++/C99 view of the struct. */
+typedef char spo_check_shared_size[(sizeof(spo_shared_u32_t) == sizeof(uint32_t)) ? 1 : -1];
+
+/* ---------------------------------------------------------------- helpers */
+
+static uint32_t spo_sat_add_u32(uint32_t a, uint32_t b)
+{
+    return (a > UINT32_MAX - b) ? UINT32_MAX : a + b;
+}
+
+static uint32_t spo_sat_inc_u32(uint32_t a) { return (a == UINT32_MAX) ? a : a + 1u; }
+
+/* Wrap-safe signed distance from b to a in timer ticks. Valid while the two
+ * instants are less than 2^31 us (35 min) apart. */
+static int32_t spo_tdiff(uint32_t a, uint32_t b)
+{
+    const uint32_t d = a - b;
+    /* Conversion of values above INT32_MAX is implementation-defined in
+     * C99; do it explicitly so the result is portable. */
+    return (d <= (uint32_t)INT32_MAX) ? (int32_t)d : -(int32_t)(UINT32_MAX - d) - 1;
+}
+
+static int spo_is_init(const spo_observer_t *obs)
+{
+    return obs->magic == SPO_MAGIC && obs->cfg != NULL;
+}
+
+static uint8_t spo_channel_rows(const spo_config_t *cfg, uint8_t channel)
+{
+    switch (channel) {
+    case SPO_CH_SLOW:
+        return cfg->n_ys;
+    case SPO_CH_FAST:
+        return cfg->n_yf;
+    case SPO_CH_INPUT:
+        return cfg->n_u;
+    default:
+        return 0u;
+    }
+}
+
+/* Main-context error record: remembers how many receive-side errors had
+ * happened, so spo_get_diag can tell which context failed last without
+ * either context writing the other's fields. */
+static spo_status_t spo_main_error(spo_observer_t *obs, spo_status_t st)
+{
+    obs->main.last_error = st;
+    obs->main.rx_errors_seen = SPO_LOAD_ACQ(&obs->rx.errors);
+    obs->main.has_error = 1u;
+    return st;
+}
+
+/* Receive-context error record (ISR): single writer of obs->rx. */
+static spo_status_t spo_rx_error(spo_observer_t *obs, spo_shared_u32_t *counter, spo_status_t st)
+{
+    if (counter != NULL) {
+        SPO_STORE_RLX(counter, spo_sat_inc_u32(SPO_LOAD_RLX(counter)));
+    }
+    SPO_STORE_RLX(&obs->rx.last_error, (uint32_t)st);
+    /* Release: last_error is visible before the count that announces it. */
+    SPO_STORE_REL(&obs->rx.errors, spo_sat_inc_u32(SPO_LOAD_RLX(&obs->rx.errors)));
+    return st;
+}
+
+/* ------------------------------------------------------ config validation */
+
+static int spo_mat_ok(const spo_coef_t *m, size_t n)
+{
+    size_t i;
+    if (n == 0u) {
+        return 1;
+    }
+    if (m == NULL) {
+        return 0;
+    }
+    for (i = 0; i < n; i++) {
+        if (!spo_s_is_finite(m[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int spo_vec_ok(const spo_real_t *v, size_t n)
+{
+    size_t i;
+    if (v == NULL) {
+        return 1; /* NULL initial estimate means zero */
+    }
+    for (i = 0; i < n; i++) {
+        if (!spo_s_is_finite(v[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int spo_config_ok(const spo_config_t *c)
+{
+    uint32_t covered[SPO_N_CHANNELS] = {0u, 0u, 0u};
+    uint8_t has_nodes[SPO_N_CHANNELS] = {0u, 0u, 0u};
+    const size_t nx = c->n_x, nz = c->n_z, nys = c->n_ys, nyf = c->n_yf, nu = c->n_u;
+    uint8_t j, ch;
+
+    if (c->n_x < 1u || c->n_x > SPO_MAX_NX || c->n_z < 1u || c->n_z > SPO_MAX_NZ ||
+        c->n_ys > SPO_MAX_NY || c->n_yf > SPO_MAX_NY || c->n_u > SPO_MAX_NU) {
+        return 0;
+    }
+    if (c->n_nodes < 1u || c->n_nodes > SPO_MAX_NODES || c->nodes == NULL) {
+        return 0;
+    }
+    if (c->max_step_us < 1u || c->max_step_us > SPO_MAX_STEP_LIMIT_US) {
+        return 0;
+    }
+#if defined(SPO_FIXED) && SPO_FIXED
+    if (c->q_sig < 1u || c->q_sig > 30u || c->q_coef < 1u || c->q_coef > 30u) {
+        return 0;
+    }
+#endif
+    /* Nodes must partition each channel: every row owned by exactly one. */
+    for (j = 0; j < c->n_nodes; j++) {
+        const spo_node_cfg_t *nd = &c->nodes[j];
+        uint32_t mask;
+        if (nd->channel >= SPO_N_CHANNELS || nd->count < 1u || nd->count > SPO_MAX_NODE_LEN) {
+            return 0;
+        }
+        if ((unsigned)nd->first + nd->count > spo_channel_rows(c, nd->channel)) {
+            return 0;
+        }
+        mask = ((nd->count >= 32u) ? UINT32_MAX : ((UINT32_C(1) << nd->count) - 1u)) << nd->first;
+        if ((covered[nd->channel] & mask) != 0u) {
+            return 0;
+        }
+        covered[nd->channel] |= mask;
+        has_nodes[nd->channel] = 1u;
+    }
+    for (ch = 0; ch < SPO_N_CHANNELS; ch++) {
+        const uint8_t rows = spo_channel_rows(c, ch);
+        const uint32_t all = (rows >= 32u) ? UINT32_MAX : ((UINT32_C(1) << rows) - 1u);
+        if (covered[ch] != all) {
+            return 0;
+        }
+        if (has_nodes[ch] && c->mati_us[ch] == 0u) {
+            return 0;
+        }
+    }
+    return spo_mat_ok(c->A11, nx * nx) && spo_mat_ok(c->A12, nx * nz) &&
+           spo_mat_ok(c->A21_e, nz * nx) && spo_mat_ok(c->A22_e, nz * nz) &&
+           spo_mat_ok(c->B1, nx * nu) && spo_mat_ok(c->B2_e, nz * nu) &&
+           spo_mat_ok(c->C1s, nys * nx) && spo_mat_ok(c->C2s, nyf * nx) &&
+           spo_mat_ok(c->C2f, nyf * nz) && spo_mat_ok(c->L1s, nx * nys) &&
+           spo_mat_ok(c->L1f, nx * nyf) && spo_mat_ok(c->L2s_e, nz * nys) &&
+           spo_mat_ok(c->L2f_e, nz * nyf) && spo_vec_ok(c->x0, nx) && spo_vec_ok(c->z0, nz);
+}
+
+/* ------------------------------------------------------------ the observer */
+
+/* acc + M[row, :] v for a row-major M with `cols` columns. */
+static spo_acc_t spo_row_mac(spo_num_t *num, spo_acc_t acc, const spo_coef_t *m, size_t row,
+                             size_t cols, const spo_real_t *v)
+{
+    const spo_coef_t *r = m + row * cols;
+    size_t k;
+    for (k = 0; k < cols; k++) {
+        acc = spo_s_mac(num, acc, r[k], v[k]);
+    }
+    return acc;
+}
+
+/* Constant forcing of `eqn: observer` for the current held values:
+ *   wx = B1 u_hat + L1s (ys_hat - yos_hat) + L1f (yf_hat - yof_hat)
+ *   wz = B2_e u_hat + L2s_e (ys_hat - yos_hat) + L2f_e (yf_hat - yof_hat)
+ * (the _e matrices carry the 1/eps of the fast equation). */
+static void spo_update_forcing(spo_observer_t *obs, spo_num_t *num)
+{
+    const spo_config_t *c = obs->cfg;
+    spo_real_t rs[SPO_MAX_NY];
+    spo_real_t rf[SPO_MAX_NY];
+    size_t i;
+
+    /* innovations r_s = ys_hat - yos_hat, r_f = yf_hat - yof_hat */
+    for (i = 0; i < c->n_ys; i++) {
+        rs[i] = spo_s_sub(num, obs->ys_hat[i], obs->yos_hat[i]);
+    }
+    for (i = 0; i < c->n_yf; i++) {
+        rf[i] = spo_s_sub(num, obs->yf_hat[i], obs->yof_hat[i]);
+    }
+    for (i = 0; i < c->n_x; i++) {
+        spo_acc_t w = spo_s_acc_zero();
+        w = spo_row_mac(num, w, c->B1, i, c->n_u, obs->u_hat);   /* B1 u_hat */
+        w = spo_row_mac(num, w, c->L1s, i, c->n_ys, rs);        /* L1s r_s */
+        w = spo_row_mac(num, w, c->L1f, i, c->n_yf, rf);        /* L1f r_f */
+        obs->wx[i] = w;
+    }
+    for (i = 0; i < c->n_z; i++) {
+        spo_acc_t w = spo_s_acc_zero();
+        w = spo_row_mac(num, w, c->B2_e, i, c->n_u, obs->u_hat); /* B2/eps u_hat */
+        w = spo_row_mac(num, w, c->L2s_e, i, c->n_ys, rs);      /* L2s/eps r_s */
+        w = spo_row_mac(num, w, c->L2f_e, i, c->n_yf, rf);      /* L2f/eps r_f */
+        obs->wz[i] = w;
+    }
+}
+
+/* One explicit Euler step of `eqn: observer` with the held values frozen:
+ *   x <- x + h (A11 x + A12 z + wx)
+ *   z <- z + h (A21/eps x + A22/eps z + wz)
+ * Both derivatives are evaluated at the old (x, z) before either moves. */
+static void spo_euler_step(spo_observer_t *obs, spo_num_t *num, uint32_t h_us)
+{
+    const spo_config_t *c = obs->cfg;
+    const spo_step_t h = spo_s_step(h_us);
+    spo_acc_t dx[SPO_MAX_NX];
+    spo_acc_t dz[SPO_MAX_NZ];
+    size_t i;
+
+    for (i = 0; i < c->n_x; i++) {
+        spo_acc_t d = obs->wx[i];
+        d = spo_row_mac(num, d, c->A11, i, c->n_x, obs->x);
+        d = spo_row_mac(num, d, c->A12, i, c->n_z, obs->z);
+        dx[i] = d;
+    }
+    for (i = 0; i < c->n_z; i++) {
+        spo_acc_t d = obs->wz[i];
+        d = spo_row_mac(num, d, c->A21_e, i, c->n_x, obs->x);
+        d = spo_row_mac(num, d, c->A22_e, i, c->n_z, obs->z);
+        dz[i] = d;
+    }
+    for (i = 0; i < c->n_x; i++) {
+        obs->x[i] = spo_s_euler(num, obs->x[i], dx[i], h);
+    }
+    for (i = 0; i < c->n_z; i++) {
+        obs->z[i] = spo_s_euler(num, obs->z[i], dz[i], h);
+    }
+}
+
+/* Flow of `eqn: observer` between jumps for dt_us ticks, in sub-steps of at
+ * most max_step_us (full steps, then the remainder), so the flow ends
+ * exactly at the requested instant. Node ages grow with saturation. */
+static void spo_flow(spo_observer_t *obs, spo_num_t *num, uint32_t dt_us)
+{
+    const uint32_t max_step = obs->cfg->max_step_us;
+    uint32_t left = dt_us;
+    uint8_t j;
+
+    while (left > 0u) {
+        const uint32_t h_us = (left < max_step) ? left : max_step;
+        spo_euler_step(obs, num, h_us);
+        left -= h_us;
+    }
+    for (j = 0; j < obs->cfg->n_nodes; j++) {
+        obs->age_us[j] = spo_sat_add_u32(obs->age_us[j], dt_us);
+    }
+    obs->t_us += dt_us;
+}
+
+/* Jump of node j at the current observer time (`eqn: Update rules -
+ * Observer`): only node j's block of the held output and of the held
+ * observer output is reset, the latter to the observer output at this
+ * instant, y_os = C1s x_o (slow) or y_of = C2s x_o + C2f z_o (fast). An
+ * input node resets its block of u_hat. All other held values stay. */
+static void spo_jump(spo_observer_t *obs, spo_num_t *num, const spo_packet_t *p)
+{
+    const spo_config_t *c = obs->cfg;
+    const spo_node_cfg_t *nd = &c->nodes[p->node];
+    size_t k;
+
+    for (k = 0; k < nd->count; k++) {
+        const size_t r = (size_t)nd->first + k;
+        if (nd->channel == SPO_CH_SLOW) {
+            const spo_acc_t y = spo_row_mac(num, spo_s_acc_zero(), c->C1s, r, c->n_x, obs->x);
+            obs->ys_hat[r] = p->values[k];
+            obs->yos_hat[r] = spo_s_acc_to_real(num, y);
+        } else if (nd->channel == SPO_CH_FAST) {
+            spo_acc_t y = spo_row_mac(num, spo_s_acc_zero(), c->C2s, r, c->n_x, obs->x);
+            y = spo_row_mac(num, y, c->C2f, r, c->n_z, obs->z);
+            obs->yf_hat[r] = p->values[k];
+            obs->yof_hat[r] = spo_s_acc_to_real(num, y);
+        } else {
+            obs->u_hat[r] = p->values[k];
+        }
+    }
+    obs->age_us[p->node] = 0u;
+    spo_update_forcing(obs, num);
+}
+
+/* ---------------------------------------------------------------- the API */
+
+spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_us)
+{
+    spo_num_t num;
+    size_t i;
+
+    if (obs == NULL || cfg == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_config_ok(cfg)) {
+        return SPO_ERR_CONFIG; /* instance left exactly as it was */
+    }
+    memset(obs, 0, sizeof *obs);
+    obs->cfg = cfg;
+    obs->t_us = t0_us;
+    /* memset gave all-zero bits: 0 in both numeric builds. */
+    for (i = 0; cfg->x0 != NULL && i < cfg->n_x; i++) {
+        obs->x[i] = cfg->x0[i];
+    }
+    for (i = 0; cfg->z0 != NULL && i < cfg->n_z; i++) {
+        obs->z[i] = cfg->z0[i];
+    }
+    SPO_SHARED_INIT(&obs->head, 0u);
+    SPO_SHARED_INIT(&obs->tail, 0u);
+    SPO_SHARED_INIT(&obs->rx.rejected_node, 0u);
+    SPO_SHARED_INIT(&obs->rx.rejected_length, 0u);
+    SPO_SHARED_INIT(&obs->rx.rejected_nonfinite, 0u);
+    SPO_SHARED_INIT(&obs->rx.queue_overflows, 0u);
+    SPO_SHARED_INIT(&obs->rx.errors, 0u);
+    SPO_SHARED_INIT(&obs->rx.last_error, (uint32_t)SPO_OK);
+    /* Held values start at zero, so the forcing does too. */
+    num.q_sig = cfg->q_sig;
+    num.q_coef = cfg->q_coef;
+    num.sat = 0u;
+    spo_update_forcing(obs, &num);
+    /* Set last. spo_init must complete before the receive interrupt is
+     * enabled (docs/firmware.md), so no fence is needed here. */
+    obs->magic = SPO_MAGIC;
+    return SPO_OK;
+}
+
+spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
+                         const spo_real_t *values, uint8_t count)
+{
+    const spo_config_t *c;
+    spo_packet_t *slot;
+    uint32_t head, tail;
+    uint8_t k;
+
+    if (obs == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT; /* no counters to trust in foreign memory */
+    }
+    c = obs->cfg;
+    if (values == NULL) {
+        return spo_rx_error(obs, NULL, SPO_ERR_NULL);
+    }
+    if (node >= c->n_nodes) {
+        return spo_rx_error(obs, &obs->rx.rejected_node, SPO_ERR_NODE);
+    }
+    if (count != c->nodes[node].count) {
+        return spo_rx_error(obs, &obs->rx.rejected_length, SPO_ERR_LENGTH);
+    }
+    for (k = 0; k < count; k++) {
+        if (!spo_s_is_finite(values[k])) {
+            return spo_rx_error(obs, &obs->rx.rejected_nonfinite, SPO_ERR_NONFINITE);
+        }
+    }
+    head = SPO_LOAD_RLX(&obs->head); /* own index */
+    tail = SPO_LOAD_ACQ(&obs->tail); /* slot reuse only after the consumer is done */
+    if (head - tail >= SPO_QUEUE_LEN) {
+        return spo_rx_error(obs, &obs->rx.queue_overflows, SPO_ERR_QUEUE_FULL);
+    }
+    slot = &obs->ring[head & SPO_QUEUE_MASK];
+    slot->t_us = t_us;
+    slot->node = node;
+    slot->count = count;
+    for (k = 0; k < count; k++) {
+        slot->values[k] = values[k];
+    }
+    SPO_STORE_REL(&obs->head, head + 1u); /* publish the filled slot */
+    return SPO_OK;
+}
+
+/* Stable insertion sort of the consumer-owned ring slots [tail, tail + n)
+ * by wrap-safe time relative to `base`. The producer never writes these
+ * slots until tail moves past them, so reordering them in place is safe.
+ * The batch is normally in order already (one ISR stamping a monotonic
+ * timer), which makes this a single pass. */
+static void spo_sort_batch(spo_observer_t *obs, uint32_t tail, uint32_t n, uint32_t base)
+{
+    uint32_t i;
+    for (i = 1u; i < n; i++) {
+        spo_packet_t key = obs->ring[(tail + i) & SPO_QUEUE_MASK];
+        const int32_t kt = spo_tdiff(key.t_us, base);
+        uint32_t j = i;
+        while (j > 0u && spo_tdiff(obs->ring[(tail + j - 1u) & SPO_QUEUE_MASK].t_us, base) > kt) {
+            obs->ring[(tail + j) & SPO_QUEUE_MASK] = obs->ring[(tail + j - 1u) & SPO_QUEUE_MASK];
+            j--;
+        }
+        obs->ring[(tail + j) & SPO_QUEUE_MASK] = key;
+    }
+}
+
+spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
+{
+    spo_num_t num;
+    spo_status_t st = SPO_OK;
+    uint32_t head, tail, n, used;
+    uint32_t stale = 0u, accepted = 0u;
+
+    if (obs == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    if (spo_tdiff(t_us, obs->t_us) < 0) {
+        return spo_main_error(obs, SPO_ERR_STALE); /* cannot flow backwards */
+    }
+    num.q_sig = obs->cfg->q_sig;
+    num.q_coef = obs->cfg->q_coef;
+    num.sat = 0u;
+
+    head = SPO_LOAD_ACQ(&obs->head); /* packets published up to here */
+    tail = SPO_LOAD_RLX(&obs->tail); /* own index */
+    n = head - tail;
+    spo_sort_batch(obs, tail, n, obs->t_us);
+
+    for (used = 0u; used < n; used++) {
+        const spo_packet_t *p = &obs->ring[(tail + used) & SPO_QUEUE_MASK];
+        const int32_t since = spo_tdiff(p->t_us, obs->t_us);
+        if (since < 0) {
+            /* Stamped before time already processed: the jump would have
+             * to happen in the past. Rejected, state untouched. */
+            stale++;
+            continue;
+        }
+        if (spo_tdiff(p->t_us, t_us) > 0) {
+            break; /* later than this advance: stays queued, in order */
+        }
+        spo_flow(obs, &num, (uint32_t)since); /* flow exactly to the packet's instant */
+        spo_jump(obs, &num, p);
+        accepted++;
+    }
+    SPO_STORE_REL(&obs->tail, tail + used); /* hand the consumed slots back */
+
+    spo_flow(obs, &num, (uint32_t)spo_tdiff(t_us, obs->t_us));
+
+    obs->main.accepted = spo_sat_add_u32(obs->main.accepted, accepted);
+    obs->main.saturations = spo_sat_add_u32(obs->main.saturations, num.sat);
+    if (stale > 0u) {
+        obs->main.rejected_stale = spo_sat_add_u32(obs->main.rejected_stale, stale);
+        st = spo_main_error(obs, SPO_ERR_STALE);
+    }
+    return st;
+}
+
+spo_status_t spo_get_estimate(const spo_observer_t *obs, spo_real_t *x, size_t nx,
+                              spo_real_t *z, size_t nz)
+{
+    if (obs == NULL || x == NULL || z == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    if (nx < obs->cfg->n_x || nz < obs->cfg->n_z) {
+        return SPO_ERR_ARG;
+    }
+    memcpy(x, obs->x, obs->cfg->n_x * sizeof *x);
+    memcpy(z, obs->z, obs->cfg->n_z * sizeof *z);
+    return SPO_OK;
+}
+
+spo_status_t spo_get_held(const spo_observer_t *obs, uint8_t channel, spo_real_t *y_hat,
+                          spo_real_t *yo_hat, size_t n)
+{
+    const spo_real_t *y, *yo;
+    size_t rows;
+
+    if (obs == NULL || y_hat == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    if (channel >= SPO_N_CHANNELS) {
+        return SPO_ERR_ARG;
+    }
+    rows = spo_channel_rows(obs->cfg, channel);
+    if (n < rows) {
+        return SPO_ERR_ARG;
+    }
+    if (channel == SPO_CH_SLOW) {
+        y = obs->ys_hat;
+        yo = obs->yos_hat;
+    } else if (channel == SPO_CH_FAST) {
+        y = obs->yf_hat;
+        yo = obs->yof_hat;
+    } else {
+        y = obs->u_hat;
+        yo = NULL;
+    }
+    memcpy(y_hat, y, rows * sizeof *y_hat);
+    if (yo_hat != NULL) {
+        if (yo != NULL) {
+            memcpy(yo_hat, yo, rows * sizeof *yo_hat);
+        } else {
+            memset(yo_hat, 0, rows * sizeof *yo_hat); /* input has no observer output */
+        }
+    }
+    return SPO_OK;
+}
+
+static uint8_t spo_mati_exceeded(const spo_observer_t *obs, uint8_t node)
+{
+    const spo_node_cfg_t *nd = &obs->cfg->nodes[node];
+    return (uint8_t)(obs->age_us[node] > obs->cfg->mati_us[nd->channel]);
+}
+
+spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
+{
+    uint32_t rx_errors, mask = 0u;
+    uint8_t j;
+
+    if (obs == NULL || diag == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    for (j = 0; j < obs->cfg->n_nodes; j++) {
+        if (spo_mati_exceeded(obs, j)) {
+            mask |= UINT32_C(1) << j;
+        }
+    }
+    diag->t_us = obs->t_us;
+    diag->accepted = obs->main.accepted;
+    diag->rejected_node = SPO_LOAD_RLX(&obs->rx.rejected_node);
+    diag->rejected_length = SPO_LOAD_RLX(&obs->rx.rejected_length);
+    diag->rejected_nonfinite = SPO_LOAD_RLX(&obs->rx.rejected_nonfinite);
+    diag->rejected_stale = obs->main.rejected_stale;
+    diag->queue_overflows = SPO_LOAD_RLX(&obs->rx.queue_overflows);
+    diag->saturations = obs->main.saturations;
+    diag->mati_exceeded_mask = mask;
+    /* A receive error newer than the main context's last one wins. */
+    rx_errors = SPO_LOAD_ACQ(&obs->rx.errors);
+    if (rx_errors != obs->main.rx_errors_seen) {
+        diag->last_error = (spo_status_t)SPO_LOAD_RLX(&obs->rx.last_error);
+    } else if (obs->main.has_error) {
+        diag->last_error = obs->main.last_error;
+    } else {
+        diag->last_error = SPO_OK;
+    }
+    return SPO_OK;
+}
+
+spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age_us,
+                          uint8_t *mati_exceeded)
+{
+    if (obs == NULL || age_us == NULL || mati_exceeded == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    if (node >= obs->cfg->n_nodes) {
+        return SPO_ERR_NODE;
+    }
+    *age_us = obs->age_us[node];
+    *mati_exceeded = spo_mati_exceeded(obs, node);
+    return SPO_OK;
+}

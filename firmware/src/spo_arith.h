@@ -1,0 +1,199 @@
+/*
+ * spo — private scalar operations behind spo_scalar.h.
+ *
+ * The observer calls only these operations, so one source serves both
+ * numeric builds. Every fixed-point routine states its scaling, rounding
+ * and saturation; a saturation increments num->sat, which the caller folds
+ * into the diagnostics counter (no hidden state: the context lives on the
+ * caller's stack).
+ *
+ * Fixed point (SPO_FIXED=1):
+ *   real  int32 Q(q_sig)          coef int32 Q(q_coef)
+ *   acc   int64 Q(q_sig + q_coef) — exact product of coef x real
+ *   step  uint32 Q31 seconds (0 < h <= 1 s)
+ * Rounding is to nearest, ties away from zero, everywhere a result loses
+ * bits. Saturation clamps to the destination type's range and is counted.
+ * No floating point is used; the operations are plain integer arithmetic
+ * on magnitudes so that no signed overflow or negative shift can happen.
+ */
+#ifndef SPO_SRC_SPO_ARITH_H
+#define SPO_SRC_SPO_ARITH_H
+
+#include <stdint.h>
+#include <string.h>
+
+#include "spo/spo_scalar.h"
+
+/* Per-call numeric context (on the caller's stack). */
+typedef struct {
+    uint8_t q_sig;  /* fractional bits of reals (fixed build) */
+    uint8_t q_coef; /* fractional bits of coefficients (fixed build) */
+    uint32_t sat;   /* saturations during this call */
+} spo_num_t;
+
+static inline void spo_num_sat(spo_num_t *num)
+{
+    if (num->sat != UINT32_MAX) {
+        num->sat++;
+    }
+}
+
+#if defined(SPO_FIXED) && SPO_FIXED
+
+typedef uint32_t spo_step_t; /* Euler step h in Q31 seconds */
+
+/* 2^51 / 1e6 rounded: h_q31 = round(dt_us * 2^31 / 1e6) without division,
+ * as (dt_us * SPO_US_TO_Q51 + 2^19) >> 20. Relative error of the constant
+ * 1.4e-10; dt_us <= 1e6 keeps the product below 2^52. */
+#define SPO_US_TO_Q51 UINT64_C(2251799814)
+
+static inline spo_acc_t spo_s_acc_zero(void) { return 0; }
+
+/* Saturating int64 addition (result Q(q_sig+q_coef), same as inputs). */
+static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
+{
+    if (b > 0 && a > INT64_MAX - b) {
+        spo_num_sat(num);
+        return INT64_MAX;
+    }
+    if (b < 0 && a < INT64_MIN - b) {
+        spo_num_sat(num);
+        return INT64_MIN;
+    }
+    return a + b;
+}
+
+/* acc + c * s. The product of two int32 is exact in int64 (|c s| <= 2^62);
+ * the addition saturates. */
+static inline spo_acc_t spo_s_mac(spo_num_t *num, spo_acc_t acc, spo_coef_t c, spo_real_t s)
+{
+    return spo_s_acc_add(num, acc, (int64_t)c * (int64_t)s);
+}
+
+/* Clamp a signed magnitude to int32, counting saturation. */
+static inline spo_real_t spo_s_clamp(spo_num_t *num, int neg, uint64_t mag)
+{
+    if (neg) {
+        if (mag > UINT64_C(0x80000000)) {
+            spo_num_sat(num);
+            return INT32_MIN;
+        }
+        /* mag <= 2^31: -(mag) fits; form it without overflowing int32. */
+        return (spo_real_t)(-(int64_t)mag);
+    }
+    if (mag > UINT64_C(0x7FFFFFFF)) {
+        spo_num_sat(num);
+        return INT32_MAX;
+    }
+    return (spo_real_t)mag;
+}
+
+static inline uint64_t spo_s_mag64(int64_t v)
+{
+    return (v < 0) ? (UINT64_C(0) - (uint64_t)v) : (uint64_t)v;
+}
+
+/* Q(q_sig+q_coef) int64 -> Q(q_sig) int32: drop q_coef bits rounding to
+ * nearest (ties away from zero), saturate to int32. */
+static inline spo_real_t spo_s_acc_to_real(spo_num_t *num, spo_acc_t acc)
+{
+    const uint64_t mag = spo_s_mag64(acc);
+    const uint64_t half = UINT64_C(1) << (num->q_coef - 1u);
+    /* mag <= 2^63 and half <= 2^29: the sum cannot wrap. */
+    return spo_s_clamp(num, acc < 0, (mag + half) >> num->q_coef);
+}
+
+/* a - b in Q(q_sig), saturating to int32. */
+static inline spo_real_t spo_s_sub(spo_num_t *num, spo_real_t a, spo_real_t b)
+{
+    const int64_t d = (int64_t)a - (int64_t)b;
+    return spo_s_clamp(num, d < 0, spo_s_mag64(d));
+}
+
+/* Euler step in seconds from microseconds, 0 < dt_us <= 1e6 (checked by
+ * spo_init through max_step_us). Rounded to nearest; exact to 2^-31 s. */
+static inline spo_step_t spo_s_step(uint32_t dt_us)
+{
+    return (spo_step_t)(((uint64_t)dt_us * SPO_US_TO_Q51 + (UINT64_C(1) << 19)) >> 20);
+}
+
+/* s + h * d: d is the derivative in Q(q_sig+q_coef) (int64), h in Q31 s.
+ * The increment round(|d| h / 2^(31+q_coef)) is formed exactly from 32-bit
+ * halves of |d| so that no intermediate exceeds 2^64 (1 <= q_coef <= 30 so
+ * the shift S = 31 + q_coef is 32..61):
+ *   |d| = dh 2^32 + dl,  A = dh h < 2^62,  B = dl h < 2^63
+ *   inc = (A >> (S-32)) + (((A mod 2^(S-32)) 2^32 + B + 2^(S-1)) >> S)
+ * where the second sum is < 2^61 + 2^63 + 2^60 < 2^64. The new state is
+ * rounded to nearest (ties away from zero) and saturated to int32. */
+static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_acc_t d, spo_step_t h)
+{
+    const uint64_t mag = spo_s_mag64(d);
+    const unsigned int shift = 31u + num->q_coef;
+    const unsigned int hi_shift = shift - 32u;
+    const uint64_t a = (mag >> 32) * (uint64_t)h;
+    const uint64_t b = (mag & UINT64_C(0xFFFFFFFF)) * (uint64_t)h;
+    const uint64_t a_low = a & ((UINT64_C(1) << hi_shift) - 1u);
+    const uint64_t inc = (a >> hi_shift) +
+                         (((a_low << 32) + b + (UINT64_C(1) << (shift - 1u))) >> shift);
+    /* inc <= 2^62 + 2^3: s +/- inc fits in int64. */
+    const int64_t next = (d < 0) ? ((int64_t)s - (int64_t)inc) : ((int64_t)s + (int64_t)inc);
+    return spo_s_clamp(num, next < 0, spo_s_mag64(next));
+}
+
+/* Fixed-point values have no NaN/Inf. */
+static inline int spo_s_is_finite(spo_real_t v)
+{
+    (void)v;
+    return 1;
+}
+
+#else /* float32 */
+
+typedef float spo_step_t; /* Euler step in seconds */
+
+static inline spo_acc_t spo_s_acc_zero(void) { return 0.0f; }
+
+static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
+{
+    (void)num;
+    return a + b;
+}
+
+static inline spo_acc_t spo_s_mac(spo_num_t *num, spo_acc_t acc, spo_coef_t c, spo_real_t s)
+{
+    (void)num;
+    return acc + c * s;
+}
+
+static inline spo_real_t spo_s_acc_to_real(spo_num_t *num, spo_acc_t acc)
+{
+    (void)num;
+    return acc;
+}
+
+static inline spo_real_t spo_s_sub(spo_num_t *num, spo_real_t a, spo_real_t b)
+{
+    (void)num;
+    return a - b;
+}
+
+static inline spo_step_t spo_s_step(uint32_t dt_us) { return (float)dt_us * 1e-6f; }
+
+static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_acc_t d, spo_step_t h)
+{
+    (void)num;
+    return s + h * d;
+}
+
+/* IEEE-754 binary32: non-finite iff the exponent field is all ones. Done on
+ * the bits so the library needs no <math.h>. */
+static inline int spo_s_is_finite(spo_real_t v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return (bits & UINT32_C(0x7F800000)) != UINT32_C(0x7F800000);
+}
+
+#endif /* SPO_FIXED */
+
+#endif /* SPO_SRC_SPO_ARITH_H */

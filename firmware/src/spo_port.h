@@ -1,0 +1,64 @@
+/*
+ * spo — access to the fields shared by the receive (ISR) and main contexts.
+ *
+ * Two implementations with the same guarantees for the single-producer /
+ * single-consumer ring and the receive-side counters:
+ *
+ *  - C11 (SPO_USE_C11_ATOMICS=1): <stdatomic.h>, acquire loads and release
+ *    stores of 32-bit indices and counters.
+ *  - Port hook (SPO_USE_C11_ATOMICS=0, the path taken under -std=c99):
+ *    volatile 32-bit words with SPO_PORT_BARRIER() between the payload and
+ *    the index that publishes it. The application must then guarantee (see
+ *    docs/firmware.md): aligned 32-bit loads and stores are single-copy
+ *    atomic on the target (true on every Cortex-M), and SPO_PORT_BARRIER()
+ *    orders all memory accesses before it against all after it, for the
+ *    compiler and, on a multi-core or weakly ordered target, for the
+ *    hardware. The default on GCC/Clang is __sync_synchronize() (a compiler
+ *    barrier plus DMB on Arm, MFENCE on x86), valid everywhere; a single-core
+ *    Cortex-M port may define it as a compiler-only barrier.
+ */
+#ifndef SPO_SRC_SPO_PORT_H
+#define SPO_SRC_SPO_PORT_H
+
+#include "spo/spo.h"
+
+#if SPO_USE_C11_ATOMICS
+
+#define SPO_LOAD_ACQ(p) atomic_load_explicit((p), memory_order_acquire)
+#define SPO_LOAD_RLX(p) atomic_load_explicit((p), memory_order_relaxed)
+#define SPO_STORE_REL(p, v) atomic_store_explicit((p), (v), memory_order_release)
+#define SPO_STORE_RLX(p, v) atomic_store_explicit((p), (v), memory_order_relaxed)
+#define SPO_SHARED_INIT(p, v) atomic_init((p), (v))
+
+#else
+
+#ifndef SPO_PORT_BARRIER
+#if defined(__GNUC__) || defined(__clang__)
+#define SPO_PORT_BARRIER() __sync_synchronize()
+#else
+#error "spo: no C11 atomics; define SPO_PORT_BARRIER() for this compiler (docs/firmware.md)"
+#endif
+#endif
+
+static inline uint32_t spo_port_load_acq(const spo_shared_u32_t *p)
+{
+    const uint32_t v = *p;
+    SPO_PORT_BARRIER(); /* later accesses may not move before this load */
+    return v;
+}
+
+static inline void spo_port_store_rel(spo_shared_u32_t *p, uint32_t v)
+{
+    SPO_PORT_BARRIER(); /* earlier accesses complete before publication */
+    *p = v;
+}
+
+#define SPO_LOAD_ACQ(p) spo_port_load_acq(p)
+#define SPO_LOAD_RLX(p) (*(p))
+#define SPO_STORE_REL(p, v) spo_port_store_rel((p), (v))
+#define SPO_STORE_RLX(p, v) (*(p) = (v))
+#define SPO_SHARED_INIT(p, v) (*(p) = (v))
+
+#endif
+
+#endif /* SPO_SRC_SPO_PORT_H */
