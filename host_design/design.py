@@ -1,0 +1,215 @@
+"""The design procedure: gains -> conditions -> MATI -> appendix constants.
+
+For given gains (``gains.mode = "given"``) the procedure is deterministic:
+
+1. error matrices, L_s, L_f;
+2. Condition 1 and Condition 2 for each candidate a_rho_f, a_rho_s (the
+   plant file's value, or the grid A_RHO_GRID), each re-verified;
+3. for each candidate lambda_s* (given, or LAMBDA_FRACS of the admissible
+   interval) eta_s from Lemma `Lemma phi_s`; for each lambda_f* (given, or
+   LAMBDA_FRACS of [lambda_f, 1)) T* = T(L_f, gamma_f, lambda_f*);
+4. the appendix constants, and the objective: eps*·T* (``eps_T``),
+   -(gamma_s + gamma_f) (``gamma``) or T(L_s, gamma_s, lambda_s) (``tau_mati_s``).
+The best candidate wins; ties keep the first in grid order.
+
+For ``gains.mode = "search"`` the gains are affine in named parameters; the
+search is a full grid of ``design.grid`` points per parameter over the box,
+then ``design.refine`` rounds of compass search (step halves when no move
+improves), all deterministic. Candidates that are infeasible score -inf.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from host_design.appendix import Appendix, appendix_constants
+from host_design.errors import DesignError, InfeasibleError
+from host_design.lmi import Conditions, LMIResult
+from host_design.matrices import ErrorMatrices, error_matrices
+from host_design.plant import Plant
+from host_design.protocol import ProtocolConstants, protocol_constants
+from host_design.timing import lambda_max_for, lemma_eta, mati_T
+
+A_RHO_GRID = (1e-3, 1e-2, 1e-1, 1.0, 10.0)
+A_RHO_GRID_SEARCH = (1e-2, 1e-1, 1.0)
+LAMBDA_FRACS = (0.1, 0.3, 0.5, 0.7, 0.9)
+LAMBDA_FRACS_SEARCH = (0.3, 0.7)
+
+
+@dataclass
+class DesignPoint:
+    """One fully evaluated, certified design."""
+
+    params: dict[str, float]
+    gains: dict[str, np.ndarray]
+    em: ErrorMatrices
+    slow: LMIResult
+    fast: LMIResult
+    T_s: float
+    lambda_s_star: float
+    eta_s: float
+    lambda_f_star: float
+    T_star: float
+    app: Appendix
+    score: float
+    evaluations: int = 0
+    search_log: list[dict[str, Any]] = field(default_factory=list)
+
+
+class Designer:
+    """Runs the design procedure for one plant."""
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.ps: ProtocolConstants = protocol_constants(
+            plant.protocol["slow"], len(plant.channel_nodes("slow"))
+        )
+        self.pf: ProtocolConstants = protocol_constants(
+            plant.protocol["fast"], len(plant.channel_nodes("fast"))
+        )
+        self.cond = Conditions(
+            plant.n_x, plant.n_ys + plant.n_u, plant.n_z, plant.n_yf, self.ps, self.pf
+        )
+        self.evaluations = 0
+
+    def _score(self, app: Appendix, gs: float, gf: float, t_s: float, t_star: float) -> float:
+        obj = self.plant.options.objective
+        if obj == "eps_T":
+            return app.eps_star * t_star
+        if obj == "gamma":
+            return -(gs + gf)
+        return t_s
+
+    def evaluate(self, values: dict[str, float], coarse: bool = False) -> DesignPoint:
+        """Best certified design point for gain parameters ``values``."""
+        self.evaluations += 1
+        plant, opts = self.plant, self.plant.options
+        gains = plant.gains.evaluate(values)
+        em = error_matrices(plant, gains, self.ps, self.pf)
+        grid = A_RHO_GRID_SEARCH if coarse else A_RHO_GRID
+        fracs = LAMBDA_FRACS_SEARCH if coarse else LAMBDA_FRACS
+        rho_f = (opts.a_rho_f,) if opts.a_rho_f is not None else grid
+        rho_s = (opts.a_rho_s,) if opts.a_rho_s is not None else grid
+        fasts = [self.cond.fast.solve(em.A11f, em.A12f, em.AHf, a) for a in rho_f]
+        slows = [self.cond.slow.solve(em.A11s, em.A12s, em.AHs, a) for a in rho_s]
+        tau = plant.tau_mati_s
+        best: DesignPoint | None = None
+        reasons: list[str] = []
+        for rs in slows:
+            t_s = mati_T(em.L_s, rs.gamma, self.ps.lam)
+            if not tau < t_s:
+                reasons.append(
+                    f"a_rho_s={rs.a_rho:g}: tau_mati_s={tau:g} s >= T(L_s, gamma_s, lambda_s)"
+                    f"={t_s:.4g} s"
+                )
+                continue
+            if opts.lambda_s_star is not None:
+                if not opts.lambda_s_star > self.ps.lam:
+                    raise DesignError(
+                        f"design.lambda_s_star = {opts.lambda_s_star} must exceed "
+                        f"lambda_s = {self.ps.lam:.4g}"
+                    )
+                lam_s_list = [opts.lambda_s_star]
+            else:
+                top = lambda_max_for(em.L_s, rs.gamma, tau, self.ps.lam)
+                lam_s_list = [self.ps.lam + f * (top - self.ps.lam) for f in fracs]
+                lam_s_list = [x for x in lam_s_list if x > 0.0]
+            for lam_s in lam_s_list:
+                try:
+                    eta_s = lemma_eta(em.L_s, rs.gamma, lam_s, tau)
+                except InfeasibleError as exc:
+                    reasons.append(str(exc))
+                    continue
+                for rf in fasts:
+                    if opts.lambda_f_star is not None:
+                        if opts.lambda_f_star < self.pf.lam:
+                            raise DesignError(
+                                f"design.lambda_f_star = {opts.lambda_f_star} must be >= "
+                                f"lambda_f = {self.pf.lam:.4g}"
+                            )
+                        lam_f_list = [opts.lambda_f_star]
+                    else:
+                        lo = max(self.pf.lam, 0.05)
+                        lam_f_list = [lo + f * (0.95 - lo) for f in fracs]
+                    for lam_f in lam_f_list:
+                        t_star = mati_T(em.L_f, rf.gamma, lam_f)
+                        app = appendix_constants(
+                            plant, em, self.ps, self.pf, rs, rf, lam_s, eta_s, lam_f, opts
+                        )
+                        score = self._score(app, rs.gamma, rf.gamma, t_s, t_star)
+                        if best is None or score > best.score:
+                            best = DesignPoint(
+                                params=dict(values), gains=gains, em=em, slow=rs, fast=rf,
+                                T_s=t_s, lambda_s_star=lam_s, eta_s=eta_s,
+                                lambda_f_star=lam_f, T_star=t_star, app=app, score=score,
+                            )  # fmt: skip
+        if best is None:
+            why = "; ".join(reasons[:3]) or "no admissible candidate"
+            raise InfeasibleError("Theorem H - Observer (tau_mati_s)", why)
+        return best
+
+    def run(self) -> DesignPoint:
+        """The design: analysis of given gains, or the deterministic search."""
+        spec = self.plant.gains
+        if spec.mode == "given":
+            point = self.evaluate({})
+            point.evaluations = self.evaluations
+            return point
+        names = sorted(spec.params)
+        grid = self.plant.options.grid
+        axes = [np.linspace(*spec.params[n], grid) for n in names]
+        log: list[dict[str, Any]] = []
+
+        def score_of(vals: dict[str, float]) -> float:
+            try:
+                s = self.evaluate(vals, coarse=True).score
+            except DesignError:
+                s = -math.inf
+            log.append({"params": dict(vals), "score": s})
+            return s
+
+        best_vals: dict[str, float] | None = None
+        best_s = -math.inf
+        starts = [dict(zip(names, (float(v) for v in combo), strict=True))
+                  for combo in itertools.product(*axes)]  # fmt: skip
+        if spec.initial:
+            starts.insert(
+                0, {n: spec.initial.get(n, float(np.mean(spec.params[n]))) for n in names}
+            )
+        for vals in starts:
+            s = score_of(vals)
+            if s > best_s:
+                best_s, best_vals = s, vals
+        if best_vals is None:
+            raise InfeasibleError(
+                "gain search", "no grid point of gains.params gives a certified design"
+            )
+        steps = {n: (spec.params[n][1] - spec.params[n][0]) / (2.0 * (grid - 1)) for n in names}
+        for _ in range(self.plant.options.refine):
+            moved = False
+            for n in names:
+                for sign in (1.0, -1.0):
+                    cand = dict(best_vals)
+                    lo, hi = spec.params[n]
+                    cand[n] = min(hi, max(lo, cand[n] + sign * steps[n]))
+                    if cand[n] == best_vals[n]:
+                        continue
+                    s = score_of(cand)
+                    if s > best_s:
+                        best_s, best_vals, moved = s, cand, True
+            if not moved:
+                steps = {n: v / 2.0 for n, v in steps.items()}
+        point = self.evaluate(best_vals, coarse=False)
+        point.evaluations = self.evaluations
+        point.search_log = log
+        return point
+
+
+def design(plant: Plant) -> DesignPoint:
+    """Run the design procedure for ``plant``."""
+    return Designer(plant).run()
