@@ -194,8 +194,12 @@ static int spo_config_ok(const spo_config_t *c)
 static spo_acc_t spo_row_mac(spo_num_t *num, spo_acc_t acc, const spo_coef_t *m, size_t row,
                              size_t cols, const spo_real_t *v)
 {
-    const spo_coef_t *r = m + row * cols;
+    const spo_coef_t *r;
     size_t k;
+    if (cols == 0u) {
+        return acc; /* empty block: m may be NULL, do not form m + 0 */
+    }
+    r = m + row * cols;
     for (k = 0; k < cols; k++) {
         acc = spo_s_mac(num, acc, r[k], v[k]);
     }
@@ -261,10 +265,10 @@ static void spo_euler_step(spo_observer_t *obs, spo_num_t *num, uint32_t h_us)
         dz[i] = d;
     }
     for (i = 0; i < c->n_x; i++) {
-        obs->x[i] = spo_s_euler(num, obs->x[i], dx[i], h);
+        obs->x[i] = spo_s_euler(num, obs->x[i], &obs->xc[i], dx[i], h);
     }
     for (i = 0; i < c->n_z; i++) {
-        obs->z[i] = spo_s_euler(num, obs->z[i], dz[i], h);
+        obs->z[i] = spo_s_euler(num, obs->z[i], &obs->zc[i], dz[i], h);
     }
 }
 

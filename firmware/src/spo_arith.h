@@ -11,6 +11,7 @@
  *   real  int32 Q(q_sig)          coef int32 Q(q_coef)
  *   acc   int64 Q(q_sig + q_coef) — exact product of coef x real
  *   step  uint32 Q31 seconds (0 < h <= 1 s)
+ *   comp  int32 rounding residue of a state, units of 2^-31 LSB
  * Rounding is to nearest, ties away from zero, everywhere a result loses
  * bits. Saturation clamps to the destination type's range and is counted.
  * No floating point is used; the operations are plain integer arithmetic
@@ -117,27 +118,48 @@ static inline spo_step_t spo_s_step(uint32_t dt_us)
     return (spo_step_t)(((uint64_t)dt_us * SPO_US_TO_Q51 + (UINT64_C(1) << 19)) >> 20);
 }
 
-/* s + h * d: d is the derivative in Q(q_sig+q_coef) (int64), h in Q31 s.
- * The increment round(|d| h / 2^(31+q_coef)) is formed exactly from 32-bit
- * halves of |d| so that no intermediate exceeds 2^64 (1 <= q_coef <= 30 so
- * the shift S = 31 + q_coef is 32..61):
+/* s + h * d with error feedback: d is the derivative in Q(q_sig+q_coef)
+ * (int64), h in Q31 s, *comp the carried rounding residue of s in units of
+ * 2^-31 LSB of Q(q_sig), |*comp| <= 2^30.
+ *
+ * Why the residue: a slow state whose per-step increment is a fraction of
+ * an LSB would otherwise lose (or gain) up to half an LSB every step, all
+ * with the same sign, and the slow error mode of the paper's observer is
+ * nearly undamped, so that bias integrates (0.5 LSB x 2000 steps/s). With
+ * the residue carried forward, s + *comp 2^-31 follows the exact Euler
+ * recurrence up to 2^-31 LSB per step and s is within half an LSB of it.
+ *
+ * The exact increment |d| h / 2^S (S = 31 + q_coef, 32..61) is formed from
+ * 32-bit halves of |d| so that no intermediate exceeds 2^64:
  *   |d| = dh 2^32 + dl,  A = dh h < 2^62,  B = dl h < 2^63
- *   inc = (A >> (S-32)) + (((A mod 2^(S-32)) 2^32 + B + 2^(S-1)) >> S)
- * where the second sum is < 2^61 + 2^63 + 2^60 < 2^64. The new state is
- * rounded to nearest (ties away from zero) and saturated to int32. */
-static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_acc_t d, spo_step_t h)
+ *   Y = (A mod 2^(S-32)) 2^32 + B < 2^61 + 2^63
+ *   integer part  I = (A >> (S-32)) + (Y >> S)       (<= 2^62 + 2^2)
+ *   fraction      F = (Y mod 2^S) >> q_coef          (Q31 of an LSB, truncated)
+ * Then with r = +/-F + *comp (|r| < 1.5 2^31) the step is I +/- k, where
+ * k = round(r / 2^31) in {-1, 0, 1} (ties away from zero), and the new
+ * residue is r - k 2^31. The state saturates to int32 (counted); the
+ * residue of a saturated state is cleared. */
+static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
+                                     spo_step_t h)
 {
     const uint64_t mag = spo_s_mag64(d);
     const unsigned int shift = 31u + num->q_coef;
     const unsigned int hi_shift = shift - 32u;
     const uint64_t a = (mag >> 32) * (uint64_t)h;
     const uint64_t b = (mag & UINT64_C(0xFFFFFFFF)) * (uint64_t)h;
-    const uint64_t a_low = a & ((UINT64_C(1) << hi_shift) - 1u);
-    const uint64_t inc = (a >> hi_shift) +
-                         (((a_low << 32) + b + (UINT64_C(1) << (shift - 1u))) >> shift);
-    /* inc <= 2^62 + 2^3: s +/- inc fits in int64. */
-    const int64_t next = (d < 0) ? ((int64_t)s - (int64_t)inc) : ((int64_t)s + (int64_t)inc);
-    return spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    const uint64_t y = ((a & ((UINT64_C(1) << hi_shift) - 1u)) << 32) + b;
+    const uint64_t ipart = (a >> hi_shift) + (y >> shift);
+    const int64_t fpart = (int64_t)((y & ((UINT64_C(1) << shift) - 1u)) >> num->q_coef);
+    const int64_t r = ((d < 0) ? -fpart : fpart) + (int64_t)*comp;
+    const int64_t one = INT64_C(1) << 31, half = INT64_C(1) << 30;
+    const int64_t k = (r >= half) ? 1 : ((r <= -half) ? -1 : 0);
+    /* ipart <= 2^62 + 4: s +/- ipart + k fits in int64. */
+    const int64_t next =
+        ((d < 0) ? ((int64_t)s - (int64_t)ipart) : ((int64_t)s + (int64_t)ipart)) + k;
+    const uint32_t sat_before = num->sat;
+    const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    *comp = (num->sat == sat_before) ? (spo_real_t)(r - k * one) : 0;
+    return out;
 }
 
 /* Fixed-point values have no NaN/Inf. */
@@ -179,10 +201,19 @@ static inline spo_real_t spo_s_sub(spo_num_t *num, spo_real_t a, spo_real_t b)
 
 static inline spo_step_t spo_s_step(uint32_t dt_us) { return (float)dt_us * 1e-6f; }
 
-static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_acc_t d, spo_step_t h)
+/* s + h * d with Kahan compensation: *comp carries the low-order part lost
+ * when the small increment h d is added to the larger s, for the same
+ * reason as the fixed-point residue (slow modes integrate rounding bias).
+ * Needs IEEE semantics: never build with -ffast-math, which would let the
+ * compiler simplify the compensation (t - s) - inc to zero. */
+static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
+                                     spo_step_t h)
 {
+    const float inc = h * d - *comp;
+    const float t = s + inc;
     (void)num;
-    return s + h * d;
+    *comp = (t - s) - inc;
+    return t;
 }
 
 /* IEEE-754 binary32: non-finite iff the exponent field is all ones. Done on

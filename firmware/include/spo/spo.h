@@ -184,6 +184,10 @@ typedef struct spo_observer {
     uint32_t t_us;             /* observer time: last instant flowed to */
     spo_real_t x[SPO_MAX_NX];  /* x_o, slow estimate  [n_x] */
     spo_real_t z[SPO_MAX_NZ];  /* z_o, fast estimate  [n_z] */
+    /* Rounding carried by each state between Euler steps (Kahan term in the
+     * float build, residue in 2^-31 LSB in fixed point; spo_arith.h). */
+    spo_real_t xc[SPO_MAX_NX];
+    spo_real_t zc[SPO_MAX_NZ];
     spo_real_t ys_hat[SPO_MAX_NY];  /* held noisy slow output   [n_ys] */
     spo_real_t yos_hat[SPO_MAX_NY]; /* held observer slow output [n_ys] */
     spo_real_t yf_hat[SPO_MAX_NY];  /* held noisy fast output   [n_yf] */

@@ -1,0 +1,59 @@
+# Firmware unit tests (CMocka): every test binary is built for
+#   {float32, fixed point} x {port-hook path (-std=c99), C11 atomics (-std=c11)}
+# plainly and under -fsanitize=address,undefined -fno-sanitize-recover=all,
+# and run. `make -C tests/firmware test` exits non-zero on any failure.
+SHELL       := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+HERE        := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ROOT        ?= $(abspath $(HERE)/../..)
+BUILD       ?= $(ROOT)/build
+include $(ROOT)/firmware/spo.mk
+
+CC          ?= cc
+OUT         := $(BUILD)/tests/firmware
+TESTS       := test_spo test_paper_run test_arith
+SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+# numeric build, atomics path, sanitizers
+VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
+
+num_flags   = $(if $(findstring q-,$(1)),-DSPO_FIXED=1,)
+std_lib     = $(if $(findstring c11,$(1)),-std=c11 -DSPO_USE_C11_ATOMICS=1,-std=c99 -DSPO_USE_C11_ATOMICS=0)
+std_test    = $(if $(findstring c11,$(1)),-std=gnu11 -DSPO_USE_C11_ATOMICS=1,-std=gnu11 -DSPO_USE_C11_ATOMICS=0)
+san_flags   = $(if $(findstring -san,$(1)),$(SAN),)
+
+.PHONY: test build clean
+test: build
+	@fail=0; for v in $(VARIANTS); do for t in $(TESTS); do \
+	  echo "== $$t [$$v]"; \
+	  "$(OUT)/$$v/$$t" || { echo "FAILED: $$t [$$v]"; fail=1; }; \
+	done; done; \
+	if [ $$fail -ne 0 ]; then echo "firmware tests: FAILURES"; exit 1; fi; \
+	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants passed"
+
+build: $(foreach v,$(VARIANTS),$(foreach t,$(TESTS),$(OUT)/$(v)/$(t)))
+
+define variant_rules
+$(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
+	  -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
+
+$(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_test,$(1)) -Wall -Wextra -Wshadow -Werror -O1 -g $(call num_flags,$(1)) \
+	  $(call san_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
+	  -c $$< -o $$@
+
+$(OUT)/$(1)/test_spo: $(OUT)/$(1)/test_spo.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -pthread -o $$@
+
+$(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+$(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+endef
+$(foreach v,$(VARIANTS),$(eval $(call variant_rules,$(v))))
+
+clean:
+	rm -rf $(OUT)

@@ -1,0 +1,934 @@
+/*
+ * Behaviour tests of the spo observer runtime (one behaviour per test).
+ * Built for the float32 and the fixed-point backend, with the C11-atomics
+ * and the port-hook paths, plain and under ASan+UBSan (tests/firmware/Makefile).
+ * Expected values are computed here, in double precision, from the
+ * matrices of the configuration, never read back from the library.
+ */
+#include <pthread.h>
+#include <string.h>
+
+#include "paper_config.h"
+#include "spo_test_util.h"
+
+/* ------------------------------------------------------------- helpers */
+
+/* The observer state proper: estimates, held values, forcing, ages
+ * (contiguous in spo_observer_t), plus time and queue indices. */
+static void assert_state_equal(const spo_observer_t *a, const spo_observer_t *b)
+{
+    const size_t from = offsetof(spo_observer_t, x);
+    const size_t to = offsetof(spo_observer_t, main);
+    assert_memory_equal((const char *)a + from, (const char *)b + from, to - from);
+    assert_int_equal(a->t_us, b->t_us);
+    assert_int_equal((uint32_t)a->head, (uint32_t)b->head);
+    assert_int_equal((uint32_t)a->tail, (uint32_t)b->tail);
+}
+
+static spo_diag_t diag_of(const spo_observer_t *o)
+{
+    spo_diag_t d;
+    assert_int_equal(spo_get_diag(o, &d), SPO_OK);
+    return d;
+}
+
+static void estimate(const spo_observer_t *o, double *x, double *z)
+{
+    spo_real_t xr[SPO_MAX_NX], zr[SPO_MAX_NZ];
+    size_t i;
+    assert_int_equal(spo_get_estimate(o, xr, SPO_MAX_NX, zr, SPO_MAX_NZ), SPO_OK);
+    for (i = 0; i < o->cfg->n_x; i++) {
+        x[i] = from_real(xr[i]);
+    }
+    for (i = 0; i < o->cfg->n_z; i++) {
+        z[i] = from_real(zr[i]);
+    }
+}
+
+static void held(const spo_observer_t *o, uint8_t ch, double *y, double *yo)
+{
+    spo_real_t yr[SPO_MAX_NY], yor[SPO_MAX_NY];
+    size_t i;
+    assert_int_equal(spo_get_held(o, ch, yr, yor, SPO_MAX_NY), SPO_OK);
+    for (i = 0; i < SPO_MAX_NY; i++) {
+        y[i] = 0.0;
+        yo[i] = 0.0;
+    }
+    for (i = 0; i < (ch == SPO_CH_SLOW ? o->cfg->n_ys : ch == SPO_CH_FAST ? o->cfg->n_yf : o->cfg->n_u);
+         i++) {
+        y[i] = from_real(yr[i]);
+        yo[i] = from_real(yor[i]);
+    }
+}
+
+static double row_dot(const double *m, size_t row, size_t cols, const double *v)
+{
+    double s = 0.0;
+    size_t k;
+    for (k = 0; k < cols; k++) {
+        s += m[row * cols + k] * v[k];
+    }
+    return s;
+}
+
+/* Tolerance of one observer output C x evaluated by the library against
+ * the same product in double: float rounds each of <= 5 products and sums
+ * (a few 1e-7 relative); the fixed build quantises coefficients to
+ * 2^-(q_coef+1) and the result to 2^-(q_sig+1). */
+static double output_tol(double scale)
+{
+#if SPO_TEST_FIXED
+    return 8.0 * scale / (double)(1LL << SPO_Q_COEF) + 2.0 * real_lsb();
+#else
+    return 1e-6 * (1.0 + scale);
+#endif
+}
+
+/* ----------------------------------------------------------- init tests */
+
+static void init_rejects_null_arguments(void **state)
+{
+    spo_observer_t o, before;
+    (void)state;
+    memset(&o, 0xA5, sizeof o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_init(NULL, &paper_cfg, 0u), SPO_ERR_NULL);
+    assert_int_equal(spo_init(&o, NULL, 0u), SPO_ERR_NULL);
+    assert_memory_equal(&o, &before, sizeof o);
+}
+
+/* Run spo_init with a broken copy of a valid configuration on an instance
+ * that is running: it must fail with SPO_ERR_CONFIG and change nothing. */
+static void expect_config_rejected(const spo_config_t *bad, const char *what)
+{
+    spo_observer_t o, before;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 100u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 5100u), SPO_OK);
+    memcpy(&before, &o, sizeof o);
+    if (spo_init(&o, bad, 0u) != SPO_ERR_CONFIG) {
+        print_error("configuration with %s was not rejected\n", what);
+        fail();
+    }
+    assert_memory_equal(&o, &before, sizeof o);
+}
+
+static void init_rejects_dimensions_beyond_capacity(void **state)
+{
+    spo_config_t c;
+    (void)state;
+    c = multinode_cfg; c.n_x = 0u; expect_config_rejected(&c, "n_x = 0");
+    c = multinode_cfg; c.n_x = SPO_MAX_NX + 1u; expect_config_rejected(&c, "n_x > SPO_MAX_NX");
+    c = multinode_cfg; c.n_z = 0u; expect_config_rejected(&c, "n_z = 0");
+    c = multinode_cfg; c.n_z = SPO_MAX_NZ + 1u; expect_config_rejected(&c, "n_z > SPO_MAX_NZ");
+    c = multinode_cfg; c.n_ys = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_ys > SPO_MAX_NY");
+    c = multinode_cfg; c.n_yf = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_yf > SPO_MAX_NY");
+    c = multinode_cfg; c.n_u = SPO_MAX_NU + 1u; expect_config_rejected(&c, "n_u > SPO_MAX_NU");
+    c = multinode_cfg; c.n_nodes = 0u; expect_config_rejected(&c, "no nodes");
+    c = multinode_cfg; c.n_nodes = SPO_MAX_NODES + 1u; expect_config_rejected(&c, "too many nodes");
+    c = multinode_cfg; c.nodes = NULL; expect_config_rejected(&c, "nodes = NULL");
+}
+
+static void init_rejects_nodes_that_do_not_partition_channels(void **state)
+{
+    static const spo_node_cfg_t overlap[] = {
+        {SPO_CH_SLOW, 0, 2}, {SPO_CH_FAST, 0, 1}, {SPO_CH_INPUT, 0, 2},
+        {SPO_CH_SLOW, 1, 2}, {SPO_CH_FAST, 1, 1}};
+    static const spo_node_cfg_t gap[] = {
+        {SPO_CH_SLOW, 0, 2}, {SPO_CH_FAST, 0, 1}, {SPO_CH_INPUT, 0, 2}, {SPO_CH_FAST, 1, 1}};
+    static const spo_node_cfg_t past_end[] = {
+        {SPO_CH_SLOW, 0, 2}, {SPO_CH_FAST, 0, 1}, {SPO_CH_INPUT, 0, 2},
+        {SPO_CH_SLOW, 2, 1}, {SPO_CH_FAST, 1, 2}};
+    static const spo_node_cfg_t bad_channel[] = {
+        {SPO_CH_SLOW, 0, 2}, {SPO_CH_FAST, 0, 1}, {SPO_CH_INPUT, 0, 2},
+        {SPO_CH_SLOW, 2, 1}, {3u, 1, 1}};
+    static const spo_node_cfg_t empty[] = {
+        {SPO_CH_SLOW, 0, 2}, {SPO_CH_FAST, 0, 1}, {SPO_CH_INPUT, 0, 2},
+        {SPO_CH_SLOW, 2, 1}, {SPO_CH_FAST, 1, 1}, {SPO_CH_FAST, 1, 0}};
+    spo_config_t c;
+    (void)state;
+    c = multinode_cfg; c.nodes = overlap; expect_config_rejected(&c, "overlapping nodes");
+    c = multinode_cfg; c.nodes = gap; c.n_nodes = 4u; expect_config_rejected(&c, "uncovered slow row");
+    c = multinode_cfg; c.nodes = past_end; expect_config_rejected(&c, "node past channel end");
+    c = multinode_cfg; c.nodes = bad_channel; expect_config_rejected(&c, "channel 3");
+    c = multinode_cfg; c.nodes = empty; c.n_nodes = 6u; expect_config_rejected(&c, "empty node");
+}
+
+static void init_rejects_bad_timing(void **state)
+{
+    spo_config_t c;
+    (void)state;
+    c = multinode_cfg; c.max_step_us = 0u; expect_config_rejected(&c, "max_step_us = 0");
+    c = multinode_cfg; c.max_step_us = 1000001u; expect_config_rejected(&c, "max_step_us > 1 s");
+    c = multinode_cfg; c.mati_us[SPO_CH_FAST] = 0u; expect_config_rejected(&c, "fast MATI 0");
+    c = multinode_cfg; c.mati_us[SPO_CH_INPUT] = 0u; expect_config_rejected(&c, "input MATI 0");
+}
+
+static void init_rejects_missing_or_nonfinite_matrices(void **state)
+{
+    spo_config_t c;
+    (void)state;
+    c = multinode_cfg; c.A22_e = NULL; expect_config_rejected(&c, "A22_e = NULL");
+    c = multinode_cfg; c.L2f_e = NULL; expect_config_rejected(&c, "L2f_e = NULL");
+    c = multinode_cfg; c.B1 = NULL; expect_config_rejected(&c, "B1 = NULL");
+#if !SPO_TEST_FIXED
+    {
+        static spo_coef_t nan_a11[9];
+        static spo_real_t inf_z0[2];
+        memcpy(nan_a11, multinode_cfg.A11, sizeof nan_a11);
+        nan_a11[4] = (float)NAN;
+        c = multinode_cfg; c.A11 = nan_a11; expect_config_rejected(&c, "NaN in A11");
+        inf_z0[0] = 0.0f;
+        inf_z0[1] = (float)INFINITY;
+        c = multinode_cfg; c.z0 = inf_z0; expect_config_rejected(&c, "Inf in z0");
+    }
+#endif
+}
+
+static void init_rejects_fixed_point_formats_out_of_range(void **state)
+{
+    spo_config_t c;
+    (void)state;
+#if SPO_TEST_FIXED
+    c = multinode_cfg; c.q_sig = 0u; expect_config_rejected(&c, "q_sig = 0");
+    c = multinode_cfg; c.q_sig = 31u; expect_config_rejected(&c, "q_sig = 31");
+    c = multinode_cfg; c.q_coef = 0u; expect_config_rejected(&c, "q_coef = 0");
+    c = multinode_cfg; c.q_coef = 31u; expect_config_rejected(&c, "q_coef = 31");
+#else
+    /* The float build ignores the Q formats: any value is accepted. */
+    spo_observer_t o;
+    c = multinode_cfg; c.q_sig = 0u; c.q_coef = 200u;
+    assert_int_equal(spo_init(&o, &c, 0u), SPO_OK);
+#endif
+}
+
+static void init_sets_initial_estimate_time_and_zero_held_values(void **state)
+{
+    spo_observer_t o;
+    double x[SPO_MAX_NX], z[SPO_MAX_NZ], y[SPO_MAX_NY], yo[SPO_MAX_NY];
+    spo_diag_t d;
+    uint8_t ch;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 4242u), SPO_OK);
+    estimate(&o, x, z);
+    assert_true(x[0] == 0.5 && x[1] == -0.25 && x[2] == 1.0);
+    assert_true(z[0] == 0.75 && z[1] == -0.5);
+    for (ch = 0; ch < SPO_N_CHANNELS; ch++) {
+        size_t i;
+        held(&o, ch, y, yo);
+        for (i = 0; i < SPO_MAX_NY; i++) {
+            assert_true(y[i] == 0.0 && yo[i] == 0.0);
+        }
+    }
+    d = diag_of(&o);
+    assert_int_equal(d.t_us, 4242u);
+    assert_int_equal(d.accepted + d.rejected_node + d.rejected_length + d.rejected_nonfinite +
+                         d.rejected_stale + d.queue_overflows + d.saturations + d.mati_exceeded_mask,
+                     0u);
+    assert_int_equal(d.last_error, SPO_OK);
+}
+
+static void calls_on_uninitialised_instance_return_not_init(void **state)
+{
+    spo_observer_t o;
+    spo_real_t v[4] = {0};
+    spo_diag_t d;
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    memset(&o, 0, sizeof o);
+    assert_int_equal(spo_receive(&o, 0u, 0u, v, 1u), SPO_ERR_NOT_INIT);
+    assert_int_equal(spo_advance(&o, 10u), SPO_ERR_NOT_INIT);
+    assert_int_equal(spo_get_estimate(&o, v, 4u, v, 4u), SPO_ERR_NOT_INIT);
+    assert_int_equal(spo_get_held(&o, SPO_CH_SLOW, v, v, 4u), SPO_ERR_NOT_INIT);
+    assert_int_equal(spo_get_diag(&o, &d), SPO_ERR_NOT_INIT);
+    assert_int_equal(spo_node_age(&o, 0u, &age, &ex), SPO_ERR_NOT_INIT);
+}
+
+static void getters_reject_null_small_buffers_and_bad_indices(void **state)
+{
+    spo_observer_t o;
+    spo_real_t b[SPO_MAX_NY];
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_advance(NULL, 1u), SPO_ERR_NULL);
+    assert_int_equal(spo_receive(NULL, 0u, 0u, b, 2u), SPO_ERR_NULL);
+    assert_int_equal(spo_get_estimate(&o, NULL, 3u, b, 2u), SPO_ERR_NULL);
+    assert_int_equal(spo_get_estimate(&o, b, 2u, b, 2u), SPO_ERR_ARG);  /* n_x = 3 */
+    assert_int_equal(spo_get_estimate(&o, b, 3u, b, 1u), SPO_ERR_ARG);  /* n_z = 2 */
+    assert_int_equal(spo_get_held(&o, SPO_CH_SLOW, NULL, b, 3u), SPO_ERR_NULL);
+    assert_int_equal(spo_get_held(&o, SPO_CH_SLOW, b, b, 2u), SPO_ERR_ARG); /* n_ys = 3 */
+    assert_int_equal(spo_get_held(&o, 3u, b, b, SPO_MAX_NY), SPO_ERR_ARG);
+    assert_int_equal(spo_get_diag(&o, NULL), SPO_ERR_NULL);
+    assert_int_equal(spo_node_age(&o, 5u, &age, &ex), SPO_ERR_NODE);
+    assert_int_equal(spo_node_age(&o, 0u, NULL, &ex), SPO_ERR_NULL);
+    assert_int_equal(spo_node_age(&o, 0u, &age, NULL), SPO_ERR_NULL);
+}
+
+/* ------------------------------------------------------------ jump tests */
+
+/* Flow the multi-node observer for a while so every state is non-zero. */
+static void warm(spo_observer_t *o)
+{
+    assert_int_equal(spo_init(o, &multinode_cfg, 1000u), SPO_OK);
+    assert_int_equal(spo_advance(o, 51000u), SPO_OK);
+}
+
+static void slow_jump_resets_only_its_block_to_received_and_C1s_x(void **state)
+{
+    spo_observer_t o, before;
+    double x[SPO_MAX_NX], z[SPO_MAX_NZ];
+    double ys0[SPO_MAX_NY], yos0[SPO_MAX_NY], ys[SPO_MAX_NY], yos[SPO_MAX_NY];
+    double yf0[SPO_MAX_NY], yof0[SPO_MAX_NY], yf[SPO_MAX_NY], yof[SPO_MAX_NY];
+    double u0[SPO_MAX_NY], uo0[SPO_MAX_NY], u[SPO_MAX_NY], uo[SPO_MAX_NY];
+    const spo_real_t v_b[1] = {to_real(-1.5)};
+    const spo_real_t v_a[2] = {to_real(0.7), to_real(-0.3)};
+    (void)state;
+    warm(&o);
+    /* give node B a held value first, so "untouched" is not just zero */
+    assert_int_equal(spo_receive(&o, MN_SLOW_B, 51000u, v_b, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 61000u), SPO_OK);
+    held(&o, SPO_CH_SLOW, ys0, yos0);
+    held(&o, SPO_CH_FAST, yf0, yof0);
+    held(&o, SPO_CH_INPUT, u0, uo0);
+    estimate(&o, x, z);
+    memcpy(&before, &o, sizeof o);
+
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 61000u, v_a, 2u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 61000u), SPO_OK);
+    held(&o, SPO_CH_SLOW, ys, yos);
+    held(&o, SPO_CH_FAST, yf, yof);
+    held(&o, SPO_CH_INPUT, u, uo);
+
+    /* node A (rows 0, 1): received values and C1s x_o at the jump */
+    assert_true(ys[0] == from_real(v_a[0]) && ys[1] == from_real(v_a[1]));
+    ASSERT_NEAR(yos[0], row_dot(multinode_C1s, 0, 3, x), output_tol(2.0));
+    ASSERT_NEAR(yos[1], row_dot(multinode_C1s, 1, 3, x), output_tol(2.0));
+    /* node B (row 2) keeps what it had, and it was not zero */
+    assert_true(ys[2] == ys0[2] && yos[2] == yos0[2]);
+    assert_true(ys[2] == -1.5 && yos[2] != 0.0);
+    /* other channels untouched, estimates not moved by the jump itself */
+    assert_memory_equal(yf, yf0, sizeof yf);
+    assert_memory_equal(yof, yof0, sizeof yof);
+    assert_memory_equal(u, u0, sizeof u);
+    assert_memory_equal(o.x, before.x, sizeof o.x);
+    assert_memory_equal(o.z, before.z, sizeof o.z);
+}
+
+static void fast_jump_resets_only_its_row_to_received_and_C2s_x_plus_C2f_z(void **state)
+{
+    spo_observer_t o;
+    double x[SPO_MAX_NX], z[SPO_MAX_NZ];
+    double ys0[SPO_MAX_NY], yos0[SPO_MAX_NY], ys[SPO_MAX_NY], yos[SPO_MAX_NY];
+    double yf0[SPO_MAX_NY], yof0[SPO_MAX_NY], yf[SPO_MAX_NY], yof[SPO_MAX_NY];
+    double u0[SPO_MAX_NY], uo0[SPO_MAX_NY], u[SPO_MAX_NY], uo[SPO_MAX_NY];
+    const spo_real_t v_a[1] = {to_real(2.25)};
+    const spo_real_t v_b[1] = {to_real(-0.625)};
+    double expected;
+    (void)state;
+    warm(&o);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 51000u, v_a, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 53000u), SPO_OK);
+    held(&o, SPO_CH_SLOW, ys0, yos0);
+    held(&o, SPO_CH_FAST, yf0, yof0);
+    held(&o, SPO_CH_INPUT, u0, uo0);
+    estimate(&o, x, z);
+
+    assert_int_equal(spo_receive(&o, MN_FAST_B, 53000u, v_b, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 53000u), SPO_OK);
+    held(&o, SPO_CH_SLOW, ys, yos);
+    held(&o, SPO_CH_FAST, yf, yof);
+    held(&o, SPO_CH_INPUT, u, uo);
+
+    expected = row_dot(multinode_C2s, 1, 3, x) + row_dot(multinode_C2f, 1, 2, z);
+    assert_true(yf[1] == -0.625);
+    ASSERT_NEAR(yof[1], expected, output_tol(2.0));
+    assert_true(yf[0] == yf0[0] && yof[0] == yof0[0] && yf[0] == 2.25);
+    assert_memory_equal(ys, ys0, sizeof ys);
+    assert_memory_equal(yos, yos0, sizeof yos);
+    assert_memory_equal(u, u0, sizeof u);
+}
+
+static void input_jump_sets_only_held_input(void **state)
+{
+    spo_observer_t o;
+    double ys0[SPO_MAX_NY], yos0[SPO_MAX_NY], ys[SPO_MAX_NY], yos[SPO_MAX_NY];
+    double yf0[SPO_MAX_NY], yof0[SPO_MAX_NY], yf[SPO_MAX_NY], yof[SPO_MAX_NY];
+    double u[SPO_MAX_NY], uo[SPO_MAX_NY];
+    const spo_real_t v[2] = {to_real(3.0), to_real(-4.5)};
+    (void)state;
+    warm(&o);
+    held(&o, SPO_CH_SLOW, ys0, yos0);
+    held(&o, SPO_CH_FAST, yf0, yof0);
+    assert_int_equal(spo_receive(&o, MN_INPUT, 51000u, v, 2u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 51000u), SPO_OK);
+    held(&o, SPO_CH_INPUT, u, uo);
+    held(&o, SPO_CH_SLOW, ys, yos);
+    held(&o, SPO_CH_FAST, yf, yof);
+    assert_true(u[0] == 3.0 && u[1] == -4.5);
+    assert_true(uo[0] == 0.0 && uo[1] == 0.0); /* input has no observer output */
+    assert_memory_equal(ys, ys0, sizeof ys);
+    assert_memory_equal(yos, yos0, sizeof yos);
+    assert_memory_equal(yf, yf0, sizeof yf);
+    assert_memory_equal(yof, yof0, sizeof yof);
+}
+
+/* The flow after jumps is `eqn: observer` with the held innovations: one
+ * Euler step computed here in double from the matrices and held values. */
+static void euler_step_after_jumps_follows_observer_equation(void **state)
+{
+    /* multinode matrices in double (same numbers as paper_config.c) */
+    static const double A11[] = {-1.0, 0.2, 0.0, 0.1, -0.5, 0.3, 0.0, -0.2, -0.8};
+    static const double A12[] = {0.5, 0.0, 0.0, 0.4, 0.1, 0.1};
+    static const double A21e[] = {2.0, 0.0, 1.0, 0.0, 3.0, -1.0};
+    static const double A22e[] = {-20.0, 1.0, 0.0, -30.0};
+    static const double B1[] = {1.0, 0.0, 0.0, 0.5, 0.2, 0.0};
+    static const double B2e[] = {0.0, 1.0, 2.0, 0.0};
+    static const double L1s[] = {0.5, 0.0, 0.1, 0.0, 0.4, 0.0, 0.0, 0.0, 0.3};
+    static const double L1f[] = {0.2, 0.0, 0.0, 0.1, 0.0, 0.0};
+    static const double L2se[] = {1.0, 0.0, 0.0, 0.0, 2.0, 0.5};
+    static const double L2fe[] = {5.0, 0.0, 0.0, 4.0};
+    const spo_real_t vs[2] = {to_real(0.9), to_real(-0.4)};
+    const spo_real_t vf[1] = {to_real(1.3)};
+    const spo_real_t vu[2] = {to_real(0.6), to_real(-0.2)};
+    spo_observer_t o;
+    double x[3], z[2], x1[3], z1[2], ys[SPO_MAX_NY], yos[SPO_MAX_NY], yf[SPO_MAX_NY],
+        yof[SPO_MAX_NY], u[SPO_MAX_NY], uo[SPO_MAX_NY], rs[3], rf[2];
+    const double h = 250e-6;
+    size_t i;
+    (void)state;
+    warm(&o);
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 51000u, vs, 2u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 51000u, vf, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_INPUT, 51000u, vu, 2u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 51000u), SPO_OK);
+    estimate(&o, x, z);
+    held(&o, SPO_CH_SLOW, ys, yos);
+    held(&o, SPO_CH_FAST, yf, yof);
+    held(&o, SPO_CH_INPUT, u, uo);
+    for (i = 0; i < 3; i++) {
+        rs[i] = ys[i] - yos[i];
+    }
+    for (i = 0; i < 2; i++) {
+        rf[i] = yf[i] - yof[i];
+    }
+    assert_int_equal(spo_advance(&o, 51250u), SPO_OK); /* exactly one step */
+    estimate(&o, x1, z1);
+    for (i = 0; i < 3; i++) {
+        const double dx = row_dot(A11, i, 3, x) + row_dot(A12, i, 2, z) + row_dot(B1, i, 2, u) +
+                          row_dot(L1s, i, 3, rs) + row_dot(L1f, i, 2, rf);
+        ASSERT_NEAR(x1[i], x[i] + h * dx, output_tol(2.0));
+    }
+    for (i = 0; i < 2; i++) {
+        const double dz = row_dot(A21e, i, 3, x) + row_dot(A22e, i, 2, z) + row_dot(B2e, i, 2, u) +
+                          row_dot(L2se, i, 3, rs) + row_dot(L2fe, i, 2, rf);
+        ASSERT_NEAR(z1[i], z[i] + h * dz, output_tol(2.0));
+    }
+}
+
+/* ------------------------------------------------------------ flow tests */
+
+/* x' = -x + 0.5 z, z' = 2 x - 4 z, no output injection: closed form
+ * e^{Mt} = e^{st}(cosh(qt) I + sinh(qt)/q (M - sI)), s = tr/2,
+ * q = sqrt(s^2 - det). */
+static const spo_node_cfg_t lin_nodes[] = {{SPO_CH_SLOW, 0, 1}};
+static const spo_coef_t lin_A11[] = {SPO_COEF(-1.0)};
+static const spo_coef_t lin_A12[] = {SPO_COEF(0.5)};
+static const spo_coef_t lin_A21[] = {SPO_COEF(2.0)};
+static const spo_coef_t lin_A22[] = {SPO_COEF(-4.0)};
+static const spo_coef_t lin_zero[] = {SPO_COEF(0.0)};
+static const spo_real_t lin_x0[] = {SPO_REAL(1.0)};
+static const spo_real_t lin_z0[] = {SPO_REAL(-1.0)};
+static const spo_config_t lin_cfg = {
+    1, 1, 1, 0, 0, 1, lin_nodes,
+    lin_A11, lin_A12, lin_A21, lin_A22, NULL, NULL,
+    lin_zero, NULL, NULL, lin_zero, NULL, lin_zero, NULL,
+    lin_x0, lin_z0, 1000u, {1000000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+
+static void closed_form(double t, double *x, double *z)
+{
+    const double m11 = -1.0, m12 = 0.5, m21 = 2.0, m22 = -4.0;
+    const double s = 0.5 * (m11 + m22), det = m11 * m22 - m12 * m21;
+    const double q = sqrt(s * s - det);
+    const double e = exp(s * t), c = cosh(q * t), sh = sinh(q * t) / q;
+    const double x0 = 1.0, z0 = -1.0;
+    *x = e * (c * x0 + sh * ((m11 - s) * x0 + m12 * z0));
+    *z = e * (c * z0 + sh * (m21 * x0 + (m22 - s) * z0));
+}
+
+static double euler_error_at_1s(uint32_t step_us)
+{
+    spo_config_t c = lin_cfg;
+    spo_observer_t o;
+    double x, z, xe, ze;
+    uint32_t t;
+    c.max_step_us = step_us;
+    assert_int_equal(spo_init(&o, &c, 0u), SPO_OK);
+    for (t = 10000u; t <= 1000000u; t += 10000u) {
+        assert_int_equal(spo_advance(&o, t), SPO_OK);
+    }
+    estimate(&o, &x, &z);
+    closed_form(1.0, &xe, &ze);
+    return sqrt((x - xe) * (x - xe) + (z - ze) * (z - ze));
+}
+
+static void euler_flow_error_against_closed_form_halves_with_step(void **state)
+{
+    const double e2 = euler_error_at_1s(2000u);
+    const double e1 = euler_error_at_1s(1000u);
+    const double eh = euler_error_at_1s(500u);
+    (void)state;
+    print_message("Euler error at t=1 s: h=2ms %.4g, 1ms %.4g, 0.5ms %.4g\n", e2, e1, eh);
+    /* first order: the global error is C h + O(h^2) (h |lambda|max <= 0.009) */
+    assert_true(e2 / e1 > 1.9 && e2 / e1 < 2.1);
+    assert_true(e1 / eh > 1.9 && e1 / eh < 2.1);
+    /* and it is small: |C| <= T/2 max|M^2 x| ~ 1 for this system */
+    assert_true(e1 < 1e-3);
+}
+
+static void packet_between_ticks_takes_effect_at_its_own_time(void **state)
+{
+    spo_observer_t o, ref;
+    double x_at[SPO_MAX_NX], z_at[SPO_MAX_NZ], x_tick[SPO_MAX_NX], z_tick[SPO_MAX_NZ];
+    double ys[SPO_MAX_NY], yos[SPO_MAX_NY];
+    const spo_real_t v[2] = {to_real(0.1), to_real(0.2)};
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&ref, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 10000u), SPO_OK);            /* tick */
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 13300u, v, 2u), SPO_OK); /* between ticks */
+    assert_int_equal(spo_advance(&o, 20000u), SPO_OK);            /* next tick */
+
+    /* the reference flows without packets: x(13.3 ms) and x(20 ms) */
+    assert_int_equal(spo_advance(&ref, 13300u), SPO_OK);
+    estimate(&ref, x_at, z_at);
+    assert_int_equal(spo_advance(&ref, 20000u), SPO_OK);
+    estimate(&ref, x_tick, z_tick);
+
+    held(&o, SPO_CH_SLOW, ys, yos);
+    ASSERT_NEAR(yos[0], row_dot(multinode_C1s, 0, 3, x_at), output_tol(2.0));
+    ASSERT_NEAR(yos[1], row_dot(multinode_C1s, 1, 3, x_at), output_tol(2.0));
+    /* sampling at the tick instead would be visibly different */
+    assert_true(fabs(row_dot(multinode_C1s, 0, 3, x_tick) - row_dot(multinode_C1s, 0, 3, x_at)) >
+                100.0 * output_tol(2.0));
+    assert_int_equal(spo_node_age(&o, MN_SLOW_A, &age, &ex), SPO_OK);
+    assert_int_equal(age, 20000u - 13300u);
+}
+
+/* The same event sequence started just before the 32-bit timer wraps and
+ * far from it gives bit-identical results. */
+static void run_wrap_sequence(spo_observer_t *o, uint32_t t0)
+{
+    const spo_real_t vf[1] = {to_real(0.4)};
+    const spo_real_t vs[2] = {to_real(-0.2), to_real(0.3)};
+    assert_int_equal(spo_init(o, &multinode_cfg, t0), SPO_OK);
+    assert_int_equal(spo_advance(o, t0 + 2500u), SPO_OK);
+    assert_int_equal(spo_receive(o, MN_FAST_A, t0 + 4000u, vf, 1u), SPO_OK);
+    assert_int_equal(spo_receive(o, MN_SLOW_A, t0 + 7300u, vs, 2u), SPO_OK);
+    assert_int_equal(spo_advance(o, t0 + 10000u), SPO_OK);
+}
+
+static void timer_wraparound_gives_same_result_as_unwrapped_timer(void **state)
+{
+    spo_observer_t w, n;
+    const uint32_t t0w = UINT32_MAX - 4999u; /* wraps 5000 us after start */
+    spo_diag_t dw, dn;
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    run_wrap_sequence(&w, t0w);
+    run_wrap_sequence(&n, 1000u);
+    assert_memory_equal(w.x, n.x, sizeof w.x);
+    assert_memory_equal(w.z, n.z, sizeof w.z);
+    assert_memory_equal(w.yos_hat, n.yos_hat, sizeof w.yos_hat);
+    assert_memory_equal(w.yof_hat, n.yof_hat, sizeof w.yof_hat);
+    dw = diag_of(&w);
+    dn = diag_of(&n);
+    assert_int_equal(dw.t_us, 5000u); /* t0w + 10000 mod 2^32 */
+    assert_int_equal(dn.t_us, 11000u);
+    assert_int_equal(dw.accepted, 2u);
+    assert_int_equal(dw.rejected_stale, 0u);
+    assert_int_equal(spo_node_age(&w, MN_SLOW_A, &age, &ex), SPO_OK);
+    assert_int_equal(age, 2700u);
+    assert_int_equal(spo_node_age(&w, MN_FAST_A, &age, &ex), SPO_OK);
+    assert_int_equal(age, 6000u);
+    /* and a time before the wrap is still "before" after it */
+    assert_int_equal(spo_advance(&w, UINT32_MAX - 10u), SPO_ERR_STALE);
+}
+
+/* ------------------------------------------------------- queue and order */
+
+static void full_queue_drops_packet_counts_it_and_keeps_queued_ones(void **state)
+{
+    spo_observer_t o, before;
+    spo_real_t v[1];
+    spo_diag_t d;
+    double yf[SPO_MAX_NY], yof[SPO_MAX_NY];
+    uint32_t i;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    for (i = 0; i < SPO_QUEUE_LEN; i++) {
+        v[0] = to_real((double)i);
+        assert_int_equal(spo_receive(&o, MN_FAST_A, 100u * (i + 1u), v, 1u), SPO_OK);
+    }
+    memcpy(&before, &o, sizeof o);
+    v[0] = to_real(999.0);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 100u * (SPO_QUEUE_LEN + 1u), v, 1u),
+                     SPO_ERR_QUEUE_FULL);
+    assert_memory_equal(o.ring, before.ring, sizeof o.ring);
+    assert_state_equal(&o, &before);
+    d = diag_of(&o);
+    assert_int_equal(d.queue_overflows, 1u);
+    assert_int_equal(d.last_error, SPO_ERR_QUEUE_FULL);
+
+    assert_int_equal(spo_advance(&o, 100u * (SPO_QUEUE_LEN + 1u)), SPO_OK);
+    d = diag_of(&o);
+    assert_int_equal(d.accepted, SPO_QUEUE_LEN);
+    held(&o, SPO_CH_FAST, yf, yof);
+    assert_true(yf[0] == (double)(SPO_QUEUE_LEN - 1u)); /* last queued, not the dropped one */
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 100u * (SPO_QUEUE_LEN + 2u), v, 1u), SPO_OK);
+}
+
+static void queued_packets_are_applied_in_timestamp_order(void **state)
+{
+    spo_observer_t o, ref;
+    const spo_real_t late[1] = {to_real(1.0)};
+    const spo_real_t early[1] = {to_real(-2.0)};
+    const spo_real_t slow[2] = {to_real(0.5), to_real(0.5)};
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&ref, &multinode_cfg, 0u), SPO_OK);
+    /* queued out of order */
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 3000u, late, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 2500u, slow, 2u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 2000u, early, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 4000u), SPO_OK);
+    /* reference: each packet delivered exactly at its time */
+    assert_int_equal(spo_advance(&ref, 2000u), SPO_OK);
+    assert_int_equal(spo_receive(&ref, MN_FAST_A, 2000u, early, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&ref, 2500u), SPO_OK);
+    assert_int_equal(spo_receive(&ref, MN_SLOW_A, 2500u, slow, 2u), SPO_OK);
+    assert_int_equal(spo_advance(&ref, 3000u), SPO_OK);
+    assert_int_equal(spo_receive(&ref, MN_FAST_A, 3000u, late, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&ref, 4000u), SPO_OK);
+    assert_memory_equal(o.x, ref.x, sizeof o.x);
+    assert_memory_equal(o.z, ref.z, sizeof o.z);
+    assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
+    assert_memory_equal(o.yof_hat, ref.yof_hat, sizeof o.yof_hat);
+    assert_true(from_real(o.yf_hat[0]) == 1.0);
+    assert_int_equal(diag_of(&o).accepted, 3u);
+}
+
+static void packet_stamped_after_advance_target_stays_queued(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v[1] = {to_real(0.8)};
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_B, 8000u, v, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 5000u), SPO_OK);
+    assert_int_equal(diag_of(&o).accepted, 0u);
+    assert_true(o.yf_hat[1] == 0);
+    assert_int_equal(spo_advance(&o, 9000u), SPO_OK);
+    assert_int_equal(diag_of(&o).accepted, 1u);
+    assert_true(from_real(o.yf_hat[1]) == from_real(v[0]));
+    assert_int_equal(spo_node_age(&o, MN_FAST_B, &age, &ex), SPO_OK);
+    assert_int_equal(age, 1000u);
+}
+
+/* ------------------------------------------------------ rejected inputs */
+
+static void unknown_node_is_rejected_counted_and_state_untouched(void **state)
+{
+    spo_observer_t o, before;
+    const spo_real_t v[2] = {to_real(1.0), to_real(1.0)};
+    spo_diag_t d;
+    (void)state;
+    warm(&o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_receive(&o, 5u, 51000u, v, 1u), SPO_ERR_NODE);
+    assert_int_equal(spo_receive(&o, 255u, 51000u, v, 1u), SPO_ERR_NODE);
+    assert_state_equal(&o, &before);
+    d = diag_of(&o);
+    assert_int_equal(d.rejected_node, 2u);
+    assert_int_equal(d.rejected_length + d.rejected_nonfinite + d.queue_overflows, 0u);
+    assert_int_equal(d.last_error, SPO_ERR_NODE);
+}
+
+static void wrong_length_is_rejected_counted_and_state_untouched(void **state)
+{
+    spo_observer_t o, before;
+    const spo_real_t v[3] = {to_real(1.0), to_real(1.0), to_real(1.0)};
+    spo_diag_t d;
+    (void)state;
+    warm(&o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 51000u, v, 1u), SPO_ERR_LENGTH); /* needs 2 */
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 51000u, v, 3u), SPO_ERR_LENGTH);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 51000u, v, 0u), SPO_ERR_LENGTH);
+    assert_state_equal(&o, &before);
+    d = diag_of(&o);
+    assert_int_equal(d.rejected_length, 3u);
+    assert_int_equal(d.rejected_node, 0u);
+    assert_int_equal(d.last_error, SPO_ERR_LENGTH);
+}
+
+static void nonfinite_value_is_rejected_counted_and_state_untouched(void **state)
+{
+#if SPO_TEST_FIXED
+    (void)state;
+    skip(); /* fixed-point values are always finite */
+#else
+    spo_observer_t o, before;
+    const spo_real_t vnan[2] = {0.5f, (float)NAN};
+    const spo_real_t vinf[1] = {-(float)INFINITY};
+    spo_diag_t d;
+    (void)state;
+    warm(&o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_receive(&o, MN_SLOW_A, 51000u, vnan, 2u), SPO_ERR_NONFINITE);
+    assert_int_equal(spo_receive(&o, MN_FAST_B, 51000u, vinf, 1u), SPO_ERR_NONFINITE);
+    assert_state_equal(&o, &before);
+    d = diag_of(&o);
+    assert_int_equal(d.rejected_nonfinite, 2u);
+    assert_int_equal(d.last_error, SPO_ERR_NONFINITE);
+#endif
+}
+
+static void null_values_are_rejected_and_state_untouched(void **state)
+{
+    spo_observer_t o, before;
+    (void)state;
+    warm(&o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 51000u, NULL, 1u), SPO_ERR_NULL);
+    assert_state_equal(&o, &before);
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_NULL);
+}
+
+static void stale_packet_is_rejected_counted_and_state_untouched(void **state)
+{
+    spo_observer_t o, ref;
+    const spo_real_t v[1] = {to_real(5.0)};
+    spo_diag_t d;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&ref, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 5000u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 4000u, v, 1u), SPO_OK); /* ISR cannot know */
+    assert_int_equal(spo_advance(&o, 6000u), SPO_ERR_STALE);
+    assert_int_equal(spo_advance(&ref, 5000u), SPO_OK);
+    assert_int_equal(spo_advance(&ref, 6000u), SPO_OK);
+    /* the packet had no effect: same as never receiving it */
+    assert_memory_equal(o.x, ref.x, sizeof o.x);
+    assert_memory_equal(o.z, ref.z, sizeof o.z);
+    assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
+    assert_memory_equal(o.age_us, ref.age_us, sizeof o.age_us);
+    d = diag_of(&o);
+    assert_int_equal(d.rejected_stale, 1u);
+    assert_int_equal(d.accepted, 0u);
+    assert_int_equal(d.t_us, 6000u);
+    assert_int_equal(d.last_error, SPO_ERR_STALE);
+}
+
+static void advance_to_earlier_time_is_rejected_and_state_untouched(void **state)
+{
+    spo_observer_t o, before;
+    spo_diag_t d;
+    (void)state;
+    warm(&o);
+    memcpy(&before, &o, sizeof o);
+    assert_int_equal(spo_advance(&o, 50999u), SPO_ERR_STALE);
+    assert_state_equal(&o, &before);
+    d = diag_of(&o);
+    assert_int_equal(d.t_us, 51000u);
+    assert_int_equal(d.rejected_stale, 0u); /* not a packet */
+    assert_int_equal(d.last_error, SPO_ERR_STALE);
+}
+
+static void last_error_reports_the_most_recent_failure_of_either_context(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v[1] = {0};
+    (void)state;
+    warm(&o);
+    assert_int_equal(spo_advance(&o, 100u), SPO_ERR_STALE); /* main */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
+    assert_int_equal(spo_receive(&o, 9u, 51000u, v, 1u), SPO_ERR_NODE); /* receive */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_NODE);
+    assert_int_equal(spo_advance(&o, 100u), SPO_ERR_STALE); /* main again */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
+    assert_int_equal(spo_advance(&o, 60000u), SPO_OK); /* success keeps the last error */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
+}
+
+/* ------------------------------------------------------ ages and MATI */
+
+static void node_age_exceeding_channel_mati_sets_flag_until_reception(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v[1] = {to_real(0.1)};
+    uint32_t age;
+    uint8_t ex;
+    (void)state;
+    assert_int_equal(spo_init(&o, &paper_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 7000u), SPO_OK); /* fast MATI exactly */
+    assert_int_equal(spo_node_age(&o, PAPER_NODE_FAST, &age, &ex), SPO_OK);
+    assert_int_equal(age, 7000u);
+    assert_int_equal(ex, 0u);
+    assert_int_equal(spo_advance(&o, 7001u), SPO_OK);
+    assert_int_equal(spo_node_age(&o, PAPER_NODE_FAST, &age, &ex), SPO_OK);
+    assert_int_equal(ex, 1u);
+    assert_int_equal(diag_of(&o).mati_exceeded_mask, 1u << PAPER_NODE_FAST);
+    assert_int_equal(spo_receive(&o, PAPER_NODE_FAST, 7001u, v, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 150001u), SPO_OK);
+    /* fast silent again for 143 ms, slow and input for 150.001 ms */
+    assert_int_equal(diag_of(&o).mati_exceeded_mask, 0x7u);
+    assert_int_equal(spo_node_age(&o, PAPER_NODE_SLOW, &age, &ex), SPO_OK);
+    assert_int_equal(age, 150001u);
+    assert_int_equal(spo_node_age(&o, PAPER_NODE_FAST, &age, &ex), SPO_OK);
+    assert_int_equal(age, 143000u);
+}
+
+static const spo_node_cfg_t idle_nodes[] = {{SPO_CH_SLOW, 0, 1}};
+static const spo_coef_t idle_zero[] = {SPO_COEF(0.0)};
+static const spo_config_t idle_cfg = {
+    1, 1, 1, 0, 0, 1, idle_nodes,
+    idle_zero, idle_zero, idle_zero, idle_zero, NULL, NULL,
+    idle_zero, NULL, NULL, idle_zero, NULL, idle_zero, NULL,
+    NULL, NULL, 1000000u, {150000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+
+static void node_age_saturates_over_silences_longer_than_the_timer(void **state)
+{
+    spo_observer_t o;
+    const uint32_t chunk = (uint32_t)INT32_MAX; /* largest single advance */
+    uint32_t t = 123u, age;
+    uint8_t ex;
+    int k;
+    (void)state;
+    assert_int_equal(spo_init(&o, &idle_cfg, t), SPO_OK);
+    for (k = 0; k < 3; k++) { /* 3 x (2^31 - 1) us > 2^32 us */
+        t += chunk;
+        assert_int_equal(spo_advance(&o, t), SPO_OK);
+    }
+    assert_int_equal(spo_node_age(&o, 0u, &age, &ex), SPO_OK);
+    assert_int_equal(age, UINT32_MAX);
+    assert_int_equal(ex, 1u);
+    assert_int_equal(diag_of(&o).t_us, t);
+}
+
+/* ------------------------------------------------- instances, threads */
+
+static void two_instances_do_not_interfere(void **state)
+{
+    spo_observer_t a, b, fresh;
+    const spo_real_t v[2] = {to_real(0.3), to_real(-0.7)};
+    spo_diag_t db;
+    (void)state;
+    assert_int_equal(spo_init(&a, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&b, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&fresh, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_receive(&a, MN_SLOW_A, 1000u, v, 2u), SPO_OK);
+    assert_int_equal(spo_receive(&a, 7u, 1000u, v, 2u), SPO_ERR_NODE);
+    assert_int_equal(spo_advance(&a, 3000u), SPO_OK);
+    assert_int_equal(spo_advance(&b, 3000u), SPO_OK);
+    assert_int_equal(spo_advance(&fresh, 3000u), SPO_OK);
+    assert_state_equal(&b, &fresh);
+    db = diag_of(&b);
+    assert_int_equal(db.accepted + db.rejected_node, 0u);
+    assert_int_equal(db.last_error, SPO_OK);
+    assert_int_equal(diag_of(&a).accepted, 1u);
+    assert_memory_not_equal(a.x, b.x, sizeof a.x);
+}
+
+/* A producer thread plays the receive ISR; the test thread is the main
+ * context. The producer publishes "now" only after the packet stamped
+ * "now" is queued (as a real ISR, which runs to completion before main
+ * reads the timer again), so no packet can legitimately be stale. */
+typedef struct {
+    spo_observer_t *obs;
+    uint32_t n;
+    volatile uint32_t now;
+    volatile int done;
+} spsc_ctx_t;
+
+static void *producer(void *arg)
+{
+    spsc_ctx_t *c = (spsc_ctx_t *)arg;
+    uint32_t i;
+    for (i = 1; i <= c->n; i++) {
+        const spo_real_t v[1] = {to_real((double)(i % 1000u))};
+        while (spo_receive(c->obs, MN_FAST_A, 10u * i, v, 1u) == SPO_ERR_QUEUE_FULL) {
+            /* main is behind: retry, as a device would resend */
+        }
+        __atomic_store_n(&c->now, 10u * i, __ATOMIC_RELEASE);
+    }
+    __atomic_store_n(&c->done, 1, __ATOMIC_RELEASE);
+    return NULL;
+}
+
+static void concurrent_receive_and_advance_lose_no_packet(void **state)
+{
+    static spo_observer_t o;
+    spsc_ctx_t c;
+    pthread_t th;
+    spo_diag_t d;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    c.obs = &o;
+    c.n = 100000u;
+    c.now = 0u;
+    c.done = 0;
+    assert_int_equal(pthread_create(&th, NULL, producer, &c), 0);
+    while (!__atomic_load_n(&c.done, __ATOMIC_ACQUIRE)) {
+        assert_int_equal(spo_advance(&o, __atomic_load_n(&c.now, __ATOMIC_ACQUIRE)), SPO_OK);
+    }
+    assert_int_equal(pthread_join(th, NULL), 0);
+    assert_int_equal(spo_advance(&o, 10u * c.n), SPO_OK);
+    d = diag_of(&o);
+    assert_int_equal(d.accepted, c.n);
+    assert_int_equal(d.rejected_stale + d.rejected_node + d.rejected_length, 0u);
+    assert_true(from_real(o.yf_hat[0]) == (double)(c.n % 1000u)); /* the last one */
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(init_rejects_null_arguments),
+        cmocka_unit_test(init_rejects_dimensions_beyond_capacity),
+        cmocka_unit_test(init_rejects_nodes_that_do_not_partition_channels),
+        cmocka_unit_test(init_rejects_bad_timing),
+        cmocka_unit_test(init_rejects_missing_or_nonfinite_matrices),
+        cmocka_unit_test(init_rejects_fixed_point_formats_out_of_range),
+        cmocka_unit_test(init_sets_initial_estimate_time_and_zero_held_values),
+        cmocka_unit_test(calls_on_uninitialised_instance_return_not_init),
+        cmocka_unit_test(getters_reject_null_small_buffers_and_bad_indices),
+        cmocka_unit_test(slow_jump_resets_only_its_block_to_received_and_C1s_x),
+        cmocka_unit_test(fast_jump_resets_only_its_row_to_received_and_C2s_x_plus_C2f_z),
+        cmocka_unit_test(input_jump_sets_only_held_input),
+        cmocka_unit_test(euler_step_after_jumps_follows_observer_equation),
+        cmocka_unit_test(euler_flow_error_against_closed_form_halves_with_step),
+        cmocka_unit_test(packet_between_ticks_takes_effect_at_its_own_time),
+        cmocka_unit_test(timer_wraparound_gives_same_result_as_unwrapped_timer),
+        cmocka_unit_test(full_queue_drops_packet_counts_it_and_keeps_queued_ones),
+        cmocka_unit_test(queued_packets_are_applied_in_timestamp_order),
+        cmocka_unit_test(packet_stamped_after_advance_target_stays_queued),
+        cmocka_unit_test(unknown_node_is_rejected_counted_and_state_untouched),
+        cmocka_unit_test(wrong_length_is_rejected_counted_and_state_untouched),
+        cmocka_unit_test(nonfinite_value_is_rejected_counted_and_state_untouched),
+        cmocka_unit_test(null_values_are_rejected_and_state_untouched),
+        cmocka_unit_test(stale_packet_is_rejected_counted_and_state_untouched),
+        cmocka_unit_test(advance_to_earlier_time_is_rejected_and_state_untouched),
+        cmocka_unit_test(last_error_reports_the_most_recent_failure_of_either_context),
+        cmocka_unit_test(node_age_exceeding_channel_mati_sets_flag_until_reception),
+        cmocka_unit_test(node_age_saturates_over_silences_longer_than_the_timer),
+        cmocka_unit_test(two_instances_do_not_interfere),
+        cmocka_unit_test(concurrent_receive_and_advance_lose_no_packet),
+    };
+    return cmocka_run_group_tests_name(SPO_TEST_VARIANT, tests, NULL, NULL);
+}
