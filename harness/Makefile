@@ -1,0 +1,130 @@
+# spo harness: LCM types, the C++17 harness binaries (one per design and
+# firmware build), the demo, live runs and lcm-spy.
+#   make -C harness all    lcm-gen (C, C++, Python, Java) + 4 binaries
+#   make -C harness demo   the paper's two scenarios -> build/demo/
+#   make -C harness live   a live run over UDP multicast (ttl=0), wall-clock paced
+#   make -C harness spy    lcm-spy with the generated Java types
+# Needs the designs first: `make designs` at the top level.
+SHELL       := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+HARNESS_DIR := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ROOT        ?= $(abspath $(HARNESS_DIR)/..)
+BUILD       ?= $(ROOT)/build
+VENV        ?= $(ROOT)/.venv
+PY          ?= $(VENV)/bin/python
+include $(ROOT)/firmware/spo.mk
+
+# LCM from the PyPI package in the venv (headers, liblcm, lcm-gen, jars).
+LCM_SP      := $(shell $(PY) -c 'import site; print(site.getsitepackages()[0])')
+LCM_INC     := $(LCM_SP)/include
+LCM_LIBDIR  := $(LCM_SP)/lib
+LCM_GEN     := $(LCM_SP)/bin/lcm-gen
+LCM_JAR     := $(LCM_SP)/share/java/lcm.jar
+LCM_SPY     := $(LCM_SP)/bin/lcm-spy
+
+DESIGN_ROOT ?= $(BUILD)/design
+DESIGNS     := paper multinode
+HB          := $(BUILD)/harness
+GEN         := $(HB)/lcmgen
+BIN         := $(HB)/bin
+OBJ         := $(HB)/obj
+TYPES       := $(wildcard $(HARNESS_DIR)/lcmtypes/*.lcm)
+TYPE_NAMES  := $(basename $(notdir $(TYPES)))
+
+CXX         ?= g++
+CC          ?= cc
+CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
+CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
+LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
+
+COMMON_SRCS := sha256 design scenario signals plant network errors lcm_io roles main
+COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
+VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
+BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
+STAMP       := $(GEN)/.stamp
+JAR         := $(HB)/java/spo_lcm_types.jar
+URL         ?= udpm://239.255.76.67:7667?ttl=0
+SPEED       ?= 1
+LIVE_SCENARIO ?= $(HARNESS_DIR)/scenarios/live.toml
+LIVE_CASE   ?= u_ramp
+
+export PYTHONPATH := $(GEN)/python:$(HARNESS_DIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
+
+.PHONY: all lcmtypes firmware bins demo live spy jar clean
+all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
+
+firmware:
+	$(MAKE) -C $(ROOT)/firmware lib
+
+# --- generated LCM code (never committed) ---------------------------------
+lcmtypes: $(STAMP)
+$(STAMP): $(TYPES)
+	@rm -rf $(GEN) && mkdir -p $(GEN)/c $(GEN)/cpp $(GEN)/python $(GEN)/java
+	$(LCM_GEN) -c --c-cpath $(GEN)/c --c-hpath $(GEN)/c $(TYPES)
+	$(LCM_GEN) -x --cpp-std c++11 --cpp-hpath $(GEN)/cpp $(TYPES)
+	$(LCM_GEN) -p --ppath $(GEN)/python $(TYPES)
+	$(LCM_GEN) -j --jpath $(GEN)/java $(TYPES)
+	@touch $@
+
+# The C bindings are built too, so that a C consumer (e.g. a board-side
+# bridge) is known to compile.
+$(GEN)/c/libspo_lcmtypes_c.a: $(STAMP)
+	cd $(GEN)/c && for f in *.c; do $(CC) -std=c99 -O2 -Wall -Werror -isystem $(LCM_INC) -c $$f -o $${f%.c}.o; done
+	rm -f $@ && ar rcs $@ $(GEN)/c/*.o
+
+# --- harness binaries ------------------------------------------------------
+bins: $(BINS)
+
+$(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
+	@mkdir -p $(@D)
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
+
+# main.cpp bakes in the default design.json path, so it is built per design.
+define variant
+$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
+	@mkdir -p $$(@D)
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
+
+$(OBJ)/$(1)-$(2)/fw_binding.o: $(HARNESS_DIR)/src/fw_binding.cpp $(HARNESS_DIR)/src/fw_binding.hpp $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
+
+$(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
+
+$(BIN)/spo-harness-$(1)-$(2): $(filter-out $(OBJ)/common/main.o,$(COMMON_OBJS)) $(OBJ)/$(1)-$(2)/main.o $(OBJ)/$(1)-$(2)/fw_binding.o $(OBJ)/$(1)-$(2)/spo_design.o $(4) | firmware
+	@mkdir -p $$(@D)
+	$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
+endef
+$(foreach d,$(DESIGNS),$(eval $(call variant,$(d),f32,,$(SPO_LIB_F32))))
+$(foreach d,$(DESIGNS),$(eval $(call variant,$(d),q,-DSPO_FIXED=1,$(SPO_LIB_Q))))
+
+# The firmware archives come from the firmware Makefile (always asked, it
+# knows when they are up to date).
+$(SPO_LIB_F32) $(SPO_LIB_Q): firmware
+
+# --- demo, live, spy ------------------------------------------------------
+demo: all
+	$(PY) -m spo_harness.demo --bin-dir $(BIN) --out $(BUILD)/demo \
+	    $(HARNESS_DIR)/scenarios/paper_inputs.toml $(HARNESS_DIR)/scenarios/paper_noise.toml
+
+live: all
+	$(PY) -m spo_harness.live --bin $(BIN)/spo-harness-paper-f32 --scenario $(LIVE_SCENARIO) \
+	    --case $(LIVE_CASE) --url '$(URL)' --speed $(SPEED) --out $(BUILD)/live
+
+jar: $(JAR)
+$(JAR): $(STAMP)
+	@command -v javac >/dev/null || { echo "spy: installing default-jdk-headless (javac)"; \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends default-jdk-headless; }
+	@rm -rf $(HB)/java/classes && mkdir -p $(HB)/java/classes
+	javac --release 8 -nowarn -cp $(LCM_JAR) -d $(HB)/java/classes $(GEN)/java/spo_lcm/*.java
+	jar cf $@ -C $(HB)/java/classes .
+
+spy: $(JAR)
+	@echo "spy: lcm-spy on $(URL) with $(JAR)"
+	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
+
+clean:
+	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live

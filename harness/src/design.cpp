@@ -1,0 +1,159 @@
+#include "design.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include "sha256.hpp"
+
+namespace spoh {
+namespace {
+using json = nlohmann::json;
+
+const json &at(const json &j, const std::string &key, const std::string &where) {
+    if (!j.is_object() || !j.contains(key)) {
+        throw HarnessError("design.json: missing key " + where + key);
+    }
+    return j.at(key);
+}
+
+double num(const json &j, const std::string &key, const std::string &where) {
+    const json &v = at(j, key, where);
+    if (!v.is_number()) throw HarnessError("design.json: " + where + key + " must be a number");
+    return v.get<double>();
+}
+
+// A matrix given as a list of rows; rows/cols < 0 mean "any".
+Mat matrix(const json &j, const std::string &key, const std::string &where, int rows, int cols) {
+    const json &v = at(j, key, where);
+    const std::string name = where + key;
+    if (!v.is_array() || v.empty()) throw HarnessError("design.json: " + name + " must be a list of rows");
+    const int r = static_cast<int>(v.size());
+    if (!v[0].is_array() || v[0].empty()) throw HarnessError("design.json: " + name + " must be a list of rows");
+    const int c = static_cast<int>(v[0].size());
+    if ((rows >= 0 && r != rows) || (cols >= 0 && c != cols)) {
+        throw HarnessError("design.json: " + name + " is " + std::to_string(r) + "x" + std::to_string(c) +
+                           ", expected " + (rows >= 0 ? std::to_string(rows) : "n") + "x" +
+                           (cols >= 0 ? std::to_string(cols) : "m"));
+    }
+    Mat m(r, c);
+    for (int i = 0; i < r; ++i) {
+        if (!v[i].is_array() || static_cast<int>(v[i].size()) != c) {
+            throw HarnessError("design.json: " + name + " row " + std::to_string(i) + " has the wrong length");
+        }
+        for (int k = 0; k < c; ++k) {
+            if (!v[i][k].is_number()) throw HarnessError("design.json: " + name + " has a non-number entry");
+            m(i, k) = v[i][k].get<double>();
+        }
+    }
+    return m;
+}
+}  // namespace
+
+std::vector<int> Design::nodes_of(Channel ch) const {
+    std::vector<int> out;
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        if (nodes[i].channel == ch) out.push_back(static_cast<int>(i));
+    }
+    return out;
+}
+
+Design load_design(const std::string &path) {
+    const std::string text = read_file(path);
+    json j;
+    try {
+        j = json::parse(text);
+    } catch (const json::parse_error &e) {
+        throw HarnessError("design.json: " + path + " is not valid JSON (" + e.what() + ")");
+    }
+    Design d;
+    d.sha256 = sha256_hex(text);
+    const json &name = at(j, "name", "");
+    if (!name.is_string()) throw HarnessError("design.json: name must be a string");
+    d.name = name.get<std::string>();
+
+    const json &p = at(j, "plant", "");
+    d.epsilon = num(p, "epsilon", "plant.");
+    if (!(d.epsilon > 0)) throw HarnessError("design.json: plant.epsilon must be > 0");
+    d.A11 = matrix(p, "A11", "plant.", -1, -1);
+    const int nx = static_cast<int>(d.A11.rows());
+    if (d.A11.cols() != nx) throw HarnessError("design.json: plant.A11 must be square");
+    d.A22 = matrix(p, "A22", "plant.", -1, -1);
+    const int nz = static_cast<int>(d.A22.rows());
+    if (d.A22.cols() != nz) throw HarnessError("design.json: plant.A22 must be square");
+    d.A12 = matrix(p, "A12", "plant.", nx, nz);
+    d.A21 = matrix(p, "A21", "plant.", nz, nx);
+    d.B1 = matrix(p, "B1", "plant.", nx, -1);
+    const int nu = static_cast<int>(d.B1.cols());
+    d.B2 = matrix(p, "B2", "plant.", nz, nu);
+    d.C1s = matrix(p, "C1s", "plant.", -1, nx);
+    const int nys = static_cast<int>(d.C1s.rows());
+    d.C2s = matrix(p, "C2s", "plant.", -1, nx);
+    const int nyf = static_cast<int>(d.C2s.rows());
+    d.C2f = matrix(p, "C2f", "plant.", nyf, nz);
+
+    const json &g = at(j, "gains", "");
+    d.L1s = matrix(g, "L1s", "gains.", nx, nys);
+    d.L1f = matrix(g, "L1f", "gains.", nx, nyf);
+    d.L2s = matrix(g, "L2s", "gains.", nz, nys);
+    d.L2f = matrix(g, "L2f", "gains.", nz, nyf);
+
+    const json &nodes = at(j, "nodes", "");
+    if (!nodes.is_array() || nodes.empty()) throw HarnessError("design.json: nodes must be a non-empty list");
+    std::vector<int> covered[3] = {std::vector<int>(nys, 0), std::vector<int>(nyf, 0), std::vector<int>(nu, 0)};
+    int last_channel = 0;
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        const std::string w = "nodes[" + std::to_string(i) + "].";
+        NodeSpec n;
+        const json &nm = at(nodes[i], "name", w);
+        const json &ch = at(nodes[i], "channel", w);
+        if (!nm.is_string() || !ch.is_string()) throw HarnessError("design.json: " + w + "name/channel must be strings");
+        n.name = nm.get<std::string>();
+        const std::string c = ch.get<std::string>();
+        if (c == "slow") n.channel = kSlow;
+        else if (c == "fast") n.channel = kFast;
+        else if (c == "input") n.channel = kInput;
+        else throw HarnessError("design.json: " + w + "channel is '" + c + "', expected slow, fast or input");
+        if (n.channel < last_channel) throw HarnessError("design.json: nodes must list all slow, then fast, then input nodes");
+        last_channel = n.channel;
+        n.first = static_cast<int>(num(nodes[i], "first", w));
+        n.count = static_cast<int>(num(nodes[i], "count", w));
+        const int size = n.channel == kSlow ? nys : n.channel == kFast ? nyf : nu;
+        if (n.count < 1 || n.first < 0 || n.first + n.count > size) {
+            throw HarnessError("design.json: " + w + "rows [first, first+count) outside the channel's " + std::to_string(size) + " rows");
+        }
+        for (int r = n.first; r < n.first + n.count; ++r) covered[n.channel][r]++;
+        d.nodes.push_back(n);
+    }
+    for (int c = 0; c < 3; ++c) {
+        for (int v : covered[c]) {
+            if (v != 1) throw HarnessError("design.json: the nodes must cover every row of every channel exactly once");
+        }
+    }
+
+    const json &t = at(j, "timing", "");
+    d.tau_mati_s = num(t, "tau_mati_s", "timing.");
+    d.tau_miati_s = num(t, "tau_miati_s", "timing.");
+    d.tau_mati_f = num(t, "tau_mati_f", "timing.");
+    d.tau_miati_f = num(t, "tau_miati_f", "timing.");
+    d.tau_mati_u = num(t, "tau_mati_u", "timing.");
+    if (!(0 < d.tau_miati_s && d.tau_miati_s <= d.tau_mati_s && 0 < d.tau_miati_f && d.tau_miati_f <= d.tau_mati_f)) {
+        throw HarnessError("design.json: timing needs 0 < tau_miati <= tau_mati for slow and fast");
+    }
+    const json &pr = at(j, "protocol", "");
+    for (const char *ch : {"slow", "fast"}) {
+        const json &k = at(at(pr, ch, "protocol."), "kind", std::string("protocol.") + ch + ".");
+        if (!k.is_string()) throw HarnessError(std::string("design.json: protocol.") + ch + ".kind must be a string");
+        (std::string(ch) == "slow" ? d.protocol_slow : d.protocol_fast) = k.get<std::string>();
+    }
+    const json &diss = at(j, "diss", "");
+    d.gamma_v1 = num(diss, "gamma_v1", "diss.");
+    d.gamma_v2 = num(diss, "gamma_v2", "diss.");
+    d.gamma_udot = num(diss, "gamma_udot", "diss.");
+    d.diss_k = num(diss, "k", "diss.");
+    d.diss_rate = num(diss, "rate", "diss.");
+    const json &fx = at(j, "fixed", "");
+    d.q_sig = static_cast<int>(num(fx, "q_sig", "fixed."));
+    d.q_coef = static_cast<int>(num(fx, "q_coef", "fixed."));
+    return d;
+}
+
+}  // namespace spoh

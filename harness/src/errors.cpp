@@ -1,0 +1,40 @@
+#include "errors.hpp"
+
+#include <cmath>
+
+namespace spoh {
+
+ErrorModel::ErrorModel(const Design &d) : d_(d) {
+    const Mat A11f = d.A22 - d.L2f * d.C2f;  // eqn: A11f - Observer
+    Eigen::FullPivLU<Mat> lu(A11f);
+    if (!lu.isInvertible()) throw HarnessError("design: A22 - L2f C2f is singular, Hbar is undefined");
+    A11f_inv_ = lu.inverse();
+    Kx_ = d.A21 - d.L2s * d.C1s - d.L2f * d.C2s;
+}
+
+Vec ErrorModel::hbar(const Vec &delta_x, const Vec &e_ys, const Vec &e_us, const Vec &v1_hat,
+                     const Vec &v2_hat) const {
+    return -A11f_inv_ * (Kx_ * delta_x + d_.L2s * (e_ys + v1_hat) + d_.L2f * v2_hat + d_.B2 * e_us);
+}
+
+ErrorCoords ErrorModel::compute(const ErrorInputs &in) const {
+    ErrorCoords e;
+    e.delta_x = in.x_o - in.x_p;
+    e.delta_z = in.z_o - in.z_p;
+    // eqn: ideal errors: e_ys = e_ps - e_os, e_ps = y-hat_ps - y_ps with the
+    // noise-free held output y-hat_ps = (held noisy output) - v-hat_1.
+    const Vec e_ps = (in.ys_held - in.v1_held) - d_.C1s * in.x_p;
+    const Vec e_os = in.yos_held - d_.C1s * in.x_o;
+    e.e_ys = e_ps - e_os;
+    e.e_us = in.u_held - in.u_s;  // eqn: real plant network-induced errors
+    const Vec e_pf = (in.yf_held - in.v2_held) - (d_.C2s * in.x_p + d_.C2f * in.z_p);
+    const Vec e_of = in.yof_held - (d_.C2s * in.x_o + d_.C2f * in.z_o);
+    e.e_f = e_pf - e_of;
+    e.delta_y = e.delta_z - hbar(e.delta_x, e.e_ys, e.e_us, in.v1_held, in.v2_held);
+    // |xi|_E, distance to the attractor E = {delta_x = 0, e_s = 0, delta_y = 0, e_f = 0}.
+    e.xi_norm = std::sqrt(e.delta_x.squaredNorm() + e.e_ys.squaredNorm() + e.e_us.squaredNorm() +
+                          e.delta_y.squaredNorm() + e.e_f.squaredNorm());
+    return e;
+}
+
+}  // namespace spoh

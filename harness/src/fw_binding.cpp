@@ -1,0 +1,126 @@
+#include "fw_binding.hpp"
+
+#include <cmath>
+#include <limits>
+
+extern "C" {
+#include "spo/spo.h"
+#include "spo_design.h"
+}
+
+namespace spoh {
+namespace {
+
+#if defined(SPO_FIXED) && SPO_FIXED
+constexpr bool kFixed = true;
+#else
+constexpr bool kFixed = false;
+#endif
+
+// Plant units -> firmware scalar. Fixed point: round half away from zero to
+// Q(q_sig) and saturate to the int32 range (counted in *sat).
+spo_real_t to_real(double v, uint32_t *sat) {
+    if constexpr (kFixed) {
+        const double scaled = std::ldexp(v, spo_design.q_sig);
+        const double r = scaled >= 0 ? std::floor(scaled + 0.5) : std::ceil(scaled - 0.5);
+        constexpr double lo = static_cast<double>(std::numeric_limits<int32_t>::min());
+        constexpr double hi = static_cast<double>(std::numeric_limits<int32_t>::max());
+        if (r < lo || r > hi) {
+            ++*sat;
+            return static_cast<spo_real_t>(r < lo ? std::numeric_limits<int32_t>::min() : std::numeric_limits<int32_t>::max());
+        }
+        return static_cast<spo_real_t>(r);
+    } else {
+        (void)sat;
+        return static_cast<spo_real_t>(v);
+    }
+}
+
+double from_real(spo_real_t v) {
+    if constexpr (kFixed) {
+        return std::ldexp(static_cast<double>(v), -spo_design.q_sig);
+    } else {
+        return static_cast<double>(v);
+    }
+}
+
+Vec held(const spo_observer_t *o, uint8_t ch, size_t n, bool observer_side) {
+    std::vector<spo_real_t> y(n + 1), yo(n + 1);
+    if (spo_get_held(o, ch, y.data(), yo.data(), n) != SPO_OK) throw HarnessError("firmware: spo_get_held failed");
+    Vec out(static_cast<Eigen::Index>(n));
+    for (size_t i = 0; i < n; ++i) out(static_cast<Eigen::Index>(i)) = from_real(observer_side ? yo[i] : y[i]);
+    return out;
+}
+}  // namespace
+
+FwInfo firmware_info() {
+    FwInfo f;
+    f.design_name = SPO_DESIGN_NAME;
+    f.design_sha256 = SPO_DESIGN_JSON_SHA256;
+    f.build = kFixed ? "q" : "f32";
+    f.n_x = spo_design.n_x;
+    f.n_z = spo_design.n_z;
+    f.n_ys = spo_design.n_ys;
+    f.n_yf = spo_design.n_yf;
+    f.n_u = spo_design.n_u;
+    for (unsigned i = 0; i < spo_design.n_nodes; ++i) {
+        f.nodes.push_back({spo_design.nodes[i].channel, spo_design.nodes[i].first, spo_design.nodes[i].count});
+    }
+    f.max_step_us = spo_design.max_step_us;
+    for (int i = 0; i < 3; ++i) f.mati_us[i] = spo_design.mati_us[i];
+    f.q_sig = spo_design.q_sig;
+    f.q_coef = spo_design.q_coef;
+    return f;
+}
+
+struct FwObserver::Impl {
+    spo_observer_t obs;
+};
+
+FwObserver::FwObserver(uint32_t t0_us) : impl_(std::make_unique<Impl>()) {
+    const spo_status_t s = spo_init(&impl_->obs, &spo_design, t0_us);
+    if (s != SPO_OK) throw HarnessError("firmware: spo_init rejected the compiled configuration (status " + std::to_string(s) + ")");
+}
+
+FwObserver::~FwObserver() = default;
+
+int FwObserver::receive(int node, uint32_t t_us, const std::vector<double> &values) {
+    spo_real_t buf[256];
+    const size_t n = values.size() > 255 ? 255 : values.size();
+    for (size_t i = 0; i < n; ++i) buf[i] = to_real(values[i], &harness_saturations_);
+    return spo_receive(&impl_->obs, static_cast<uint8_t>(node), t_us, buf, static_cast<uint8_t>(n));
+}
+
+int FwObserver::advance(uint32_t t_us) { return spo_advance(&impl_->obs, t_us); }
+
+FwSnapshot FwObserver::snapshot() const {
+    const spo_observer_t *o = &impl_->obs;
+    const spo_config_t &c = spo_design;
+    FwSnapshot s;
+    std::vector<spo_real_t> x(c.n_x), z(c.n_z);
+    if (spo_get_estimate(o, x.data(), c.n_x, z.data(), c.n_z) != SPO_OK) throw HarnessError("firmware: spo_get_estimate failed");
+    s.x.resize(c.n_x);
+    s.z.resize(c.n_z);
+    for (int i = 0; i < c.n_x; ++i) s.x(i) = from_real(x[static_cast<size_t>(i)]);
+    for (int i = 0; i < c.n_z; ++i) s.z(i) = from_real(z[static_cast<size_t>(i)]);
+    s.ys = held(o, SPO_CH_SLOW, c.n_ys, false);
+    s.yos = held(o, SPO_CH_SLOW, c.n_ys, true);
+    s.yf = held(o, SPO_CH_FAST, c.n_yf, false);
+    s.yof = held(o, SPO_CH_FAST, c.n_yf, true);
+    s.u = held(o, SPO_CH_INPUT, c.n_u, false);
+    spo_diag_t d;
+    if (spo_get_diag(o, &d) != SPO_OK) throw HarnessError("firmware: spo_get_diag failed");
+    s.t_us = d.t_us;
+    s.accepted = d.accepted;
+    s.rejected_node = d.rejected_node;
+    s.rejected_length = d.rejected_length;
+    s.rejected_nonfinite = d.rejected_nonfinite;
+    s.rejected_stale = d.rejected_stale;
+    s.queue_overflows = d.queue_overflows;
+    s.saturations = d.saturations;
+    s.mati_exceeded_mask = d.mati_exceeded_mask;
+    s.last_error = static_cast<int>(d.last_error);
+    return s;
+}
+
+}  // namespace spoh

@@ -1,0 +1,60 @@
+// The observer node's view of the firmware: the one translation unit that
+// includes spo.h and the generated configuration, compiled once per build
+// (float32 with libspo_f32.a, Q fixed point with -DSPO_FIXED=1 and libspo_q.a).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "common.hpp"
+
+namespace spoh {
+
+struct FwNode {
+    int channel, first, count;
+};
+
+struct FwInfo {
+    std::string design_name;
+    std::string design_sha256;
+    std::string build;  // "f32" | "q"
+    int n_x, n_z, n_ys, n_yf, n_u;
+    std::vector<FwNode> nodes;
+    uint32_t max_step_us;
+    uint32_t mati_us[3];
+    int q_sig, q_coef;
+};
+
+FwInfo firmware_info();
+
+struct FwSnapshot {
+    Vec x, z, ys, yos, yf, yof, u;
+    uint32_t t_us, accepted, rejected_node, rejected_length, rejected_nonfinite, rejected_stale,
+        queue_overflows, saturations, mati_exceeded_mask;
+    int last_error;
+};
+
+// Owns one spo_observer_t initialised from the generated spo_design.
+class FwObserver {
+  public:
+    explicit FwObserver(uint32_t t0_us);
+    ~FwObserver();
+    FwObserver(const FwObserver &) = delete;
+    FwObserver &operator=(const FwObserver &) = delete;
+
+    // Values in plant units; converted to Q(q_sig) with rounding and
+    // saturation in fixed-point builds (saturations are counted).
+    int receive(int node, uint32_t t_us, const std::vector<double> &values);
+    int advance(uint32_t t_us);
+    FwSnapshot snapshot() const;
+    uint32_t harness_saturations() const { return harness_saturations_; }
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+    uint32_t harness_saturations_ = 0;
+};
+
+}  // namespace spoh

@@ -1,0 +1,316 @@
+// spo-harness: runs the firmware observer against the simulated plant and
+// network. Built once per (design, firmware build); see docs/harness.md.
+//
+//   run       deterministic run(s) of a scenario, one folder per case
+//   live      one role of a live run over UDP multicast
+//   check-log decode and check every message of an LCM log
+//   info      the compiled design and build, as JSON
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "design.hpp"
+#include "fw_binding.hpp"
+#include "lcm_io.hpp"
+#include "roles.hpp"
+#include "scenario.hpp"
+
+#ifndef SPO_HARNESS_DESIGN_JSON
+#define SPO_HARNESS_DESIGN_JSON "design.json"
+#endif
+
+namespace fs = std::filesystem;
+using namespace spoh;
+
+namespace {
+
+const char *kUsage =
+    "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S]\n"
+    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE]\n"
+    "       spo-harness check-log FILE\n"
+    "       spo-harness info\n";
+
+struct Args {
+    std::string cmd;
+    std::map<std::string, std::vector<std::string>> opts;
+    std::vector<std::string> positional;
+
+    std::string get(const std::string &k, const std::string &dflt = "") const {
+        auto it = opts.find(k);
+        return it == opts.end() ? dflt : it->second.back();
+    }
+    bool has(const std::string &k) const { return opts.count(k) != 0; }
+};
+
+Args parse_args(int argc, char **argv) {
+    if (argc < 2) throw HarnessError(std::string("missing command\n") + kUsage);
+    Args a;
+    a.cmd = argv[1];
+    static const std::vector<std::string> known = {"--scenario", "--case", "--out", "--design", "--seed",
+                                                   "--duration", "--role", "--url", "--speed"};
+    for (int i = 2; i < argc; ++i) {
+        const std::string k = argv[i];
+        if (k.rfind("--", 0) == 0) {
+            if (std::find(known.begin(), known.end(), k) == known.end()) throw HarnessError("unknown option " + k);
+            if (i + 1 >= argc) throw HarnessError("option " + k + " needs a value");
+            a.opts[k].push_back(argv[++i]);
+        } else {
+            a.positional.push_back(k);
+        }
+    }
+    return a;
+}
+
+double parse_double(const std::string &s, const std::string &what) {
+    char *end = nullptr;
+    const double v = std::strtod(s.c_str(), &end);
+    if (s.empty() || *end != '\0' || !std::isfinite(v)) throw HarnessError(what + " must be a number, got '" + s + "'");
+    return v;
+}
+
+Design load_checked_design(const Args &a) {
+    const std::string path = a.get("--design", SPO_HARNESS_DESIGN_JSON);
+    Design d = load_design(path);
+    const FwInfo fw = firmware_info();
+    if (d.sha256 != fw.design_sha256) {
+        throw HarnessError(path + " (sha256 " + d.sha256.substr(0, 12) + "...) is not the design.json this binary's configuration was generated from (" +
+                           fw.design_sha256.substr(0, 12) + "...); rebuild with make -C harness all");
+    }
+    if (d.n_x() != fw.n_x || d.n_z() != fw.n_z || d.n_ys() != fw.n_ys || d.n_yf() != fw.n_yf ||
+        d.n_u() != fw.n_u || d.nodes.size() != fw.nodes.size()) {
+        throw HarnessError(path + " and the compiled configuration disagree on dimensions or nodes");
+    }
+    for (size_t i = 0; i < d.nodes.size(); ++i) {
+        if (d.nodes[i].channel != fw.nodes[i].channel || d.nodes[i].first != fw.nodes[i].first ||
+            d.nodes[i].count != fw.nodes[i].count) {
+            throw HarnessError(path + ": node " + std::to_string(i) + " differs from the compiled configuration");
+        }
+    }
+    return d;
+}
+
+RunInfo make_info(const Scenario &s, const CaseSpec &c, const Design &d, const Args &a, const std::string &mode) {
+    RunInfo info;
+    info.scenario = s.name;
+    info.case_name = c.name;
+    info.scenario_file = s.path;
+    info.design_name = d.name;
+    info.design_sha256 = d.sha256;
+    info.build = firmware_info().build;
+    info.mode = mode;
+    info.seed = s.seed;
+    if (a.has("--seed")) {
+        const double v = parse_double(a.get("--seed"), "--seed");
+        if (v < 0 || v != static_cast<double>(static_cast<uint64_t>(v))) throw HarnessError("--seed must be a non-negative integer");
+        info.seed = static_cast<uint64_t>(v);
+    }
+    double dur = c.duration_s.value_or(s.duration_s);
+    if (a.has("--duration")) dur = parse_double(a.get("--duration"), "--duration");
+    if (!(dur > 0) || dur > 4000) throw HarnessError("the run length must be in (0, 4000] s");
+    info.duration_us = s_to_us(dur);
+    info.record_us = s_to_us(s.record_dt_s);
+    return info;
+}
+
+void write_run_json(const fs::path &dir, const Scenario &s, const CaseSpec &c, const RunInfo &info,
+                    const RunCounts &k, int64_t rows, double wall_s) {
+    nlohmann::ordered_json j;
+    j["scenario"] = s.name;
+    j["title"] = s.title;
+    j["scenario_file"] = s.path;
+    j["case"] = c.name;
+    j["slug"] = c.slug;
+    j["design"] = info.design_name;
+    j["design_sha256"] = info.design_sha256;
+    j["build"] = info.build;
+    j["mode"] = info.mode;
+    j["seed"] = info.seed;
+    j["duration_s"] = us_to_s(info.duration_us);
+    j["record_dt_s"] = us_to_s(info.record_us);
+    j["sent"] = {{"slow", k.sent[0]}, {"fast", k.sent[1]}, {"input", k.sent[2]}};
+    j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
+    j["lost"] = k.lost;
+    j["duplicated"] = k.duplicated;
+    j["rows"] = rows;
+    j["wall_s"] = wall_s;
+    std::ofstream out(dir / "run.json");
+    out << j.dump(2) << "\n";
+    if (!out) throw HarnessError("cannot write " + (dir / "run.json").string());
+}
+
+const CaseSpec &find_case(const Scenario &s, const std::string &slug) {
+    for (const auto &c : s.cases) {
+        if (c.slug == slug) return c;
+    }
+    std::string all;
+    for (const auto &c : s.cases) all += " " + c.slug;
+    throw HarnessError("scenario " + s.name + " has no case '" + slug + "' (cases:" + all + ")");
+}
+
+fs::path make_dir(const fs::path &p) {
+    std::error_code ec;
+    fs::create_directories(p, ec);
+    if (ec) throw HarnessError("cannot create " + p.string() + ": " + ec.message());
+    return p;
+}
+
+int cmd_run(const Args &a) {
+    if (!a.has("--scenario")) throw HarnessError("run needs --scenario FILE");
+    const Design d = load_checked_design(a);
+    const Scenario s = load_scenario(a.get("--scenario"));
+    if (s.design != d.name) {
+        throw HarnessError("scenario " + s.name + " is written for design '" + s.design + "', this binary runs '" + d.name + "'");
+    }
+    std::vector<const CaseSpec *> cases;
+    if (a.has("--case")) {
+        for (const auto &slug : a.opts.at("--case")) cases.push_back(&find_case(s, slug));
+    } else {
+        for (const auto &c : s.cases) cases.push_back(&c);
+    }
+    const fs::path out = a.get("--out", "build/runs/" + s.name);
+    for (const CaseSpec *c : cases) {
+        const auto wall0 = std::chrono::steady_clock::now();
+        const RunInfo info = make_info(s, *c, d, a, "deterministic");
+        const fs::path dir = make_dir(out / c->slug);
+        RunCounts counts;
+        int64_t rows = 0;
+        {
+            Bus bus("memq://");
+            bus.open_log((dir / "run.lcmlog").string(), true);
+            ObserverRole observer(d, bus, false);
+            MonitorRole monitor(d, bus, (dir / "trace.csv").string(), false);
+            PlantRole plant(d, s, *c, info, bus, true, 0.0);
+            plant.run();
+            bus.drain();
+            counts = plant.counts();
+            rows = monitor.rows();
+            if (observer.rejected_messages() != 0) throw HarnessError("observer rejected messages in a deterministic run");
+        }
+        const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+        write_run_json(dir, s, *c, info, counts, rows, wall);
+        std::printf("%s/%s: %.1f s simulated in %.2f s wall, sent slow %d fast %d input %d -> %s\n", s.name.c_str(),
+                    c->slug.c_str(), us_to_s(info.duration_us), wall, counts.sent[0], counts.sent[1], counts.sent[2],
+                    dir.string().c_str());
+    }
+    return 0;
+}
+
+int cmd_live(const Args &a) {
+    const std::string role = a.get("--role");
+    if (role != "plant" && role != "observer" && role != "monitor") throw HarnessError("live needs --role plant, observer or monitor");
+    if (!a.has("--scenario") || !a.has("--case")) throw HarnessError("live needs --scenario FILE and --case SLUG");
+    const Design d = load_checked_design(a);
+    const Scenario s = load_scenario(a.get("--scenario"));
+    const CaseSpec &c = find_case(s, a.get("--case"));
+    const RunInfo info = make_info(s, c, d, a, "live");
+    const std::string url = a.get("--url", "udpm://239.255.76.67:7667?ttl=0");
+    const double speed = a.has("--speed") ? parse_double(a.get("--speed"), "--speed") : 1.0;
+    if (!(speed > 0)) throw HarnessError("--speed must be > 0");
+    Bus bus(url);
+    if (role == "plant") {
+        PlantRole plant(d, s, c, info, bus, false, speed);
+        plant.run();
+        const RunCounts &k = plant.counts();
+        std::printf("plant: done, sent slow %d fast %d input %d\n", k.sent[0], k.sent[1], k.sent[2]);
+        return 0;
+    }
+    // Observer and monitor stop at the end-of-run header, or after the run
+    // length (in wall time) plus a grace period if that header was lost.
+    const double limit_s = us_to_s(info.duration_us) / speed + 10.0;
+    const auto t0 = std::chrono::steady_clock::now();
+    auto expired = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > limit_s; };
+    if (role == "observer") {
+        ObserverRole observer(d, bus, true);
+        while (!observer.done() && !expired()) bus.handle_timeout(100);
+        std::printf("observer: done, rejected %d messages\n", observer.rejected_messages());
+        return 0;
+    }
+    const fs::path dir = make_dir(a.get("--out", "build/live/" + s.name + "/" + c.slug));
+    bus.open_log((dir / "run.lcmlog").string(), false);
+    MonitorRole monitor(d, bus, (dir / "trace.csv").string(), true);
+    while (!monitor.done() && !expired()) bus.handle_timeout(100);
+    // Let the last estimates arrive.
+    for (int i = 0; i < 5; ++i) bus.handle_timeout(50);
+    std::printf("monitor: %lld records -> %s\n", static_cast<long long>(monitor.rows()), dir.string().c_str());
+    return monitor.done() ? 0 : 2;
+}
+
+int cmd_check_log(const Args &a) {
+    if (a.positional.size() != 1) throw HarnessError("check-log needs one FILE");
+    const std::string path = a.positional[0];
+    if (!fs::exists(path)) throw HarnessError("no such log " + path);
+    lcm::LogFile log(path, "r");
+    if (!log.good()) throw HarnessError("cannot read LCM log " + path);
+    std::map<std::string, long> counts;
+    long n = 0;
+    while (const lcm::LogEvent *ev = log.readNextEvent()) {
+        const std::string ch = ev->channel;
+        const size_t len = static_cast<size_t>(ev->datalen);
+        try {
+            if (ch == kChPacket) decode<spo_lcm::spo_packet_t>(ev->data, len, ch);
+            else if (ch == kChTruth) decode<spo_lcm::spo_truth_t>(ev->data, len, ch);
+            else if (ch == kChEstimate) decode<spo_lcm::spo_estimate_t>(ev->data, len, ch);
+            else if (ch == kChError) decode<spo_lcm::spo_error_t>(ev->data, len, ch);
+            else if (ch == kChRun) decode<spo_lcm::spo_run_header_t>(ev->data, len, ch);
+            else throw HarnessError("unknown channel " + ch);
+        } catch (const HarnessError &e) {
+            throw HarnessError(path + ": event " + std::to_string(n) + ": " + e.what());
+        }
+        counts[ch]++;
+        ++n;
+    }
+    if (n == 0) throw HarnessError(path + " holds no LCM event");
+    for (const auto &kv : counts) std::printf("%s %ld\n", kv.first.c_str(), kv.second);
+    return 0;
+}
+
+int cmd_info() {
+    const FwInfo f = firmware_info();
+    nlohmann::ordered_json j;
+    j["design"] = f.design_name;
+    j["design_sha256"] = f.design_sha256;
+    j["build"] = f.build;
+    j["design_json"] = SPO_HARNESS_DESIGN_JSON;
+    j["n_x"] = f.n_x;
+    j["n_z"] = f.n_z;
+    j["n_ys"] = f.n_ys;
+    j["n_yf"] = f.n_yf;
+    j["n_u"] = f.n_u;
+    j["n_nodes"] = f.nodes.size();
+    j["max_step_us"] = f.max_step_us;
+    j["q_sig"] = f.q_sig;
+    j["q_coef"] = f.q_coef;
+    std::printf("%s\n", j.dump(2).c_str());
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char **argv) {
+    try {
+        const Args a = parse_args(argc, argv);
+        if (a.cmd == "run") return cmd_run(a);
+        if (a.cmd == "live") return cmd_live(a);
+        if (a.cmd == "check-log") return cmd_check_log(a);
+        if (a.cmd == "info") return cmd_info();
+        if (a.cmd == "-h" || a.cmd == "--help") {
+            std::fputs(kUsage, stdout);
+            return 0;
+        }
+        throw HarnessError("unknown command '" + a.cmd + "'");
+    } catch (const HarnessError &e) {
+        std::string msg = e.what();
+        const auto nl = msg.find('\n');
+        std::fprintf(stderr, "spo-harness: error: %s\n", msg.substr(0, nl).c_str());
+        return 2;
+    } catch (const std::exception &e) {
+        std::fprintf(stderr, "spo-harness: internal error: %s\n", e.what());
+        return 1;
+    }
+}

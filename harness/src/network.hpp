@@ -1,0 +1,68 @@
+// The network of the paper's section "Network": transmission instants that
+// satisfy eqn: Stefan timer - Observer, node scheduling on a channel with
+// several nodes, and optional loss / duplication / delay.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <string>
+#include <vector>
+
+#include "design.hpp"
+#include "scenario.hpp"
+#include "signals.hpp"
+
+namespace spoh {
+
+struct Instant {
+    int64_t t_us;
+    Channel channel;  // kSlow or kFast (the shared output channel)
+};
+
+// Instants of T^s and T^f. The slow instants follow their own timing mode
+// exactly; the fast instants are placed around them so that
+//   eqn: timer eqn1 - Observer   tau_miati^s <= t^s_{k+1} - t^s_k <= tau_mati^s
+//   eqn: timer eqn2 - Observer   tau_miati^f <= t^f_{k+1} - t^f_k <= tau_mati^f
+//   eqn: timer eqn3 - Observer   tau_miati^f <= t_{k+1} - t_k  (any two)
+// hold; slow and fast never coincide. Every emitted instant is re-checked
+// against these bounds (an internal error is raised if one ever failed).
+class OutputSchedule {
+  public:
+    OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t seed);
+    Instant next();
+    int64_t miati_s_us() const { return miati_s_; }
+    int64_t mati_s_us() const { return mati_s_; }
+    int64_t miati_f_us() const { return miati_f_; }
+    int64_t mati_f_us() const { return mati_f_; }
+
+  private:
+    int64_t draw_slow();
+    int64_t draw_fast();
+    void iterate();
+    void emit(int64_t t, Channel ch);
+
+    std::string mode_;
+    int64_t miati_s_, mati_s_, miati_f_, mati_f_;
+    int64_t period_s_, period_f_;
+    Rng rng_;
+    int64_t last_s_ = 0, last_f_ = 0, next_s_ = 0;
+    int64_t prev_any_ = 0, prev_s_ = 0, prev_f_ = 0;
+    std::deque<Instant> out_;
+};
+
+// Which node of a channel transmits at an instant of that channel.
+class Protocol {
+  public:
+    Protocol(std::string kind, std::vector<int> nodes, const std::string &channel_name);
+    // err[i]: |network-induced error| of nodes()[i] now (used by "tod").
+    int pick(const std::vector<double> &err);
+    const std::vector<int> &nodes() const { return nodes_; }
+    const std::string &kind() const { return kind_; }
+
+  private:
+    std::string kind_;
+    std::vector<int> nodes_;
+    size_t turn_ = 0;
+};
+
+}  // namespace spoh

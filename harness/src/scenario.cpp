@@ -1,0 +1,243 @@
+#include "scenario.hpp"
+
+#include <set>
+#include <toml++/toml.h>
+
+namespace spoh {
+namespace {
+
+[[noreturn]] void fail(const std::string &path, const std::string &msg) {
+    throw HarnessError("scenario " + path + ": " + msg);
+}
+
+void check_keys(const toml::table &t, const std::set<std::string> &allowed, const std::string &path,
+                const std::string &where) {
+    for (const auto &kv : t) {
+        const std::string k(kv.first.str());
+        if (!allowed.count(k)) fail(path, "unknown key '" + where + k + "'");
+    }
+}
+
+double get_num(const toml::table &t, const std::string &key, const std::string &path, const std::string &where,
+               std::optional<double> dflt = std::nullopt) {
+    const toml::node *n = t.get(key);
+    if (!n) {
+        if (dflt) return *dflt;
+        fail(path, "missing '" + where + key + "'");
+    }
+    if (auto v = n->value<double>()) return *v;
+    fail(path, "'" + where + key + "' must be a number");
+}
+
+std::string get_str(const toml::table &t, const std::string &key, const std::string &path,
+                    const std::string &where, std::optional<std::string> dflt = std::nullopt) {
+    const toml::node *n = t.get(key);
+    if (!n) {
+        if (dflt) return *dflt;
+        fail(path, "missing '" + where + key + "'");
+    }
+    if (auto v = n->value<std::string>()) return *v;
+    fail(path, "'" + where + key + "' must be a string");
+}
+
+std::vector<double> get_vec(const toml::table &t, const std::string &key, const std::string &path) {
+    const toml::node *n = t.get(key);
+    if (!n) return {};
+    const toml::array *a = n->as_array();
+    if (!a) fail(path, "'" + key + "' must be a list of numbers");
+    std::vector<double> out;
+    for (const auto &e : *a) {
+        auto v = e.value<double>();
+        if (!v) fail(path, "'" + key + "' must be a list of numbers");
+        out.push_back(*v);
+    }
+    return out;
+}
+
+InputProfile parse_input(const toml::table &t, const std::string &path, const std::string &w) {
+    InputProfile p;
+    const std::string kind = get_str(t, "kind", path, w);
+    if (kind == "constant") {
+        check_keys(t, {"kind", "value"}, path, w);
+        p.kind = InputProfile::kConstant;
+        p.value_ = get_num(t, "value", path, w);
+    } else if (kind == "ramp") {
+        check_keys(t, {"kind", "a", "b"}, path, w);
+        p.kind = InputProfile::kRamp;
+        p.a = get_num(t, "a", path, w);
+        p.b = get_num(t, "b", path, w, 0.0);
+    } else if (kind == "sinusoid") {
+        check_keys(t, {"kind", "amplitude", "omega", "phase", "offset"}, path, w);
+        p.kind = InputProfile::kSinusoid;
+        p.amplitude = get_num(t, "amplitude", path, w);
+        p.omega = get_num(t, "omega", path, w);
+        p.phase = get_num(t, "phase", path, w, 0.0);
+        p.offset = get_num(t, "offset", path, w, 0.0);
+    } else if (kind == "rate_limited_step") {
+        check_keys(t, {"kind", "initial", "final", "t_step", "rate"}, path, w);
+        p.kind = InputProfile::kRateLimitedStep;
+        p.initial = get_num(t, "initial", path, w, 0.0);
+        p.final_ = get_num(t, "final", path, w);
+        p.t_step = get_num(t, "t_step", path, w, 0.0);
+        p.rate = get_num(t, "rate", path, w);
+        if (!(p.rate > 0)) fail(path, "'" + w + "rate' must be > 0");
+        if (p.t_step < 0) fail(path, "'" + w + "t_step' must be >= 0");
+    } else {
+        fail(path, "'" + w + "kind' is '" + kind + "', expected constant, ramp, sinusoid or rate_limited_step");
+    }
+    return p;
+}
+
+NoiseModel parse_noise(const toml::table &t, const std::string &path, const std::string &w) {
+    NoiseModel m;
+    const std::string kind = get_str(t, "kind", path, w);
+    if (kind == "none") {
+        check_keys(t, {"kind"}, path, w);
+    } else if (kind == "sinusoid") {
+        check_keys(t, {"kind", "amplitude", "omega", "phase"}, path, w);
+        m.kind = NoiseModel::kSinusoid;
+        m.amplitude = get_num(t, "amplitude", path, w);
+        m.omega = get_num(t, "omega", path, w);
+        m.phase = get_num(t, "phase", path, w, 0.0);
+    } else if (kind == "uniform") {
+        check_keys(t, {"kind", "bound"}, path, w);
+        m.kind = NoiseModel::kUniform;
+        m.bound = get_num(t, "bound", path, w);
+        if (m.bound < 0) fail(path, "'" + w + "bound' must be >= 0");
+    } else if (kind == "gaussian") {
+        check_keys(t, {"kind", "sigma", "clip"}, path, w);
+        m.kind = NoiseModel::kGaussian;
+        m.sigma = get_num(t, "sigma", path, w);
+        m.clip = get_num(t, "clip", path, w, 3.0 * m.sigma);
+        if (m.sigma < 0 || m.clip < 0) fail(path, "'" + w + "sigma' and 'clip' must be >= 0");
+    } else {
+        fail(path, "'" + w + "kind' is '" + kind + "', expected none, sinusoid, uniform or gaussian");
+    }
+    return m;
+}
+
+// A table, or a list of tables (one per row / input).
+template <class T, class F>
+std::vector<T> parse_list(const toml::node *n, const std::string &path, const std::string &w, F f) {
+    std::vector<T> out;
+    if (const toml::table *t = n->as_table()) {
+        out.push_back(f(*t, path, w + "."));
+    } else if (const toml::array *a = n->as_array()) {
+        int i = 0;
+        for (const auto &e : *a) {
+            const toml::table *et = e.as_table();
+            if (!et) fail(path, "'" + w + "' must be a table or a list of tables");
+            out.push_back(f(*et, path, w + "[" + std::to_string(i++) + "]."));
+        }
+        if (out.empty()) fail(path, "'" + w + "' is an empty list");
+    } else {
+        fail(path, "'" + w + "' must be a table or a list of tables");
+    }
+    return out;
+}
+
+void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path, const std::string &w) {
+    check_keys(t, {"timing", "slow_period_s", "fast_period_s", "slow_protocol", "fast_protocol", "loss",
+                   "duplicate", "delay_s", "jitter_s", "duplicate_gap_s", "initial_sync"},
+               path, w);
+    n.timing = get_str(t, "timing", path, w, n.timing);
+    if (n.timing != "periodic" && n.timing != "uniform" && n.timing != "worst_case") {
+        fail(path, "'" + w + "timing' is '" + n.timing + "', expected periodic, uniform or worst_case");
+    }
+    if (t.get("slow_period_s")) n.slow_period_s = get_num(t, "slow_period_s", path, w);
+    if (t.get("fast_period_s")) n.fast_period_s = get_num(t, "fast_period_s", path, w);
+    for (const char *k : {"slow_protocol", "fast_protocol"}) {
+        if (!t.get(k)) continue;
+        const std::string v = get_str(t, k, path, w);
+        if (v != "single" && v != "round_robin" && v != "tod") {
+            fail(path, "'" + w + k + "' is '" + v + "', expected single, round_robin or tod");
+        }
+        (std::string(k) == "slow_protocol" ? n.slow_protocol : n.fast_protocol) = v;
+    }
+    n.loss = get_num(t, "loss", path, w, n.loss);
+    n.duplicate = get_num(t, "duplicate", path, w, n.duplicate);
+    n.delay_s = get_num(t, "delay_s", path, w, n.delay_s);
+    n.jitter_s = get_num(t, "jitter_s", path, w, n.jitter_s);
+    n.duplicate_gap_s = get_num(t, "duplicate_gap_s", path, w, n.duplicate_gap_s);
+    if (const toml::node *b = t.get("initial_sync")) {
+        auto v = b->value<bool>();
+        if (!v) fail(path, "'" + w + "initial_sync' must be true or false");
+        n.initial_sync = *v;
+    }
+    if (n.loss < 0 || n.loss >= 1 || n.duplicate < 0 || n.duplicate > 1) {
+        fail(path, "'" + w + "loss' must be in [0, 1) and 'duplicate' in [0, 1]");
+    }
+    if (n.delay_s < 0 || n.jitter_s < 0 || n.duplicate_gap_s <= 0) {
+        fail(path, "'" + w + "delay_s' and 'jitter_s' must be >= 0, 'duplicate_gap_s' > 0");
+    }
+}
+
+}  // namespace
+
+Scenario load_scenario(const std::string &path) {
+    toml::table root;
+    try {
+        root = toml::parse_file(path);
+    } catch (const toml::parse_error &e) {
+        fail(path, std::string("not valid TOML: ") + std::string(e.description()));
+    }
+    check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network",
+                      "defaults", "cases"},
+               path, "");
+    Scenario s;
+    s.path = path;
+    s.name = get_str(root, "name", path, "");
+    s.title = get_str(root, "title", path, "", s.name);
+    s.design = get_str(root, "design", path, "");
+    s.duration_s = get_num(root, "duration_s", path, "");
+    s.record_dt_s = get_num(root, "record_dt_s", path, "", 0.005);
+    const double seed = get_num(root, "seed", path, "", 1.0);
+    if (seed < 0 || seed != static_cast<double>(static_cast<uint64_t>(seed))) fail(path, "'seed' must be a non-negative integer");
+    s.seed = static_cast<uint64_t>(seed);
+    if (!(s.duration_s > 0) || s.duration_s > 4000) fail(path, "'duration_s' must be in (0, 4000] (the firmware clock is 32-bit microseconds)");
+    if (!(s.record_dt_s >= 1e-4) || s.record_dt_s > s.duration_s) fail(path, "'record_dt_s' must be in [1e-4, duration_s]");
+    if (const toml::table *init = root["initial"].as_table()) {
+        check_keys(*init, {"x_p", "z_p"}, path, "initial.");
+        s.x_p0 = get_vec(*init, "x_p", path);
+        s.z_p0 = get_vec(*init, "z_p", path);
+    }
+    NetworkSpec net;
+    if (const toml::table *n = root["network"].as_table()) parse_network(*n, net, path, "network.");
+    CaseSpec defaults;
+    defaults.u = {InputProfile{}};
+    defaults.v1 = {NoiseModel{}};
+    defaults.v2 = {NoiseModel{}};
+    if (const toml::table *d = root["defaults"].as_table()) {
+        check_keys(*d, {"u", "v1", "v2"}, path, "defaults.");
+        if (const toml::node *n = d->get("u")) defaults.u = parse_list<InputProfile>(n, path, "defaults.u", parse_input);
+        if (const toml::node *n = d->get("v1")) defaults.v1 = parse_list<NoiseModel>(n, path, "defaults.v1", parse_noise);
+        if (const toml::node *n = d->get("v2")) defaults.v2 = parse_list<NoiseModel>(n, path, "defaults.v2", parse_noise);
+    }
+    const toml::array *cases = root["cases"].as_array();
+    if (!cases || cases->empty()) fail(path, "needs at least one [[cases]] table");
+    std::set<std::string> slugs;
+    int i = 0;
+    for (const auto &e : *cases) {
+        const std::string w = "cases[" + std::to_string(i++) + "].";
+        const toml::table *t = e.as_table();
+        if (!t) fail(path, "'cases' must be an array of tables");
+        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s"}, path, w);
+        CaseSpec c = defaults;
+        c.network = net;
+        c.name = get_str(*t, "name", path, w);
+        c.slug = get_str(*t, "slug", path, w);
+        if (c.slug.empty() || c.slug.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_-") != std::string::npos) {
+            fail(path, "'" + w + "slug' must be non-empty and use only a-z, 0-9, _ and -");
+        }
+        if (!slugs.insert(c.slug).second) fail(path, "two cases have the slug '" + c.slug + "'");
+        if (const toml::node *n = t->get("u")) c.u = parse_list<InputProfile>(n, path, w + "u", parse_input);
+        if (const toml::node *n = t->get("v1")) c.v1 = parse_list<NoiseModel>(n, path, w + "v1", parse_noise);
+        if (const toml::node *n = t->get("v2")) c.v2 = parse_list<NoiseModel>(n, path, w + "v2", parse_noise);
+        if (const toml::table *n = (*t)["network"].as_table()) parse_network(*n, c.network, path, w + "network.");
+        if (t->get("duration_s")) c.duration_s = get_num(*t, "duration_s", path, w);
+        s.cases.push_back(c);
+    }
+    return s;
+}
+
+}  // namespace spoh

@@ -1,0 +1,58 @@
+// Scenario files (harness/scenarios/*.toml): the run settings shared by all
+// cases, and one case per curve of a figure. See docs/harness.md.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "signals.hpp"
+
+namespace spoh {
+
+struct NetworkSpec {
+    std::string timing = "periodic";  // periodic | uniform | worst_case
+    std::optional<double> slow_period_s, fast_period_s;  // periodic mode; default: the MATIs
+    std::optional<std::string> slow_protocol, fast_protocol;  // default: design.json
+    double loss = 0;        // probability a transmission is lost
+    double duplicate = 0;   // probability a delivered packet arrives twice
+    double delay_s = 0;     // constant transmission-to-arrival delay
+    double jitter_s = 0;    // extra delay, uniform on [0, jitter_s]
+    double duplicate_gap_s = 0.0001;  // the copy arrives this much after the original
+    bool initial_sync = true;  // every node delivers a packet at t = 0
+};
+
+struct CaseSpec {
+    std::string name;  // legend text
+    std::string slug;  // run folder name
+    std::vector<InputProfile> u;   // one per input, or one for all
+    std::vector<NoiseModel> v1;    // one per slow row, or one for all
+    std::vector<NoiseModel> v2;    // one per fast row, or one for all
+    NetworkSpec network;
+    std::optional<double> duration_s;
+};
+
+struct Scenario {
+    std::string path;
+    std::string name;
+    std::string title;
+    std::string design;  // design name the scenario is written for
+    double duration_s = 20;
+    double record_dt_s = 0.005;
+    uint64_t seed = 1;
+    std::vector<double> x_p0, z_p0;  // default: zeros
+    std::vector<CaseSpec> cases;
+};
+
+Scenario load_scenario(const std::string &path);
+
+// Broadcast "one for all" lists to n entries; throws if the count is wrong.
+template <class T>
+std::vector<T> expand(const std::vector<T> &v, int n, const std::string &what) {
+    if (static_cast<int>(v.size()) == n) return v;
+    if (v.size() == 1) return std::vector<T>(static_cast<size_t>(n), v[0]);
+    throw HarnessError("scenario: " + what + " has " + std::to_string(v.size()) +
+                       " entries, the design has " + std::to_string(n));
+}
+
+}  // namespace spoh
