@@ -29,6 +29,7 @@ $(SPO_LIB_Q): $(HOST_DIR)/spo_q.o
 	rm -f $@ && ar rcs $@ $^
 
 include $(SPO_DIR)/cross.mk
+include $(SPO_DIR)/bench.mk
 
 clean:
 	rm -rf $(BUILD)/firmware

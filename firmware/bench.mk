@@ -1,0 +1,28 @@
+# Benchmarks (included by firmware/Makefile): `make -C firmware bench`.
+BENCH_DIR    := $(BUILD)/firmware/bench
+BENCH_BUILDS := m4f-f32 m4-q m0p-q
+CPU_M4       := -mcpu=cortex-m4 -mthumb
+bench_cpu     = $(if $(findstring m4f,$(1)),$(CPU_M4F),$(if $(findstring m4-,$(1)),$(CPU_M4),$(CPU_M0P)))
+bench_num     = $(if $(findstring -q,$(1)),-DSPO_FIXED=1,)
+BENCH_CFG_C  := $(BENCH_DIR)/bench_n10_config.c
+BENCH_SRCS   := $(SPO_SRCS) $(SPO_DIR)/bench/bench_main.c $(EX_DIR)/example_config.c $(BENCH_CFG_C)
+
+.PHONY: bench
+bench: $(foreach b,$(BENCH_BUILDS),$(BENCH_DIR)/bench-$(b).elf) cross-objs
+	@$(PY) $(SPO_DIR)/tools/bench_unicorn.py $(foreach b,$(BENCH_BUILDS),$(b)=$(BENCH_DIR)/bench-$(b).elf)
+	@echo "Flash of the library code (text of spo.o, arm-none-eabi-size):"
+	@for c in $(CROSS_CFGS); do printf '  %-12s %6s bytes\n' $$c "$$($(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | awk 'NR==2{print $$1}')"; done
+
+$(BENCH_CFG_C): $(SPO_DIR)/tools/gen_bench_config.py
+	@mkdir -p $(@D)
+	$(PY) $< $@
+
+define bench_rules
+$(BENCH_DIR)/bench-$(1).elf: $(BENCH_SRCS) $(SPO_HDRS) $(EX_LD)
+	@mkdir -p $$(@D)
+	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(ARM_COMMON) -I$(SPO_INC) \
+	  $(BENCH_SRCS) --specs=nano.specs --specs=nosys.specs -nostartfiles -T$(EX_LD) \
+	  -Wl,--gc-sections -Wl,--undefined=bench_init -Wl,--undefined=bench_receive \
+	  -Wl,--undefined=bench_advance -o $$@
+endef
+$(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b))))

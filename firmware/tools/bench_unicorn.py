@@ -1,0 +1,159 @@
+"""Count instructions of spo_* calls by running Cortex-M builds in unicorn.
+
+Usage: bench_unicorn.py LABEL=ELF [LABEL=ELF ...]
+
+Each ELF is a benchmark image (firmware/bench/bench_main.c) linked with
+firmware/examples/cortex_m.ld. All images run on unicorn's Cortex-M4 model
+(ARMv6-M code is a subset of ARMv7E-M, so the M0+ build runs unchanged and
+its instruction count is that of the M0+ binary; cycles are not modelled).
+This is a benchmark, not a test: it prints a table and fails only if a call
+returns an error status.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
+from unicorn import arm_const as arm
+
+FLASH, FLASH_LEN = 0x08000000, 256 * 1024
+RAM, RAM_LEN = 0x20000000, 64 * 1024
+RET = FLASH + FLASH_LEN - 16  # return address trap, never executed
+PREFIX = os.environ.get("ARM_PREFIX", "arm-none-eabi-")
+
+# (config index in bench_init, name, node 0 block size, max_step_us)
+CONFIGS = [(0, "paper n=2", 1, 500), (1, "n=10", 5, 200)]
+K_STEPS = 20
+
+
+@dataclass
+class Call:
+    status: int
+    instructions: int
+    stack: int
+
+
+class Machine:
+    def __init__(self, elf: str) -> None:
+        self.syms = symbols(elf)
+        self.uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+        self.uc.ctl_set_cpu_model(arm.UC_CPU_ARM_CORTEX_M4)
+        self.uc.mem_map(FLASH, FLASH_LEN)
+        self.uc.mem_map(RAM, RAM_LEN)
+        with tempfile.TemporaryDirectory() as tmp:
+            for sections, base in (
+                ([".isr_vector", ".text", ".ARM.exidx"], FLASH),
+                ([".data"], None),
+            ):
+                out = os.path.join(tmp, "img.bin")
+                args = [PREFIX + "objcopy", "-O", "binary"]
+                for s in sections:
+                    args += ["-j", s]
+                subprocess.run([*args, elf, out], check=True)
+                with open(out, "rb") as f:
+                    blob = f.read()
+                addr = base if base is not None else self.syms.get("_sdata", (RAM, 0))[0]
+                if blob:
+                    self.uc.mem_write(addr, blob)
+        self.count = 0
+        self.min_sp = RAM + RAM_LEN
+        self.uc.hook_add(UC_HOOK_CODE, self._hook)
+
+    def _hook(self, uc: Uc, address: int, size: int, user: object) -> None:
+        self.count += 1
+        sp = uc.reg_read(arm.UC_ARM_REG_SP)
+        if sp < self.min_sp:
+            self.min_sp = sp
+
+    def call(self, name: str, *args: int) -> Call:
+        top = RAM + RAM_LEN
+        regs = [arm.UC_ARM_REG_R0, arm.UC_ARM_REG_R1, arm.UC_ARM_REG_R2, arm.UC_ARM_REG_R3]
+        for reg, val in zip(regs, args, strict=False):
+            self.uc.reg_write(reg, val & 0xFFFFFFFF)
+        self.uc.reg_write(arm.UC_ARM_REG_SP, top)
+        self.uc.reg_write(arm.UC_ARM_REG_LR, RET | 1)
+        self.count = 0
+        self.min_sp = top
+        self.uc.emu_start(self.syms[name][0] | 1, RET)
+        status = self.uc.reg_read(arm.UC_ARM_REG_R0)
+        return Call(status, self.count, top - self.min_sp)
+
+
+def symbols(elf: str) -> dict[str, tuple[int, int]]:
+    out = subprocess.run([PREFIX + "nm", "-S", elf], check=True, capture_output=True, text=True)
+    syms: dict[str, tuple[int, int]] = {}
+    for line in out.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            syms[parts[3]] = (int(parts[0], 16), int(parts[1], 16))
+        elif len(parts) == 3:
+            syms[parts[2]] = (int(parts[0], 16), 0)
+    return syms
+
+
+def ok(c: Call, what: str) -> Call:
+    if c.status != 0:
+        sys.stderr.write(f"bench: {what} returned status {c.status}\n")
+        sys.exit(1)
+    return c
+
+
+def bench(label: str, elf: str) -> list[str]:
+    rows = []
+    for index, name, block, step in CONFIGS:
+        m = Machine(elf)
+        init = ok(m.call("bench_init", index), "spo_init")
+        empty = ok(m.call("bench_advance", 0), "spo_advance (empty)")
+        recv = ok(m.call("bench_receive", 0, 0, block), "spo_receive")
+        jump = ok(m.call("bench_advance", 0), "spo_advance (one packet)")
+        one = ok(m.call("bench_advance", step), "spo_advance (1 step)")
+        many = ok(m.call("bench_advance", step + K_STEPS * step), "spo_advance (K steps)")
+        per_step = (many.instructions - one.instructions) / (K_STEPS - 1)
+        size = m.syms["g_obs"][1]
+        stack = max(c.stack for c in (init, empty, recv, jump, one, many))
+        rows.append(
+            f"| {label:<8} | {name:<9} | {recv.instructions:>7} | {per_step:>9.0f} | "
+            f"{jump.instructions - empty.instructions:>7} | {empty.instructions:>8} | "
+            f"{init.instructions:>6} | {stack:>5} | {size:>6} |"
+        )
+    return rows
+
+
+def main(argv: list[str]) -> int:
+    if not argv:
+        sys.stderr.write("usage: bench_unicorn.py LABEL=ELF [...]\n")
+        return 2
+    print("Instructions per call on the unicorn Cortex-M4 model (all builds -O2)")
+    print(
+        "| build    | config    | receive | Euler step| jump    | advance0 "
+        "| init   | stack | sizeof |"
+    )
+    print(
+        "|----------|-----------|---------|-----------|---------|----------|--------|-------|--------|"
+    )
+    for spec in argv:
+        label, _, elf = spec.partition("=")
+        for row in bench(label, elf):
+            print(row)
+    print("receive: spo_receive of a node-0 packet (1 value; 5 for n=10).")
+    print(
+        f"Euler step: one sub-step of spo_advance, "
+        f"(I({K_STEPS} steps) - I(1 step)) / {K_STEPS - 1}."
+    )
+    print("jump: extra cost of spo_advance applying one queued packet (drain, jump, forcing).")
+    print(
+        "advance0: spo_advance with an empty queue and no time elapsed. stack: bytes, deepest call."
+    )
+    print(
+        "sizeof: bytes of spo_observer_t with the default capacities (SPO_MAX_* = 10/10/10/4/16/8)."
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
