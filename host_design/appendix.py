@@ -188,13 +188,14 @@ def appendix_constants(
     lam11 = a_s / abar_us
     mu = opts.mu_frac * lam11
     mu1 = opts.mu1_frac * lam11
-    # lambda-tilde in (exp(-mu1 tau_miati), 1) (eqn: tilde lambda - Observer) and
-    # lambda in (lambda-tilde, 1): fixed fractions of the log-interval.
-    lam_tilde = math.exp(-LT_FRAC * mu1 * tau_m)
-    lam = math.exp(-0.5 * LT_FRAC * mu1 * tau_m)
+    # lambda-tilde in (exp(-mu1 tau_miati), 1) (eqn: tilde lambda - Observer): first
+    # the budget LT_FRAC fixes how far a_d may grow (the quadratic for d), then,
+    # once d is chosen, lambda-tilde is lowered to a_d exp(-mu1 tau_miati) when
+    # the budget was not used up (faster certified rate; docs/theory.md A6).
+    lam_tilde_budget = math.exp(-LT_FRAC * mu1 * tau_m)
     qa = max((lam1 + 0.5 * lam5) / (gs * lam_s_star), 0.5 * lam4)
     qb = lam2 / (2.0 * math.sqrt(gs * lam_s_star))
-    qc = 1.0 - lam_tilde * math.exp(mu1 * tau_m)  # < 0
+    qc = 1.0 - lam_tilde_budget * math.exp(mu1 * tau_m)  # < 0
     if qa > 0.0:
         root_d = (-qb + math.sqrt(qb * qb - 4.0 * qa * qc)) / (2.0 * qa)
         d_max = root_d * root_d
@@ -213,6 +214,8 @@ def appendix_constants(
         d = min(d_max, abar_us / abar_uf)
     a_d = 1.0 + qa * d + qb * math.sqrt(d)
     a_v = d * (lam3 + 0.5 * lam5) + 0.5 * lam4
+    lam_tilde = max(a_d, 1.0 + 1e-12) * math.exp(-mu1 * tau_m)
+    lam = math.sqrt(lam_tilde)
     a_u = min(a_us, d * a_uf)
     abar_u = max(abar_us, d * abar_uf)
 

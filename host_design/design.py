@@ -35,8 +35,8 @@ from host_design.plant import Plant
 from host_design.protocol import ProtocolConstants, protocol_constants
 from host_design.timing import lambda_max_for, lemma_eta, mati_T
 
-A_RHO_GRID = (1e-3, 1e-2, 1e-1, 1.0, 10.0)
-A_RHO_GRID_SEARCH = (1e-2, 1e-1, 1.0)
+A_RHO_GRID = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+A_RHO_GRID_SEARCH = (1e-2, 1e-1, 1.0, 10.0)
 LAMBDA_FRACS = (0.1, 0.3, 0.5, 0.7, 0.9)
 LAMBDA_FRACS_SEARCH = (0.3, 0.7)
 

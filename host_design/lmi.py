@@ -20,6 +20,7 @@ that fails re-verification raises CertificateError; it is never returned.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -51,10 +52,14 @@ def _solve(prob: cp.Problem, condition: str) -> str:
     last = ""
     for solver in ("CLARABEL", "SCS"):
         try:
-            if solver == "SCS":
-                prob.solve(solver=solver, eps=1e-9, max_iters=200000)
-            else:
-                prob.solve(solver=solver)
+            # "inaccurate" results are accepted only because every result is
+            # re-verified afterwards; cvxpy's warning about them is noise here.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                if solver == "SCS":
+                    prob.solve(solver=solver, eps=1e-9, max_iters=200000)
+                else:
+                    prob.solve(solver=solver)
         except cp.error.SolverError as exc:
             last = f"{solver}: {exc}"
             continue

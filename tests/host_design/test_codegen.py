@@ -1,0 +1,168 @@
+"""The generated configuration compiles with the firmware and drives the same observer.
+
+The firmware sources are compiled directly (firmware/spo.mk: SPO_SRCS, SPO_INC)
+with the full warning set and -Werror, once as float32 and once with
+SPO_FIXED=1. The driver (c/design_driver.c) feeds a deterministic packet
+schedule; the fixed-point trajectory must stay within FIXED_BOUND of the float
+one, and the float one within EULER_BOUND of an exact (matrix exponential)
+numpy evaluation of `eqn: observer` with the same held values.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+ROOT = Path(__file__).resolve().parents[2]
+FW = ROOT / "firmware"
+SRCS = sorted((FW / "src").glob("*.c"))
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Werror"]
+FIXED_BOUND = 1e-5  # absolute; measured 1.6e-7 (paper) and 1.5e-7 (multinode)
+EULER_BOUND = 1e-3  # relative to max |state|; measured 1.6e-4 (paper), 2.8e-5 (multinode)
+
+pytestmark = pytest.mark.skipif(
+    shutil.which("gcc") is None or not SRCS, reason="gcc or firmware/src/*.c not available"
+)
+
+
+def _build(design_dir: Path, fixed: bool, tmp: Path) -> Path:
+    exe = tmp / ("driver_q" if fixed else "driver_f")
+    cmd = ["gcc", *WARN, "-O2", f"-I{FW / 'include'}", f"-I{FW / 'src'}",
+           f"-I{design_dir / 'firmware'}", *map(str, SRCS),
+           str(design_dir / "firmware" / "spo_design.c"),
+           str(Path(__file__).parent / "c" / "design_driver.c"), "-lm", "-o", str(exe)]  # fmt: skip
+    if fixed:
+        cmd.insert(1, "-DSPO_FIXED=1")
+    r = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def _run(exe: Path) -> np.ndarray:
+    r = subprocess.run([str(exe)], capture_output=True, text=True, check=False, timeout=60)
+    assert r.returncode == 0, f"driver exit {r.returncode}: {r.stderr}"
+    return np.loadtxt(r.stdout.splitlines())
+
+
+@pytest.fixture(scope="module", params=["paper", "multinode"])
+def trajectories(request, tmp_path_factory):
+    case = request.getfixturevalue(request.param)
+    tmp = tmp_path_factory.mktemp(f"c_{request.param}")
+    f = _run(_build(case["out"], False, tmp))
+    q = _run(_build(case["out"], True, tmp))
+    return case, f, q
+
+
+def test_fixed_matches_float_within_bound(trajectories):
+    _case, f, q = trajectories
+    assert f.shape == q.shape and f.shape[0] == 201
+    assert np.max(np.abs(f[:, 1:])) > 1e-2  # the observer actually moved
+    assert np.max(np.abs(q[:, 1:] - f[:, 1:])) <= FIXED_BOUND
+
+
+def _signal(channel: str, row: int, t: float) -> float:
+    if channel == "slow":
+        return 0.5 * np.sin(0.5 * t + row)
+    if channel == "fast":
+        return 0.3 * np.cos(0.7 * t + row) + 0.05 * np.sin(9.0 * t)
+    return 0.5 + 0.1 * row
+
+
+def _reference(case) -> np.ndarray:
+    """`eqn: observer` with zero-order-held values, flowed exactly between packets."""
+    doc = case["doc"]
+    pl = {k: np.array(v) for k, v in doc["plant"].items() if k != "epsilon"}
+    eps = doc["plant"]["epsilon"]
+    g = {k: np.array(doc["gains"][k]) for k in ("L1s", "L1f", "L2s", "L2f")}
+    nx, nz = pl["A11"].shape[0], pl["A22"].shape[0]
+    nys, nyf, nu = pl["C1s"].shape[0], pl["C2f"].shape[0], pl["B1"].shape[1]
+    m = np.block([[pl["A11"], pl["A12"]], [pl["A21"] / eps, pl["A22"] / eps]])
+    bu = np.vstack([pl["B1"], pl["B2"] / eps])
+    ls = np.vstack([g["L1s"], g["L2s"] / eps])
+    lf = np.vstack([g["L1f"], g["L2f"] / eps])
+    nodes = doc["nodes"]
+    slow = [i for i, n in enumerate(nodes) if n["channel"] == "slow"]
+    fast = [i for i, n in enumerate(nodes) if n["channel"] == "fast"]
+    inp = [i for i, n in enumerate(nodes) if n["channel"] == "input"]
+    mati = [int(doc["timing"]["tau_mati_s"] * 1e6), int(doc["timing"]["tau_mati_f"] * 1e6)]
+    ps, pf = mati[0] // 10 * 9, max(mati[1] // 10 * 6, 4)
+    state = np.zeros(nx + nz)
+    ys, yos, yf, yof, u = (np.zeros(nys), np.zeros(nys), np.zeros(nyf), np.zeros(nyf),
+                           np.zeros(nu))  # fmt: skip
+    t_now = 0
+    n = nx + nz
+
+    def flow(t_to: int) -> None:
+        nonlocal state, t_now
+        dt = (t_to - t_now) * 1e-6
+        if dt > 0:
+            w = bu @ u + ls @ (ys - yos) + lf @ (yf - yof)
+            aug = np.zeros((n + 1, n + 1))
+            aug[:n, :n], aug[:n, n] = m, w
+            state = (expm(aug * dt) @ np.append(state, 1.0))[:n]
+        t_now = t_to
+
+    def receive(k: int, t_us: int) -> None:
+        flow(t_us)
+        nd = nodes[k]
+        rows = range(nd["first"], nd["first"] + nd["count"])
+        x, z = state[:nx], state[nx:]
+        for r in rows:
+            val = _signal(nd["channel"], r, t_us * 1e-6)
+            if nd["channel"] == "slow":
+                ys[r], yos[r] = val, (pl["C1s"] @ x)[r]
+            elif nd["channel"] == "fast":
+                yf[r], yof[r] = val, (pl["C2s"] @ x + pl["C2f"] @ z)[r]
+            else:
+                u[r] = val
+
+    out = []
+    next_s, next_f, t_print, rr, rf = 7, 3, 0, 0, 0
+    while t_print <= 2_000_000:
+        t_next = min(next_s, next_f)
+        while t_print <= 2_000_000 and t_print < t_next:
+            flow(t_print)
+            out.append([t_print * 1e-6, *state])
+            t_print += 10_000
+        if t_print > 2_000_000:
+            break
+        if next_s <= next_f:
+            receive(slow[rr % len(slow)], next_s)
+            for i, k in enumerate(inp):
+                receive(k, next_s + 1 + i)
+            rr += 1
+            next_s += ps
+            if next_s in (next_f, next_f + 1):
+                next_s += 2
+        else:
+            receive(fast[rf % len(fast)], next_f)
+            rf += 1
+            next_f += pf
+            if next_s <= next_f <= next_s + len(inp) + 1:
+                next_f = next_s + len(inp) + 2
+    return np.array(out)
+
+
+def test_float_observer_matches_exact_reference(trajectories):
+    case, f, _q = trajectories
+    ref = _reference(case)
+    assert ref.shape == f.shape
+    scale = np.max(np.abs(ref[:, 1:]))
+    assert np.max(np.abs(f[:, 1:] - ref[:, 1:])) <= EULER_BOUND * scale
+
+
+def test_generated_header_matches_contract(paper):
+    h = (paper["out"] / "firmware" / "spo_design.h").read_text()
+    c = (paper["out"] / "firmware" / "spo_design.c").read_text()
+    assert "extern const spo_config_t spo_design;" in h
+    assert "const spo_config_t spo_design = {" in c
+    assert "#if defined(SPO_FIXED) && SPO_FIXED" in c
+    # L2s / eps = -0.01 / 0.016 = -0.625 stored in the fast rows
+    assert "spo_design_L2s_e[2] = {-0.625f, -0.625f}" in c
+    q = paper["doc"]["fixed"]["q_coef"]
+    assert f"spo_design_L2s_e[2] = {{{round(-0.625 * 2**q)}, {round(-0.625 * 2**q)}}}" in c
