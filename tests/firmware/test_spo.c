@@ -822,6 +822,61 @@ static void node_age_saturates_over_silences_longer_than_the_timer(void **state)
     assert_int_equal(diag_of(&o).t_us, t);
 }
 
+static void counters_saturate_instead_of_wrapping(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v[1] = {to_real(0.5)};
+    spo_diag_t d;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    /* white box: start the counters one below the top */
+    o.main.accepted = UINT32_MAX - 1u;
+    o.rx.rejected_node = UINT32_MAX - 1u;
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 10u, v, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 20u, v, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 30u, v, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, 9u, 30u, v, 1u), SPO_ERR_NODE);
+    assert_int_equal(spo_receive(&o, 9u, 30u, v, 1u), SPO_ERR_NODE);
+    assert_int_equal(spo_advance(&o, 100u), SPO_OK);
+    d = diag_of(&o);
+    assert_int_equal(d.accepted, UINT32_MAX);
+    assert_int_equal(d.rejected_node, UINT32_MAX);
+}
+
+/* x' = 100 x from x = 1 leaves the Q20 range (+-2048) after ~76 ms: the
+ * fixed build must clamp at the top of the range and count, not wrap. */
+static const spo_coef_t blow_A11[] = {SPO_COEF(100.0)};
+static const spo_real_t blow_x0[] = {SPO_REAL(1.0)};
+static const spo_config_t blow_cfg = {
+    1, 1, 1, 0, 0, 1, idle_nodes,
+    blow_A11, idle_zero, idle_zero, idle_zero, NULL, NULL,
+    idle_zero, NULL, NULL, idle_zero, NULL, idle_zero, NULL,
+    blow_x0, NULL, 500u, {150000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+
+static void state_overflow_saturates_and_is_counted(void **state)
+{
+    spo_observer_t o;
+    double x, z;
+    spo_diag_t d;
+    (void)state;
+    assert_int_equal(spo_init(&o, &blow_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 50000u), SPO_OK);
+    estimate(&o, &x, &z);
+    assert_true(x > 100.0 && x < 2048.0); /* (1 + 0.05)^100 = 131.5 */
+    ASSERT_NEAR(x, pow(1.05, 100.0), 1e-3 * pow(1.05, 100.0));
+    assert_int_equal(diag_of(&o).saturations, 0u);
+    assert_int_equal(spo_advance(&o, 200000u), SPO_OK);
+    estimate(&o, &x, &z);
+    d = diag_of(&o);
+#if SPO_TEST_FIXED
+    assert_int_equal(o.x[0], INT32_MAX); /* clamped, not wrapped negative */
+    assert_true(d.saturations > 0u);
+#else
+    assert_true(x > 1e8); /* float has the range; nothing to saturate */
+    assert_int_equal(d.saturations, 0u);
+#endif
+}
+
 /* ------------------------------------------------- instances, threads */
 
 static void two_instances_do_not_interfere(void **state)
@@ -927,6 +982,8 @@ int main(void)
         cmocka_unit_test(last_error_reports_the_most_recent_failure_of_either_context),
         cmocka_unit_test(node_age_exceeding_channel_mati_sets_flag_until_reception),
         cmocka_unit_test(node_age_saturates_over_silences_longer_than_the_timer),
+        cmocka_unit_test(counters_saturate_instead_of_wrapping),
+        cmocka_unit_test(state_overflow_saturates_and_is_counted),
         cmocka_unit_test(two_instances_do_not_interfere),
         cmocka_unit_test(concurrent_receive_and_advance_lose_no_packet),
     };
