@@ -7,18 +7,31 @@ namespace spoh {
 
 OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t seed)
     : mode_(n.timing), rng_(Rng::derive(seed, 0x7111)) {
-    // Round the MATIs down and the MIATIs up to whole microseconds, so that
-    // integer instants never leave the certified window.
-    mati_s_ = static_cast<int64_t>(std::floor(d.tau_mati_s * 1e6 + 1e-6));
-    miati_s_ = static_cast<int64_t>(std::ceil(d.tau_miati_s * 1e6 - 1e-6));
-    mati_f_ = static_cast<int64_t>(std::floor(d.tau_mati_f * 1e6 + 1e-6));
-    miati_f_ = static_cast<int64_t>(std::ceil(d.tau_miati_f * 1e6 - 1e-6));
-    if (miati_s_ > mati_s_ || miati_f_ > mati_f_ || miati_f_ < 1) {
-        throw HarnessError("network: the design's MIATI/MATI leave no whole microsecond between them");
+    auto bound = [](std::optional<double> over, double design, const char *name, bool is_mati) {
+        if (!over) return design;
+        if (!(*over > 0)) throw HarnessError(std::string("network: ") + name + " must be > 0");
+        if (is_mati && *over > design + 1e-12) {
+            throw HarnessError(std::string("network: ") + name + " = " + std::to_string(*over) +
+                               " s exceeds the design's certified " + std::to_string(design) + " s");
+        }
+        return *over;
+    };
+    const double mati_s = bound(n.tau_mati_s, d.tau_mati_s, "tau_mati_s", true);
+    const double miati_s = bound(n.tau_miati_s, std::min(d.tau_miati_s, mati_s), "tau_miati_s", false);
+    const double mati_f = bound(n.tau_mati_f, d.tau_mati_f, "tau_mati_f", true);
+    const double miati_f = bound(n.tau_miati_f, std::min(d.tau_miati_f, mati_f / 2), "tau_miati_f", false);
+    if (miati_s > mati_s || miati_f > mati_f / 2 + 1e-12) {
+        throw HarnessError("network: need tau_miati_s <= tau_mati_s and tau_miati_f <= tau_mati_f / 2 (section Network of the paper)");
     }
-    if (2 * miati_f_ > mati_f_) {
-        throw HarnessError("network: tau_miati_f must be at most tau_mati_f / 2 (section Network of the paper)");
-    }
+    // Whole microseconds: MATIs round down, MIATIs to the nearest, and a
+    // MIATI of exactly half the MATI stays half of the rounded MATI (the
+    // closest spacing is then at most 0.5 us below the real-valued MIATI).
+    mati_s_ = static_cast<int64_t>(std::floor(mati_s * 1e6 + 1e-6));
+    miati_s_ = std::min(mati_s_, static_cast<int64_t>(std::llround(miati_s * 1e6)));
+    mati_f_ = static_cast<int64_t>(std::floor(mati_f * 1e6 + 1e-6));
+    miati_f_ = std::min(mati_f_ / 2, static_cast<int64_t>(std::llround(miati_f * 1e6)));
+    if (miati_f_ < 1 || miati_s_ < 1) throw HarnessError("network: the MIATIs must be at least 1 us");
+    if (mati_s_ < mati_f_ + 2 * miati_f_) throw HarnessError("network: tau_mati_s is too short next to the fast timing");
     period_s_ = n.slow_period_s ? s_to_us(*n.slow_period_s) : mati_s_;
     period_f_ = n.fast_period_s ? s_to_us(*n.fast_period_s) : mati_f_;
     if (mode_ == "periodic") {
@@ -47,57 +60,60 @@ int64_t OutputSchedule::draw_fast() {
 }
 
 void OutputSchedule::emit(int64_t t, Channel ch) {
-    // Re-check eqn: Stefan timer - Observer against the previous instants.
-    const bool first_any = prev_any_ == 0 && prev_s_ == 0 && prev_f_ == 0;
-    if (!first_any && t - prev_any_ < miati_f_) throw HarnessError("network: internal error, eqn: timer eqn3 violated");
+    // Re-check eqn: Stefan timer - Observer against the previous instants
+    // (t = 0 is the initial synchronisation of every node).
+    if (t - prev_any_ < miati_f_) throw HarnessError("network: internal error, eqn: timer eqn3 - Observer violated");
     if (ch == kSlow) {
         const int64_t dt = t - prev_s_;
-        if (dt < miati_s_ || dt > mati_s_) throw HarnessError("network: internal error, eqn: timer eqn1 violated");
+        if (dt < miati_s_ || dt > mati_s_) throw HarnessError("network: internal error, eqn: timer eqn1 - Observer violated");
         prev_s_ = t;
     } else {
         const int64_t dt = t - prev_f_;
-        if (dt < miati_f_ || dt > mati_f_) throw HarnessError("network: internal error, eqn: timer eqn2 violated");
+        if (dt < miati_f_ || dt > mati_f_) throw HarnessError("network: internal error, eqn: timer eqn2 - Observer violated");
         prev_f_ = t;
     }
     prev_any_ = t;
     out_.push_back({t, ch});
 }
 
+// The slow instants follow their own mode exactly. Fast instants follow
+// theirs, except that the last fast instant p before a slow instant ts must
+// lie in F = [ts - mati_f + miati_f, ts - miati_f] (then the next fast one
+// can be placed in [ts + miati_f, p + mati_f]); a candidate fast instant is
+// moved, as little as possible, whenever keeping it would make F unreachable.
+// Reachable from p: p itself and [p + miati_f, inf), because with
+// mati_f >= 2 miati_f every length >= miati_f splits into admissible gaps.
 void OutputSchedule::iterate() {
-    for (int attempt = 0; attempt < 3; ++attempt) {
-        int64_t tf = draw_fast();
-        const int64_t ts = next_s_;
-        if (ts >= tf + miati_f_) {  // no slow instant near: a plain fast one
-            emit(tf, kFast);
-            last_f_ = tf;
-            return;
-        }
-        if (ts >= last_f_ + miati_f_ && ts + miati_f_ <= last_f_ + mati_f_) {
-            // The slow instant fits inside this fast interval: delay the fast
-            // one, if needed, to keep tau_miati_f after it.
-            emit(ts, kSlow);
-            last_s_ = ts;
-            tf = std::max(tf, ts + miati_f_);
-            emit(tf, kFast);
-            last_f_ = tf;
-            next_s_ = draw_slow();
-            return;
-        }
-        if (ts - miati_f_ >= last_f_ + miati_f_) {
-            // Too late for this interval: close it just before the slow instant.
-            emit(ts - miati_f_, kFast);
-            last_f_ = ts - miati_f_;
-            return;
-        }
-        // Neither fits (possible only when tau_mati_f < 3 tau_miati_f): move
-        // the slow instant earlier inside its own window.
-        const int64_t ts2 = last_f_ + mati_f_ - miati_f_;
-        if (ts2 < last_s_ + miati_s_ || ts2 >= ts) {
-            throw HarnessError("network: cannot place a slow transmission within its window and tau_miati_f of the fast ones; widen the slow window or shrink tau_miati_f");
-        }
-        next_s_ = ts2;
+    const int64_t p = last_f_, ts = next_s_;
+    const int64_t f_lo = ts - mati_f_ + miati_f_, f_hi = ts - miati_f_, g_hi = ts - 2 * miati_f_;
+    auto ok = [&](int64_t x) { return (x >= f_lo && x <= f_hi) || x <= g_hi; };
+    const int64_t tf = draw_fast();
+    if (p >= f_lo && p <= f_hi && tf > f_hi) {
+        emit(ts, kSlow);
+        last_s_ = ts;
+        const int64_t f = std::clamp(tf, ts + miati_f_, p + mati_f_);
+        emit(f, kFast);
+        last_f_ = f;
+        next_s_ = draw_slow();
+        return;
     }
-    throw HarnessError("network: internal error, no admissible instant found");
+    if (tf <= f_hi && ok(tf)) {
+        emit(tf, kFast);
+        last_f_ = tf;
+        return;
+    }
+    const int64_t lo = p + miati_f_, hi = std::min(p + mati_f_, f_hi);
+    int64_t best = -1;
+    auto consider = [&](int64_t a, int64_t b) {
+        if (a > b) return;
+        const int64_t x = std::clamp(tf, a, b);
+        if (best < 0 || std::llabs(x - tf) < std::llabs(best - tf)) best = x;
+    };
+    consider(std::max(lo, f_lo), hi);
+    consider(lo, std::min(hi, g_hi));
+    if (best < 0) throw HarnessError("network: internal error, no admissible fast instant before the slow one");
+    emit(best, kFast);
+    last_f_ = best;
 }
 
 Instant OutputSchedule::next() {

@@ -345,7 +345,7 @@ MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_pat
     if (!trace_) throw HarnessError("cannot write " + trace_path);
     write_header();
     if (log_received) {
-        bus_.subscribe(".*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) {
+        bus_.subscribe("SPO_.*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) {
             bus_.log_raw(ch, recv, data, len);
         });
     }

@@ -138,7 +138,8 @@ std::vector<T> parse_list(const toml::node *n, const std::string &path, const st
 
 void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path, const std::string &w) {
     check_keys(t, {"timing", "slow_period_s", "fast_period_s", "slow_protocol", "fast_protocol", "loss",
-                   "duplicate", "delay_s", "jitter_s", "duplicate_gap_s", "initial_sync"},
+                   "duplicate", "delay_s", "jitter_s", "duplicate_gap_s", "initial_sync", "tau_mati_s", "tau_miati_s",
+                   "tau_mati_f", "tau_miati_f"},
                path, w);
     n.timing = get_str(t, "timing", path, w, n.timing);
     if (n.timing != "periodic" && n.timing != "uniform" && n.timing != "worst_case") {
@@ -164,6 +165,10 @@ void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path
         if (!v) fail(path, "'" + w + "initial_sync' must be true or false");
         n.initial_sync = *v;
     }
+    if (t.get("tau_mati_s")) n.tau_mati_s = get_num(t, "tau_mati_s", path, w);
+    if (t.get("tau_miati_s")) n.tau_miati_s = get_num(t, "tau_miati_s", path, w);
+    if (t.get("tau_mati_f")) n.tau_mati_f = get_num(t, "tau_mati_f", path, w);
+    if (t.get("tau_miati_f")) n.tau_miati_f = get_num(t, "tau_miati_f", path, w);
     if (n.loss < 0 || n.loss >= 1 || n.duplicate < 0 || n.duplicate > 1) {
         fail(path, "'" + w + "loss' must be in [0, 1) and 'duplicate' in [0, 1]");
     }

@@ -20,6 +20,9 @@ struct NetworkSpec {
     double jitter_s = 0;    // extra delay, uniform on [0, jitter_s]
     double duplicate_gap_s = 0.0001;  // the copy arrives this much after the original
     bool initial_sync = true;  // every node delivers a packet at t = 0
+    // Timing bounds of this network, when tighter than the design's
+    // (0 < miati <= mati <= the design's certified MATI).
+    std::optional<double> tau_mati_s, tau_miati_s, tau_mati_f, tau_miati_f;
 };
 
 struct CaseSpec {

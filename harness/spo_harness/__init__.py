@@ -1,0 +1,1 @@
+"""Analysis side of the spo harness: traces, LCM logs, reference solution, figures."""

@@ -1,0 +1,67 @@
+"""Reading a run folder: trace.csv and run.json."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .paths import HarnessToolError
+
+
+@dataclass
+class Run:
+    """One run folder as written by `spo-harness run` (trace.csv, run.json, run.lcmlog)."""
+
+    folder: Path
+    meta: dict[str, object]
+    columns: dict[str, np.ndarray]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    @property
+    def xi(self) -> np.ndarray:
+        return self.columns["xi_norm"]
+
+    def block(self, name: str) -> np.ndarray:
+        """Columns name_0, name_1, ... stacked as an array of shape (rows, n)."""
+        cols = []
+        i = 0
+        while f"{name}_{i}" in self.columns:
+            cols.append(self.columns[f"{name}_{i}"])
+            i += 1
+        if not cols:
+            raise HarnessToolError(f"{self.folder}/trace.csv has no column {name}_0")
+        return np.stack(cols, axis=1)
+
+    def ultimate_bound(self) -> float:
+        """Largest |xi|_E over the last fifth of the run."""
+        t = self.t
+        return float(self.xi[t >= t[-1] - 0.2 * (t[-1] - t[0])].max())
+
+
+def read_trace(path: Path) -> dict[str, np.ndarray]:
+    """trace.csv as a dict of float columns."""
+    if not path.exists():
+        raise HarnessToolError(f"{path} does not exist")
+    with path.open() as f:
+        header = f.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if data.shape[1] != len(header):
+        raise HarnessToolError(
+            f"{path}: {data.shape[1]} values per row, {len(header)} columns in the header"
+        )
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def load_run(folder: Path) -> Run:
+    folder = Path(folder)
+    meta_path = folder / "run.json"
+    if not meta_path.exists():
+        raise HarnessToolError(f"{meta_path} does not exist; is {folder} a run folder?")
+    meta = json.loads(meta_path.read_text())
+    return Run(folder=folder, meta=meta, columns=read_trace(folder / "trace.csv"))
