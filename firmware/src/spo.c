@@ -26,7 +26,8 @@
 typedef char spo_check_queue_pow2[((SPO_QUEUE_LEN & SPO_QUEUE_MASK) == 0u && SPO_QUEUE_LEN > 0u)
                                       ? 1
                                       : -1];
-typedef char spo_check_rows_fit_mask[(SPO_MAX_NY <= 32u && SPO_MAX_NU <= 32u) ? 1 : -1];
+/* Row masks are uint32 and built as (1 << rows) - 1: rows must stay below 32. */
+typedef char spo_check_rows_fit_mask[(SPO_MAX_NY < 32u && SPO_MAX_NU < 32u) ? 1 : -1];
 typedef char spo_check_nodes_fit_mask[(SPO_MAX_NODES <= 32u) ? 1 : -1];
 typedef char spo_check_u8_dims[(SPO_MAX_NX <= 255u && SPO_MAX_NZ <= 255u && SPO_MAX_NY <= 255u &&
                                 SPO_MAX_NU <= 255u && SPO_MAX_NODES <= 255u &&
@@ -99,93 +100,146 @@ static spo_status_t spo_rx_error(spo_observer_t *obs, spo_shared_u32_t *counter,
 
 /* ------------------------------------------------------ config validation */
 
-static int spo_mat_ok(const spo_coef_t *m, size_t n)
+/* Configuration messages name the offending field. -DSPO_CONFIG_MESSAGES=0
+ * replaces them all by one string, to save about 1 KiB of flash. */
+#ifndef SPO_CONFIG_MESSAGES
+#define SPO_CONFIG_MESSAGES 1
+#endif
+#if SPO_CONFIG_MESSAGES
+#define SPO_CFG_MSG(text) (text)
+#else
+#define SPO_CFG_MSG(text) ("invalid spo configuration")
+#endif
+
+/* NULL when the matrix is usable, else why not. */
+static const char *spo_mat_problem(const spo_coef_t *m, size_t n, const char *if_null,
+                                   const char *if_nonfinite)
 {
     size_t i;
     if (n == 0u) {
-        return 1;
+        return NULL; /* empty block: may be NULL */
     }
     if (m == NULL) {
-        return 0;
+        return if_null;
     }
     for (i = 0; i < n; i++) {
         if (!spo_s_is_finite(m[i])) {
-            return 0;
+            return if_nonfinite;
         }
     }
-    return 1;
+    return NULL;
 }
 
-static int spo_vec_ok(const spo_real_t *v, size_t n)
+static const char *spo_vec_problem(const spo_real_t *v, size_t n, const char *if_nonfinite)
 {
     size_t i;
-    if (v == NULL) {
-        return 1; /* NULL initial estimate means zero */
-    }
-    for (i = 0; i < n; i++) {
+    for (i = 0; v != NULL && i < n; i++) { /* NULL initial estimate means zero */
         if (!spo_s_is_finite(v[i])) {
-            return 0;
+            return if_nonfinite;
         }
     }
-    return 1;
+    return NULL;
 }
 
-static int spo_config_ok(const spo_config_t *c)
+#define SPO_CHECK_MAT(field, n)                                                              \
+    do {                                                                                     \
+        const char *p_ = spo_mat_problem(c->field, (n), SPO_CFG_MSG(#field " is NULL"),      \
+                                         SPO_CFG_MSG(#field " has a NaN or infinite entry")); \
+        if (p_ != NULL) {                                                                    \
+            return p_;                                                                       \
+        }                                                                                    \
+    } while (0)
+
+const char *spo_config_problem(const spo_config_t *c)
 {
     uint32_t covered[SPO_N_CHANNELS] = {0u, 0u, 0u};
     uint8_t has_nodes[SPO_N_CHANNELS] = {0u, 0u, 0u};
-    const size_t nx = c->n_x, nz = c->n_z, nys = c->n_ys, nyf = c->n_yf, nu = c->n_u;
+    size_t nx, nz, nys, nyf, nu;
     uint8_t j, ch;
 
-    if (c->n_x < 1u || c->n_x > SPO_MAX_NX || c->n_z < 1u || c->n_z > SPO_MAX_NZ ||
-        c->n_ys > SPO_MAX_NY || c->n_yf > SPO_MAX_NY || c->n_u > SPO_MAX_NU) {
-        return 0;
+    if (c == NULL) {
+        return SPO_CFG_MSG("cfg is NULL");
     }
-    if (c->n_nodes < 1u || c->n_nodes > SPO_MAX_NODES || c->nodes == NULL) {
-        return 0;
+    nx = c->n_x;
+    nz = c->n_z;
+    nys = c->n_ys;
+    nyf = c->n_yf;
+    nu = c->n_u;
+    if (c->n_x < 1u || c->n_x > SPO_MAX_NX) {
+        return SPO_CFG_MSG("n_x must be 1..SPO_MAX_NX");
+    }
+    if (c->n_z < 1u || c->n_z > SPO_MAX_NZ) {
+        return SPO_CFG_MSG("n_z must be 1..SPO_MAX_NZ");
+    }
+    if (c->n_ys > SPO_MAX_NY || c->n_yf > SPO_MAX_NY) {
+        return SPO_CFG_MSG("n_ys and n_yf must be at most SPO_MAX_NY");
+    }
+    if (c->n_u > SPO_MAX_NU) {
+        return SPO_CFG_MSG("n_u must be at most SPO_MAX_NU");
+    }
+    if (c->n_nodes < 1u || c->n_nodes > SPO_MAX_NODES) {
+        return SPO_CFG_MSG("n_nodes must be 1..SPO_MAX_NODES");
+    }
+    if (c->nodes == NULL) {
+        return SPO_CFG_MSG("nodes is NULL");
     }
     if (c->max_step_us < 1u || c->max_step_us > SPO_MAX_STEP_LIMIT_US) {
-        return 0;
+        return SPO_CFG_MSG("max_step_us must be 1..1000000");
     }
 #if defined(SPO_FIXED) && SPO_FIXED
-    if (c->q_sig < 1u || c->q_sig > 30u || c->q_coef < 1u || c->q_coef > 30u) {
-        return 0;
+    if (c->q_sig < 1u || c->q_sig > 30u) {
+        return SPO_CFG_MSG("q_sig must be 1..30");
+    }
+    if (c->q_coef < 1u || c->q_coef > 30u) {
+        return SPO_CFG_MSG("q_coef must be 1..30");
     }
 #endif
     /* Nodes must partition each channel: every row owned by exactly one. */
     for (j = 0; j < c->n_nodes; j++) {
         const spo_node_cfg_t *nd = &c->nodes[j];
         uint32_t mask;
-        if (nd->channel >= SPO_N_CHANNELS || nd->count < 1u || nd->count > SPO_MAX_NODE_LEN) {
-            return 0;
+        if (nd->channel >= SPO_N_CHANNELS) {
+            return SPO_CFG_MSG("a node's channel is not SLOW, FAST or INPUT");
+        }
+        if (nd->count < 1u || nd->count > SPO_MAX_NODE_LEN) {
+            return SPO_CFG_MSG("a node's count must be 1..SPO_MAX_NODE_LEN");
         }
         if ((unsigned)nd->first + nd->count > spo_channel_rows(c, nd->channel)) {
-            return 0;
+            return SPO_CFG_MSG("a node's rows run past the end of its channel");
         }
-        mask = ((nd->count >= 32u) ? UINT32_MAX : ((UINT32_C(1) << nd->count) - 1u)) << nd->first;
+        mask = ((UINT32_C(1) << nd->count) - 1u) << nd->first; /* first + count <= 32 */
         if ((covered[nd->channel] & mask) != 0u) {
-            return 0;
+            return SPO_CFG_MSG("two nodes own the same row of a channel");
         }
         covered[nd->channel] |= mask;
         has_nodes[nd->channel] = 1u;
     }
     for (ch = 0; ch < SPO_N_CHANNELS; ch++) {
         const uint8_t rows = spo_channel_rows(c, ch);
-        const uint32_t all = (rows >= 32u) ? UINT32_MAX : ((UINT32_C(1) << rows) - 1u);
-        if (covered[ch] != all) {
-            return 0;
+        if (covered[ch] != ((UINT32_C(1) << rows) - 1u)) {
+            return SPO_CFG_MSG("a row of a channel is owned by no node");
         }
         if (has_nodes[ch] && c->mati_us[ch] == 0u) {
-            return 0;
+            return SPO_CFG_MSG("mati_us is 0 for a channel that has nodes");
         }
     }
-    return spo_mat_ok(c->A11, nx * nx) && spo_mat_ok(c->A12, nx * nz) &&
-           spo_mat_ok(c->A21_e, nz * nx) && spo_mat_ok(c->A22_e, nz * nz) &&
-           spo_mat_ok(c->B1, nx * nu) && spo_mat_ok(c->B2_e, nz * nu) &&
-           spo_mat_ok(c->C1s, nys * nx) && spo_mat_ok(c->C2s, nyf * nx) &&
-           spo_mat_ok(c->C2f, nyf * nz) && spo_mat_ok(c->L1s, nx * nys) &&
-           spo_mat_ok(c->L1f, nx * nyf) && spo_mat_ok(c->L2s_e, nz * nys) &&
-           spo_mat_ok(c->L2f_e, nz * nyf) && spo_vec_ok(c->x0, nx) && spo_vec_ok(c->z0, nz);
+    SPO_CHECK_MAT(A11, nx * nx);
+    SPO_CHECK_MAT(A12, nx * nz);
+    SPO_CHECK_MAT(A21_e, nz * nx);
+    SPO_CHECK_MAT(A22_e, nz * nz);
+    SPO_CHECK_MAT(B1, nx * nu);
+    SPO_CHECK_MAT(B2_e, nz * nu);
+    SPO_CHECK_MAT(C1s, nys * nx);
+    SPO_CHECK_MAT(C2s, nyf * nx);
+    SPO_CHECK_MAT(C2f, nyf * nz);
+    SPO_CHECK_MAT(L1s, nx * nys);
+    SPO_CHECK_MAT(L1f, nx * nyf);
+    SPO_CHECK_MAT(L2s_e, nz * nys);
+    SPO_CHECK_MAT(L2f_e, nz * nyf);
+    if (spo_vec_problem(c->x0, nx, SPO_CFG_MSG("x0 has a NaN or infinite entry")) != NULL) {
+        return SPO_CFG_MSG("x0 has a NaN or infinite entry");
+    }
+    return spo_vec_problem(c->z0, nz, SPO_CFG_MSG("z0 has a NaN or infinite entry"));
 }
 
 /* ------------------------------------------------------------ the observer */
@@ -332,7 +386,7 @@ spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_
     if (obs == NULL || cfg == NULL) {
         return SPO_ERR_NULL;
     }
-    if (!spo_config_ok(cfg)) {
+    if (spo_config_problem(cfg) != NULL) {
         return SPO_ERR_CONFIG; /* instance left exactly as it was */
     }
     memset(obs, 0, sizeof *obs);

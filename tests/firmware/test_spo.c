@@ -86,6 +86,14 @@ static double output_tol(double scale)
 
 /* ----------------------------------------------------------- init tests */
 
+static void valid_configurations_have_no_config_problem(void **state)
+{
+    (void)state;
+    assert_null(spo_config_problem(&paper_cfg));
+    assert_null(spo_config_problem(&multinode_cfg));
+    assert_string_equal(spo_config_problem(NULL), "cfg is NULL");
+}
+
 static void init_rejects_null_arguments(void **state)
 {
     spo_observer_t o, before;
@@ -99,9 +107,15 @@ static void init_rejects_null_arguments(void **state)
 
 /* Run spo_init with a broken copy of a valid configuration on an instance
  * that is running: it must fail with SPO_ERR_CONFIG and change nothing. */
-static void expect_config_rejected(const spo_config_t *bad, const char *what)
+static void expect_config_rejected(const spo_config_t *bad, const char *what, const char *names)
 {
     spo_observer_t o, before;
+    const char *problem = spo_config_problem(bad);
+    if (problem == NULL || strstr(problem, names) == NULL) {
+        print_error("configuration with %s: problem \"%s\" does not name \"%s\"\n", what,
+                    problem == NULL ? "(none)" : problem, names);
+        fail();
+    }
     assert_int_equal(spo_init(&o, &multinode_cfg, 100u), SPO_OK);
     assert_int_equal(spo_advance(&o, 5100u), SPO_OK);
     memcpy(&before, &o, sizeof o);
@@ -116,16 +130,16 @@ static void init_rejects_dimensions_beyond_capacity(void **state)
 {
     spo_config_t c;
     (void)state;
-    c = multinode_cfg; c.n_x = 0u; expect_config_rejected(&c, "n_x = 0");
-    c = multinode_cfg; c.n_x = SPO_MAX_NX + 1u; expect_config_rejected(&c, "n_x > SPO_MAX_NX");
-    c = multinode_cfg; c.n_z = 0u; expect_config_rejected(&c, "n_z = 0");
-    c = multinode_cfg; c.n_z = SPO_MAX_NZ + 1u; expect_config_rejected(&c, "n_z > SPO_MAX_NZ");
-    c = multinode_cfg; c.n_ys = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_ys > SPO_MAX_NY");
-    c = multinode_cfg; c.n_yf = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_yf > SPO_MAX_NY");
-    c = multinode_cfg; c.n_u = SPO_MAX_NU + 1u; expect_config_rejected(&c, "n_u > SPO_MAX_NU");
-    c = multinode_cfg; c.n_nodes = 0u; expect_config_rejected(&c, "no nodes");
-    c = multinode_cfg; c.n_nodes = SPO_MAX_NODES + 1u; expect_config_rejected(&c, "too many nodes");
-    c = multinode_cfg; c.nodes = NULL; expect_config_rejected(&c, "nodes = NULL");
+    c = multinode_cfg; c.n_x = 0u; expect_config_rejected(&c, "n_x = 0", "n_x");
+    c = multinode_cfg; c.n_x = SPO_MAX_NX + 1u; expect_config_rejected(&c, "n_x > SPO_MAX_NX", "n_x");
+    c = multinode_cfg; c.n_z = 0u; expect_config_rejected(&c, "n_z = 0", "n_z");
+    c = multinode_cfg; c.n_z = SPO_MAX_NZ + 1u; expect_config_rejected(&c, "n_z > SPO_MAX_NZ", "n_z");
+    c = multinode_cfg; c.n_ys = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_ys > SPO_MAX_NY", "n_ys");
+    c = multinode_cfg; c.n_yf = SPO_MAX_NY + 1u; expect_config_rejected(&c, "n_yf > SPO_MAX_NY", "n_yf");
+    c = multinode_cfg; c.n_u = SPO_MAX_NU + 1u; expect_config_rejected(&c, "n_u > SPO_MAX_NU", "n_u");
+    c = multinode_cfg; c.n_nodes = 0u; expect_config_rejected(&c, "no nodes", "n_nodes");
+    c = multinode_cfg; c.n_nodes = SPO_MAX_NODES + 1u; expect_config_rejected(&c, "too many nodes", "n_nodes");
+    c = multinode_cfg; c.nodes = NULL; expect_config_rejected(&c, "nodes = NULL", "nodes is NULL");
 }
 
 static void init_rejects_nodes_that_do_not_partition_channels(void **state)
@@ -146,40 +160,40 @@ static void init_rejects_nodes_that_do_not_partition_channels(void **state)
         {SPO_CH_SLOW, 2, 1}, {SPO_CH_FAST, 1, 1}, {SPO_CH_FAST, 1, 0}};
     spo_config_t c;
     (void)state;
-    c = multinode_cfg; c.nodes = overlap; expect_config_rejected(&c, "overlapping nodes");
-    c = multinode_cfg; c.nodes = gap; c.n_nodes = 4u; expect_config_rejected(&c, "uncovered slow row");
-    c = multinode_cfg; c.nodes = past_end; expect_config_rejected(&c, "node past channel end");
-    c = multinode_cfg; c.nodes = bad_channel; expect_config_rejected(&c, "channel 3");
-    c = multinode_cfg; c.nodes = empty; c.n_nodes = 6u; expect_config_rejected(&c, "empty node");
+    c = multinode_cfg; c.nodes = overlap; expect_config_rejected(&c, "overlapping nodes", "same row");
+    c = multinode_cfg; c.nodes = gap; c.n_nodes = 4u; expect_config_rejected(&c, "uncovered slow row", "owned by no node");
+    c = multinode_cfg; c.nodes = past_end; expect_config_rejected(&c, "node past channel end", "past the end");
+    c = multinode_cfg; c.nodes = bad_channel; expect_config_rejected(&c, "channel 3", "channel");
+    c = multinode_cfg; c.nodes = empty; c.n_nodes = 6u; expect_config_rejected(&c, "empty node", "count");
 }
 
 static void init_rejects_bad_timing(void **state)
 {
     spo_config_t c;
     (void)state;
-    c = multinode_cfg; c.max_step_us = 0u; expect_config_rejected(&c, "max_step_us = 0");
-    c = multinode_cfg; c.max_step_us = 1000001u; expect_config_rejected(&c, "max_step_us > 1 s");
-    c = multinode_cfg; c.mati_us[SPO_CH_FAST] = 0u; expect_config_rejected(&c, "fast MATI 0");
-    c = multinode_cfg; c.mati_us[SPO_CH_INPUT] = 0u; expect_config_rejected(&c, "input MATI 0");
+    c = multinode_cfg; c.max_step_us = 0u; expect_config_rejected(&c, "max_step_us = 0", "max_step_us");
+    c = multinode_cfg; c.max_step_us = 1000001u; expect_config_rejected(&c, "max_step_us > 1 s", "max_step_us");
+    c = multinode_cfg; c.mati_us[SPO_CH_FAST] = 0u; expect_config_rejected(&c, "fast MATI 0", "mati_us");
+    c = multinode_cfg; c.mati_us[SPO_CH_INPUT] = 0u; expect_config_rejected(&c, "input MATI 0", "mati_us");
 }
 
 static void init_rejects_missing_or_nonfinite_matrices(void **state)
 {
     spo_config_t c;
     (void)state;
-    c = multinode_cfg; c.A22_e = NULL; expect_config_rejected(&c, "A22_e = NULL");
-    c = multinode_cfg; c.L2f_e = NULL; expect_config_rejected(&c, "L2f_e = NULL");
-    c = multinode_cfg; c.B1 = NULL; expect_config_rejected(&c, "B1 = NULL");
+    c = multinode_cfg; c.A22_e = NULL; expect_config_rejected(&c, "A22_e = NULL", "A22_e is NULL");
+    c = multinode_cfg; c.L2f_e = NULL; expect_config_rejected(&c, "L2f_e = NULL", "L2f_e is NULL");
+    c = multinode_cfg; c.B1 = NULL; expect_config_rejected(&c, "B1 = NULL", "B1 is NULL");
 #if !SPO_TEST_FIXED
     {
         static spo_coef_t nan_a11[9];
         static spo_real_t inf_z0[2];
         memcpy(nan_a11, multinode_cfg.A11, sizeof nan_a11);
         nan_a11[4] = (float)NAN;
-        c = multinode_cfg; c.A11 = nan_a11; expect_config_rejected(&c, "NaN in A11");
+        c = multinode_cfg; c.A11 = nan_a11; expect_config_rejected(&c, "NaN in A11", "A11 has a NaN");
         inf_z0[0] = 0.0f;
         inf_z0[1] = (float)INFINITY;
-        c = multinode_cfg; c.z0 = inf_z0; expect_config_rejected(&c, "Inf in z0");
+        c = multinode_cfg; c.z0 = inf_z0; expect_config_rejected(&c, "Inf in z0", "z0 has a NaN");
     }
 #endif
 }
@@ -189,10 +203,10 @@ static void init_rejects_fixed_point_formats_out_of_range(void **state)
     spo_config_t c;
     (void)state;
 #if SPO_TEST_FIXED
-    c = multinode_cfg; c.q_sig = 0u; expect_config_rejected(&c, "q_sig = 0");
-    c = multinode_cfg; c.q_sig = 31u; expect_config_rejected(&c, "q_sig = 31");
-    c = multinode_cfg; c.q_coef = 0u; expect_config_rejected(&c, "q_coef = 0");
-    c = multinode_cfg; c.q_coef = 31u; expect_config_rejected(&c, "q_coef = 31");
+    c = multinode_cfg; c.q_sig = 0u; expect_config_rejected(&c, "q_sig = 0", "q_sig");
+    c = multinode_cfg; c.q_sig = 31u; expect_config_rejected(&c, "q_sig = 31", "q_sig");
+    c = multinode_cfg; c.q_coef = 0u; expect_config_rejected(&c, "q_coef = 0", "q_coef");
+    c = multinode_cfg; c.q_coef = 31u; expect_config_rejected(&c, "q_coef = 31", "q_coef");
 #else
     /* The float build ignores the Q formats: any value is accepted. */
     spo_observer_t o;
@@ -954,6 +968,7 @@ static void concurrent_receive_and_advance_lose_no_packet(void **state)
 int main(void)
 {
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(valid_configurations_have_no_config_problem),
         cmocka_unit_test(init_rejects_null_arguments),
         cmocka_unit_test(init_rejects_dimensions_beyond_capacity),
         cmocka_unit_test(init_rejects_nodes_that_do_not_partition_channels),

@@ -237,6 +237,12 @@ spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag);
 spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age_us,
                           uint8_t *mati_exceeded);
 
+/* Added to the contract: why spo_init would reject `cfg` (SPO_ERR_CONFIG),
+ * as a constant string naming the field ("n_x must be 1..SPO_MAX_NX",
+ * "A22_e is NULL", ...), or NULL when it is valid. For host tools and
+ * debugging; pure function, safe from any context. */
+const char *spo_config_problem(const spo_config_t *cfg);
+
 #ifdef __cplusplus
 }
 #endif
