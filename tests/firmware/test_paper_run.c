@@ -25,7 +25,9 @@
 #include "paper_config.h"
 #include "spo_test_util.h"
 
-#define T_END_US 20000000u
+#ifndef T_END_US
+#define T_END_US 20000000u /* -D to try longer runs */
+#endif
 #define TICK_US 10000u
 #define STEP_US 500u
 #define PLANT_H_US 100u /* every packet instant is a multiple of 100 us */
@@ -221,10 +223,10 @@ static void paper_example_20s_stays_within_bound_of_double_reference(void **stat
 {
     const run_result_t r = run_paper();
     (void)state;
-    print_message("%s: 20 s paper run, %u packets, max |state| %.3f, max err x %.3g z %.3g, "
+    print_message("%s: %.0f s paper run, %u packets, max |state| %.3f, max err x %.3g z %.3g, "
                   "saturations %u\n",
-                  SPO_TEST_VARIANT, r.accepted, r.max_abs_ref, r.max_err_x, r.max_err_z,
-                  r.saturations);
+                  SPO_TEST_VARIANT, (double)T_END_US * 1e-6, r.accepted, r.max_abs_ref,
+                  r.max_err_x, r.max_err_z, r.saturations);
     assert_true(r.max_abs_ref > 10.0); /* the run exercises the states */
     assert_true(r.max_err_x <= PAPER_RUN_BOUND);
     assert_true(r.max_err_z <= PAPER_RUN_BOUND);
