@@ -1,0 +1,69 @@
+"""Fixtures for the harness integration tests: the built binaries and a
+session-wide cache of deterministic runs (each scenario is run once)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "harness"))
+
+from spo_harness import paths  # noqa: E402
+from spo_harness.design import Design, load_design  # noqa: E402
+from spo_harness.lcmlog import read_log  # noqa: E402
+from spo_harness.trace import Run, load_run  # noqa: E402
+
+SCENARIOS = ROOT / "harness" / "scenarios"
+DESIGNS = ROOT / "build" / "design"
+
+
+class Harness:
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self._done: set[tuple[str, str, str]] = set()
+
+    def exe(self, design: str, build: str = "f32") -> Path:
+        exe = paths.BIN_DIR / f"spo-harness-{design}-{build}"
+        if not exe.exists():
+            pytest.fail(f"{exe} is missing: run `make designs` and `make -C harness all` first")
+        return exe
+
+    def design(self, name: str) -> Design:
+        return load_design(DESIGNS / name / "design.json")
+
+    def run(self, scenario: str, case: str, build: str = "f32", design: str | None = None) -> Run:
+        """Run (once per session) one case of harness/scenarios/<scenario>.toml."""
+        design = design or ("multinode" if scenario == "multinode" else "paper")
+        folder = self.out / build / scenario
+        key = (scenario, build, case)
+        if key not in self._done:
+            proc = subprocess.run(
+                [
+                    str(self.exe(design, build)),
+                    "run",
+                    "--scenario",
+                    str(SCENARIOS / f"{scenario}.toml"),
+                    "--case",
+                    case,
+                    "--out",
+                    str(folder),
+                ],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            assert proc.returncode == 0, proc.stderr
+            self._done.add(key)
+        return load_run(folder / case)
+
+    def log(self, run: Run) -> dict[str, list[object]]:
+        return read_log(run.folder / "run.lcmlog")
+
+
+@pytest.fixture(scope="session")
+def harness(tmp_path_factory: pytest.TempPathFactory) -> Harness:
+    return Harness(tmp_path_factory.mktemp("harness_runs"))

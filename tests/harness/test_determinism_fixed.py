@@ -1,0 +1,82 @@
+"""Deterministic runs repeat exactly; the fixed-point build tracks the float build."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import SCENARIOS
+
+
+def run_once(
+    harness, out, seed=None, design="multinode", scenario="multinode", case="round_robin_lossy"
+):
+    cmd = [
+        str(harness.exe(design)),
+        "run",
+        "--scenario",
+        str(SCENARIOS / f"{scenario}.toml"),
+        "--case",
+        case,
+        "--out",
+        str(out),
+        "--duration",
+        "3",
+    ]
+    if seed is not None:
+        cmd += ["--seed", str(seed)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return out / case
+
+
+def test_deterministic_run_repeats_exactly(harness, tmp_path):
+    # Uniform random timing, loss, duplication, jitter and random noise: all seeded.
+    a = run_once(harness, tmp_path / "a")
+    b = run_once(harness, tmp_path / "b")
+    assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
+    assert (a / "run.lcmlog").read_bytes() == (b / "run.lcmlog").read_bytes()
+    c = run_once(harness, tmp_path / "c", seed=99)
+    assert (a / "trace.csv").read_bytes() != (c / "trace.csv").read_bytes()
+
+
+def test_deterministic_mode_is_far_faster_than_real_time(harness):
+    run = harness.run("paper_inputs", "u_0")
+    assert run.meta["duration_s"] == 40.0
+    assert run.meta["wall_s"] < 40.0 / 20  # at least 20x real time, even on a loaded machine
+
+
+def fixed_point_bound(d, w_max):
+    """The bound docs/harness.md states for |w_q - w_f| (states x_o, z_o):
+    16 rounding errors per operand and per step, of the Q(q_sig) grid and of
+    float32 at the largest state, not accumulated over steps (both builds use
+    compensated updates)."""
+    q_sig = d.raw["fixed"]["q_sig"]
+    n_ops = d.n_x + d.n_z + d.C1s.shape[0] + d.C2s.shape[0] + d.B1.shape[1]
+    return 16 * n_ops * (2.0**-q_sig + np.finfo(np.float32).eps * w_max)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "case"),
+    [
+        ("paper_inputs", "u_t"),
+        ("paper_inputs", "u_100"),
+        ("paper_noise", "v1_004_sin25"),
+        ("multinode", "tod"),
+    ],
+)
+def test_fixed_point_tracks_float_within_stated_bound(harness, scenario, case):
+    design = "multinode" if scenario == "multinode" else "paper"
+    d = harness.design(design)
+    f = harness.run(scenario, case, build="f32")
+    q = harness.run(scenario, case, build="q")
+    assert q.meta["build"] == "q" and f.meta["build"] == "f32"
+    wf = np.hstack([f.block("x_o"), f.block("z_o")])
+    wq = np.hstack([q.block("x_o"), q.block("z_o")])
+    assert q.columns["saturations"][-1] == 0  # inside the design's signal range
+    bound = fixed_point_bound(d, np.abs(wf).max())
+    diff = np.abs(wq - wf).max()
+    assert diff <= bound
+    assert diff > 0  # two different arithmetics really ran
+    assert np.abs(q.xi - f.xi).max() <= 4 * bound
