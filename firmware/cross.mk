@@ -30,6 +30,9 @@ cross: cross-objs cross-check-fp $(EX_ELF) $(EX_ELF_M0P)
 	@echo "== library object per cross build (arm-none-eabi-size)"
 	@printf '%-12s %s\n' build "   text	   data	    bss	    dec	    hex	filename"
 	@for c in $(CROSS_CFGS); do printf '%-12s ' $$c; $(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | tail -1; done
+	@# no static mutable state: data and bss of the library must be empty
+	@for c in $(CROSS_CFGS); do $(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | awk -v c=$$c \
+	  'NR==2 && ($$2 != 0 || $$3 != 0) {print "cross: " c "/spo.o has static data (data " $$2 ", bss " $$3 ")" > "/dev/stderr"; exit 1}'; done
 	@echo "== example firmware: M4F float32 and M0+ fixed point, -Os, newlib nano"
 	@$(ARM_SIZE) $(EX_ELF) $(EX_ELF_M0P)
 	@$(CHECK_FP) $(ARM_OBJDUMP) $(ARM_NM) $(CROSS_DIR)/example-m0p-q.o

@@ -10,6 +10,7 @@ BUILD       ?= $(ROOT)/build
 include $(ROOT)/firmware/spo.mk
 
 CC          ?= cc
+CXX         ?= c++
 OUT         := $(BUILD)/tests/firmware
 TESTS       := test_spo test_paper_run test_arith
 SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
@@ -44,8 +45,14 @@ $(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(SP
 	  $(call san_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
 	  -c $$< -o $$@
 
-$(OUT)/$(1)/test_spo: $(OUT)/$(1)/test_spo.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
-	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -pthread -o $$@
+$(OUT)/$(1)/layout_cxx.o: $(HERE)/layout_cxx.cpp $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CXX) -std=c++17 -Wall -Wextra -Wpedantic -Wshadow -Werror -O1 $(call num_flags,$(1)) \
+	  $(call san_flags,$(1)) -I$(SPO_INC) -c $$< -o $$@
+
+$(OUT)/$(1)/test_spo: $(OUT)/$(1)/test_spo.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o \
+                      $(OUT)/$(1)/layout_cxx.o
+	$(CXX) $(call san_flags,$(1)) $$^ -lcmocka -lm -pthread -o $$@
 
 $(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@

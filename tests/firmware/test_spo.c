@@ -891,6 +891,26 @@ static void state_overflow_saturates_and_is_counted(void **state)
 #endif
 }
 
+/* The harness includes spo.h from C++17, where the shared fields are
+ * volatile; the library may be built with C11 _Atomic fields. Same layout. */
+size_t spo_cxx_layout(size_t *offsets, size_t n);
+
+static void cxx_view_of_the_instance_has_the_same_layout(void **state)
+{
+    const size_t c_view[] = {
+        offsetof(spo_observer_t, cfg),  offsetof(spo_observer_t, x),
+        offsetof(spo_observer_t, wx),   offsetof(spo_observer_t, age_us),
+        offsetof(spo_observer_t, main), offsetof(spo_observer_t, rx),
+        offsetof(spo_observer_t, head), offsetof(spo_observer_t, tail),
+        offsetof(spo_observer_t, ring),
+    };
+    size_t cxx_view[sizeof c_view / sizeof c_view[0]];
+    const size_t n = sizeof c_view / sizeof c_view[0];
+    (void)state;
+    assert_int_equal(spo_cxx_layout(cxx_view, n), sizeof(spo_observer_t));
+    assert_memory_equal(cxx_view, c_view, sizeof c_view);
+}
+
 /* ------------------------------------------------- instances, threads */
 
 static void two_instances_do_not_interfere(void **state)
@@ -999,6 +1019,7 @@ int main(void)
         cmocka_unit_test(node_age_saturates_over_silences_longer_than_the_timer),
         cmocka_unit_test(counters_saturate_instead_of_wrapping),
         cmocka_unit_test(state_overflow_saturates_and_is_counted),
+        cmocka_unit_test(cxx_view_of_the_instance_has_the_same_layout),
         cmocka_unit_test(two_instances_do_not_interfere),
         cmocka_unit_test(concurrent_receive_and_advance_lose_no_packet),
     };
