@@ -17,13 +17,15 @@ from host_design.lmi import block_matrix
 from host_design.plant import MATRICES, Plant
 from host_design.timing import fall_time, mati_T
 
-# Numbers printed in Section 6 of the paper, for the comparison table.
+# Numbers printed in Section 6 of the paper, as printed (the printed precision
+# decides agreement: the computed value rounded to as many decimals agrees).
 PAPER = {
-    "L_s": 1.85, "L_f": 0.0, "gamma_s": 3.4, "a_rho_s": 0.14, "gamma_f": 1.6, "a_rho_f": 2.5,
-    "T_star": 0.45, "lambda_s_star": 0.33, "eta_s": 0.7, "lambda_f_star": 0.456,
-    "lambda1": 0.0025, "lambda2": 0.11, "lambda3": 0.01, "lambda4": 0.23, "lambda5": 0.01,
-    "b1": 14.0, "b2": 0.21, "b3": 2.8, "a_Delta1": 0.036, "a_Delta2": 0.0, "a_Delta3": 0.056,
-    "eps_star": 0.016, "tau_mati_f": 0.007, "gamma_v1": 8.4, "gamma_v2": 8.0, "gamma_udot": 10.0,
+    "L_s": "1.85", "L_f": "0", "gamma_s": "3.4", "a_rho_s": "0.14", "gamma_f": "1.6",
+    "a_rho_f": "2.5", "T_star": "0.45", "lambda_s_star": "0.33", "eta_s": "0.7",
+    "lambda_f_star": "0.456", "lambda1": "0.0025", "lambda2": "0.11", "lambda3": "0.01",
+    "lambda4": "0.23", "lambda5": "0.01", "b1": "14", "b2": "0.21", "b3_0": "2.8", "b3": "2.8",
+    "a_Delta1": "0.036", "a_Delta2": "0", "a_Delta3": "0.056", "eps_star": "0.016",
+    "tau_mati_f": "0.007", "gamma_v1": "8.4", "gamma_v2": "8.0", "gamma_udot": "10.0",
 }  # fmt: skip
 PAPER_P_S = np.array([[0.14, -0.55], [-0.55, 2.8]])
 PAPER_P_F = np.array([[3.5, 0.15], [0.15, 2.7]])
@@ -153,50 +155,55 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _agrees(printed: str, value: float) -> bool:
+    decimals = len(printed.split(".")[1]) if "." in printed else 0
+    return round(value, decimals) == round(float(printed), decimals)
+
+
 def _paper_table(plant: Plant, doc: dict[str, Any]) -> list[str]:
     ours = {**doc["mati"], **doc["lmi"], **doc["appendix"], **doc["diss"]}
     ours["tau_mati_f"] = doc["mati"]["eps_star_T_star"]
+    ap = doc["appendix"]
+    derived = "'it can be shown' in the paper; ours is the bound derived in docs/theory.md"
     why = {
         "L_s": "B1 = (0,1)^T is our choice (not printed); L_s = |A22^s| includes |C1s B1| = 1.9",
         "gamma_s": "minimum feasible gamma_s of Condition 2 at a_rho_s = 0.14; the printed "
         "P_s is not feasible at gamma_s = 3.4 (see below)",
-        "gamma_f": "printed value rounded: gamma_f = sqrt(a_rho_f) = 1.581 when L2f = 0",
-        "T_star": "T(0, 1.581, 0.456) = 0.452; with the rounded 1.6: 0.447",
         "eta_s": "solved so that phi_s falls from 1/0.33 to 0.33 in exactly 0.15 s with our "
         "L_s and gamma_s; the paper's (1.85, 3.4, 0.7) gives 0.153 s",
-        "eps_star": "sound bounds (docs/theory.md) give a far smaller eps*; the slow error "
-        "mode -0.0022 makes Lambda11 = a_s/abar_Us tiny and the slow jumps of delta_y "
-        "force a tiny d",
+        "eps_star": "sound bounds (docs/theory.md A9) give a far smaller eps*: the slow error "
+        "mode -0.0022 makes Lambda11 = a_s/abar_Us tiny and the slow jumps of delta_y force "
+        "a tiny d",
         "tau_mati_f": "eps*·T* with our eps*",
-        "lambda2": "lambda2 = 2 sqrt(lambda1) by the derivation; the printed 0.11 ≈ 2·0.05 "
-        "agrees to rounding",
-        "lambda3": "we bound the noise jump by |v1hat - v1| of the transmitting node",
-        "lambda4": "lambda4 = 2 sqrt(lambda3) by the derivation",
+        "lambda2": "lambda2 = 2 sqrt(lambda1) by the derivation (0.100 also from the paper's "
+        "own lambda1)",
+        "lambda3": f"the paper folds |nu| <= 2|v1hat| into lambda3..5: in its convention "
+        f"4·lambda3 = {4 * ap['lambda3']:.4f}",
+        "lambda4": f"in the paper's convention 2·lambda4 = {2 * ap['lambda4']:.4f}",
+        "lambda5": f"in the paper's convention 2·lambda5 = {2 * ap['lambda5']:.4f}",
+        "b3": "b3 includes the completion-of-squares budget theta of the noise terms "
+        "(theory.md A7); b3_0 is without it",
+        "b3_0": derived,
+        "a_Delta3": "B2 = 0 (our choice) gives H_us = 0: udot does not enter the fast error",
+        "a_Delta1": "tiny because the noise budget theta is proportional to the huge X of A9",
+        "gamma_v1": "follows our eps*/d chain (tiny d, Lambda11) and the sound comparison "
+        "argument of theory.md A10; the paper's constants do not follow from its matrices",
+        "gamma_v2": "as gamma_v1",
+        "gamma_udot": "as gamma_v1",
     }
     rows = [
         "| quantity | paper | computed | agrees | why not |",
         "|---|---|---|---|---|",
     ]
-    for key, pv in PAPER.items():
+    for key, printed in PAPER.items():
         cv = ours.get(key)
         if cv is None:
             continue
-        if pv == 0.0:
-            ok = abs(cv) < 1e-9
-        else:
-            ok = abs(cv - pv) <= 0.06 * abs(pv) + 5e-4
-        reason = (
-            ""
-            if ok
-            else why.get(
-                key,
-                "the paper's constant is 'it can be shown'; ours is "
-                "the derived bound of docs/theory.md",
-            )
-        )
+        ok = _agrees(printed, cv)
+        reason = "" if ok else why.get(key, derived)
         if key in ("a_rho_s", "a_rho_f", "lambda_s_star", "lambda_f_star") and ok:
             reason = "input (the paper's value, stated in the plant file)"
-        rows.append(f"| {key} | {_fmt(pv)} | {_fmt(cv)} | {'yes' if ok else 'no'} | {reason} |")
+        rows.append(f"| {key} | {printed} | {_fmt(cv)} | {'yes' if ok else 'no'} | {reason} |")
     return rows
 
 
@@ -214,7 +221,8 @@ def _paper_checks(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
     mf = block_matrix(PAPER_P_F, em.A11f, em.A12f, em.AHf, 2.5, 1.6, 0.0, dz.pf.a_w, dz.pf.abar_w)
     out.append(
         f"- Printed P_f = {PAPER_P_F.tolist()} in Condition 1 with a_rho_f = 2.5, gamma_f = 1.6: "
-        f"largest eigenvalue {np.linalg.eigvalsh(mf)[-1]:+.4f}; our P_f is the Lyapunov "
+        f"largest eigenvalue {np.linalg.eigvalsh(mf)[-1]:+.4f} (the printed entries are "
+        f"rounded); our P_f is the Lyapunov "
         f"solution {np.round(pt.fast.P, 4).tolist()}."
     )
     out.append(

@@ -1,0 +1,26 @@
+"""The deterministic gain search (paper parametrisation, objective eps*·T*)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from host_design.design import Designer
+from host_design.plant import load_plant
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "host_design" / "examples"
+
+
+def test_synthesis_beats_the_paper_gains_and_stays_in_the_box():
+    plant = load_plant(EXAMPLES / "paper_synth.toml")
+    dz = Designer(plant)
+    best = dz.run()
+    start = dz.evaluate({"n1": 0.02, "n2": 0.01, "n3": 0.18}, coarse=True)
+    assert best.score >= start.score
+    assert best.score == best.app.eps_star * best.T_star
+    for name, (lo, hi) in plant.gains.params.items():
+        assert lo <= best.params[name] <= hi
+    assert best.slow.lam_max <= 0 and best.fast.lam_max <= 0
+    # the final evaluation uses grids that contain the coarse search grids, so it
+    # scores at least as well as every candidate of the search
+    assert max(e["score"] for e in best.search_log) <= best.score * (1 + 1e-9)
+    assert best.evaluations == len(best.search_log) + 1
