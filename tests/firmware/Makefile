@@ -1,7 +1,9 @@
 # Firmware unit tests (CMocka): every test binary is built for
 #   {float32, fixed point} x {port-hook path (-std=c99), C11 atomics (-std=c11)}
 # plainly and under -fsanitize=address,undefined -fno-sanitize-recover=all,
-# and run. `make -C tests/firmware test` exits non-zero on any failure.
+# and run; test_spo (with its two-thread SPSC test) also under ThreadSanitizer
+# for the C11-atomics path (the port-hook path uses volatile, which TSan cannot
+# reason about). `make -C tests/firmware test` exits non-zero on any failure.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 HERE        := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
@@ -16,11 +18,12 @@ TESTS       := test_spo test_paper_run test_arith
 SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 # numeric build, atomics path, sanitizers
 VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
+TSAN_VARIANTS := f32-c11-tsan q-c11-tsan
 
 num_flags   = $(if $(findstring q-,$(1)),-DSPO_FIXED=1,)
 std_lib     = $(if $(findstring c11,$(1)),-std=c11 -DSPO_USE_C11_ATOMICS=1,-std=c99 -DSPO_USE_C11_ATOMICS=0)
 std_test    = $(if $(findstring c11,$(1)),-std=gnu11 -DSPO_USE_C11_ATOMICS=1,-std=gnu11 -DSPO_USE_C11_ATOMICS=0)
-san_flags   = $(if $(findstring -san,$(1)),$(SAN),)
+san_flags   = $(if $(findstring -tsan,$(1)),-fsanitize=thread,$(if $(findstring -san,$(1)),$(SAN),))
 
 .PHONY: test build clean
 test: build
@@ -28,10 +31,15 @@ test: build
 	  echo "== $$t [$$v]"; \
 	  "$(OUT)/$$v/$$t" || { echo "FAILED: $$t [$$v]"; fail=1; }; \
 	done; done; \
+	for v in $(TSAN_VARIANTS); do \
+	  echo "== test_spo [$$v]"; \
+	  "$(OUT)/$$v/test_spo" || { echo "FAILED: test_spo [$$v]"; fail=1; }; \
+	done; \
 	if [ $$fail -ne 0 ]; then echo "firmware tests: FAILURES"; exit 1; fi; \
-	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants passed"
+	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants and test_spo x $(words $(TSAN_VARIANTS)) TSan variants passed"
 
-build: $(foreach v,$(VARIANTS),$(foreach t,$(TESTS),$(OUT)/$(v)/$(t)))
+build: $(foreach v,$(VARIANTS),$(foreach t,$(TESTS),$(OUT)/$(v)/$(t))) \
+       $(foreach v,$(TSAN_VARIANTS),$(OUT)/$(v)/test_spo)
 
 define variant_rules
 $(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
@@ -60,7 +68,7 @@ $(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_confi
 $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 endef
-$(foreach v,$(VARIANTS),$(eval $(call variant_rules,$(v))))
+$(foreach v,$(VARIANTS) $(TSAN_VARIANTS),$(eval $(call variant_rules,$(v))))
 
 clean:
 	rm -rf $(OUT)
