@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,21 @@ CHANNEL_TYPES = {
 }
 
 
+def decode_checked(cls: Any, data: bytes, where: str = "message") -> Any:
+    """Decode with a generated type, rejecting a wrong fingerprint, a short or
+    long payload and any count that disagrees with the bytes (the message
+    must re-encode to exactly the same bytes)."""
+    try:
+        msg = cls.decode(data)
+    except (ValueError, struct.error) as e:
+        raise HarnessToolError(
+            f"{where} ({len(data)} bytes) is not a valid {cls.__name__}: {e}"
+        ) from e
+    if msg.encode() != data:
+        raise HarnessToolError(f"{where} has {len(data)} bytes, not those of one {cls.__name__}")
+    return msg
+
+
 def read_log(path: Path) -> dict[str, list[Any]]:
     """Every message of a run log, decoded, by channel, in log order."""
     import_types()
@@ -31,9 +47,6 @@ def read_log(path: Path) -> dict[str, list[Any]]:
         type_name = CHANNEL_TYPES.get(event.channel)
         if type_name is None:
             raise HarnessToolError(f"{path}: unknown channel {event.channel}")
-        try:
-            msg = getattr(spo_lcm, type_name).decode(event.data)
-        except ValueError as e:
-            raise HarnessToolError(f"{path}: event {event.eventnum} on {event.channel}: {e}") from e
-        out[event.channel].append(msg)
+        where = f"{path}: event {event.eventnum} on {event.channel}"
+        out[event.channel].append(decode_checked(getattr(spo_lcm, type_name), event.data, where))
     return dict(out)
