@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from host_design.design import Designer
 from host_design.errors import DesignError
 from host_design.output import write_outputs
@@ -55,6 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as exc:
         sys.stderr.write(f"host_design: error: {exc.filename or ''}: {exc.strerror}\n")
+        return 2
+    except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
+        # Numerical failures on legal but degenerate data (singular blocks, overflow).
+        sys.stderr.write(f"host_design: error: numerical failure: {type(exc).__name__}: {exc}\n")
         return 2
     if not args.quiet:
         mt = doc["mati"]
