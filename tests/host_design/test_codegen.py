@@ -20,7 +20,20 @@ from scipy.linalg import expm
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
-SRCS = sorted((FW / "src").glob("*.c"))
+
+
+def _spo_mk(var: str) -> list[str]:
+    """Value of a variable of firmware/spo.mk (the firmware's own list of sources)."""
+    if shutil.which("make") is None or not (FW / "spo.mk").exists():
+        return []
+    prog = f"include {FW / 'spo.mk'}\nprint:\n\t@echo $({var})\n"
+    r = subprocess.run(["make", "-s", "-f", "-", "print"], input=prog, capture_output=True,
+                       text=True, check=False, cwd=ROOT)  # fmt: skip
+    return r.stdout.split() if r.returncode == 0 else []
+
+
+SRCS = [Path(p) for p in _spo_mk("SPO_SRCS")]
+INCS = _spo_mk("SPO_INC") or [str(FW / "include")]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Werror"]
 FIXED_BOUND = 1e-5  # absolute; measured 1.6e-7 (paper) and 1.5e-7 (multinode)
 EULER_BOUND = 1e-3  # relative to max |state|; measured 1.6e-4 (paper), 2.8e-5 (multinode)
@@ -32,7 +45,7 @@ pytestmark = pytest.mark.skipif(
 
 def _build(design_dir: Path, fixed: bool, tmp: Path) -> Path:
     exe = tmp / ("driver_q" if fixed else "driver_f")
-    cmd = ["gcc", *WARN, "-O2", f"-I{FW / 'include'}", f"-I{FW / 'src'}",
+    cmd = ["gcc", *WARN, "-O2", *(f"-I{i}" for i in INCS), f"-I{FW / 'src'}",
            f"-I{design_dir / 'firmware'}", *map(str, SRCS),
            str(design_dir / "firmware" / "spo_design.c"),
            str(Path(__file__).parent / "c" / "design_driver.c"), "-lm", "-o", str(exe)]  # fmt: skip
