@@ -191,3 +191,19 @@ def test_subprocess_help_exits_0():
         capture_output=True, text=True, cwd=ROOT, check=False,
     )  # fmt: skip
     assert r.returncode == 0 and "--out" in r.stdout
+
+
+@pytest.mark.parametrize(("path", "value", "fieldname", "fragment"), CASES)
+def test_each_bad_field_through_the_cli_is_one_line_exit_2(
+    path, value, fieldname, fragment, monkeypatch, tmp_path, capsys
+):
+    import host_design.cli as cli
+
+    doc = _with(BASE, path, value)
+    monkeypatch.setattr(cli, "load_plant", lambda _p: parse_plant(doc))
+    rc = main(["design", "plant.toml", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith(f"host_design: error: plant file: {fieldname}: ")
+    assert err.count("\n") == 1 and fragment in err
+    assert not (tmp_path / "o").exists()
