@@ -31,6 +31,7 @@ from host_design.protocol import ProtocolConstants
 
 GAMMA_SLACK = 1e-2  # relative slack on gamma^2 granted to stage 2
 P_MIN = 1e-6  # P >= P_MIN I
+SOLVERS = ("CLARABEL", "SCS")  # tried in order; SCS is the fallback
 VERIFY_RTOL = 1e-9  # re-verification: lambda_max(LMI) <= VERIFY_RTOL * max(1, |LMI|)
 
 
@@ -50,7 +51,7 @@ class LMIResult:
 def _solve(prob: cp.Problem, condition: str) -> str:
     """Solve with Clarabel, fall back to SCS; return the solver name or raise."""
     last = ""
-    for solver in ("CLARABEL", "SCS"):
+    for solver in SOLVERS:
         try:
             # "inaccurate" results are accepted only because every result is
             # re-verified afterwards; cvxpy's warning about them is noise here.
