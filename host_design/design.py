@@ -39,6 +39,7 @@ A_RHO_GRID = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 A_RHO_GRID_SEARCH = (1e-2, 1e-1, 1.0, 10.0)
 LAMBDA_FRACS = (0.1, 0.3, 0.5, 0.7, 0.9)
 LAMBDA_FRACS_SEARCH = (0.3, 0.7)
+MAX_GRID_POINTS = 2000  # about two minutes of coarse evaluations
 
 
 @dataclass
@@ -162,6 +163,11 @@ class Designer:
             return point
         names = sorted(spec.params)
         grid = self.plant.options.grid
+        if grid ** len(names) > MAX_GRID_POINTS:
+            raise DesignError(
+                f"gains.params: {grid}^{len(names)} grid points exceed {MAX_GRID_POINTS}; "
+                "lower design.grid or parametrise the gains with fewer parameters"
+            )
         axes = [np.linspace(*spec.params[n], grid) for n in names]
         log: list[dict[str, Any]] = []
 

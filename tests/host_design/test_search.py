@@ -24,3 +24,19 @@ def test_synthesis_beats_the_paper_gains_and_stays_in_the_box():
     # scores at least as well as every candidate of the search
     assert max(e["score"] for e in best.search_log) <= best.score * (1 + 1e-9)
     assert best.evaluations == len(best.search_log) + 1
+
+
+def test_too_large_a_grid_is_refused_before_any_solve():
+    import tomllib
+
+    import pytest
+
+    from host_design.errors import DesignError
+    from host_design.plant import parse_plant
+
+    doc = tomllib.loads((EXAMPLES / "paper_synth.toml").read_text())
+    doc["design"]["grid"] = 13  # 13^3 = 2197 > 2000
+    dz = Designer(parse_plant(doc))
+    with pytest.raises(DesignError, match=r"13\^3 grid points exceed 2000"):
+        dz.run()
+    assert dz.evaluations == 0
