@@ -282,8 +282,12 @@ def _nodes(doc: dict[str, Any], sizes: dict[str, int]) -> list[Node]:
         if unknown:
             raise PlantFileError(f"{f}.{unknown[0]}", "unknown key")
         name = n.get("name", f"node{i}")
-        if not isinstance(name, str) or not name or name in names:
-            raise PlantFileError(f"{f}.name", f"must be a unique non-empty string, got {name!r}")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]{1,32}", name):
+            raise PlantFileError(
+                f"{f}.name", f"must be 1..32 characters of [A-Za-z0-9_.-], got {name!r}"
+            )
+        if name in names:
+            raise PlantFileError(f"{f}.name", f"must be unique, {name!r} is used twice")
         names.add(name)
         ch = n.get("channel")
         if ch not in CHANNELS:

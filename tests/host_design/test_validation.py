@@ -82,6 +82,7 @@ CASES = [
     ("node.0.count", 2, "node (channel slow)", "cover 2 rows"),
     ("node.1.first", 1, "node 'yf'", "leaves rows"),
     ("node.2.name", "ys", "node[2].name", "unique"),
+    ("node.2.name", "u */ x", "node[2].name", "characters"),
     ("node.0.count", 0, "node[0].count", "1..8"),
     ("x0", [1.0], "x0", "expected 1x2"),
 ]
