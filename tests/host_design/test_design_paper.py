@@ -95,3 +95,14 @@ def test_diss_formulas_are_consistent(paper):
     assert a["a_d"] * math.exp(-a["mu1"] * 0.149) <= a["lambda_tilde"] * (1 + 1e-12)
     assert a["rate"] <= a["rate_sharp"]
     assert 0 < a["mu1"] < a["mu"] < a["Lambda11"]
+
+
+def test_design_is_reproducible_byte_for_byte(paper, tmp_path):
+    from pathlib import Path
+
+    from host_design.cli import main
+
+    plant = Path(__file__).resolve().parents[2] / "host_design" / "examples" / "paper.toml"
+    assert main(["design", str(plant), "--out", str(tmp_path), "--quiet"]) == 0
+    for rel in ("design.json", "firmware/spo_design.c", "firmware/spo_design.h", "report.md"):
+        assert (tmp_path / rel).read_bytes() == (paper["out"] / rel).read_bytes()
