@@ -18,7 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from .paths import BIN_DIR, HarnessToolError, binary
+from .paths import BIN_DIR, ROOT, HarnessToolError, binary
 from .trace import Run, load_run
 
 
@@ -56,18 +56,20 @@ def plot(runs: list[Run], title: str, path: Path) -> None:
     plt.close(fig)
 
 
-def summarize(runs: list[Run], root: Path) -> list[dict[str, object]]:
+def _shown(path: Path) -> str:
+    """A run folder relative to the repository when it lies inside it."""
+    p = path.resolve()
+    return str(p.relative_to(ROOT.resolve())) if p.is_relative_to(ROOT.resolve()) else str(p)
+
+
+def summarize(runs: list[Run]) -> list[dict[str, object]]:
     rows = []
     for r in runs:
         rows.append(
             {
                 "scenario": r.meta["scenario"],
                 "case": r.meta["case"],
-                "run_folder": str(
-                    r.folder.relative_to(root.parent)
-                    if r.folder.is_relative_to(root.parent)
-                    else r.folder
-                ),
+                "run_folder": _shown(r.folder),
                 "ultimate_bound": r.ultimate_bound(),
                 "packets_sent": r.meta["sent"],
                 "duration_s": r.meta["duration_s"],
@@ -117,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}.png"
             plot(runs, str(spec.get("title", spec["name"])), fig)
             figures.append(fig)
-            rows += summarize(runs, args.out)
+            rows += summarize(runs)
         (args.out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
         write_markdown(rows, figures, args.out / "summary.md")
     except HarnessToolError as e:

@@ -341,7 +341,7 @@ void ObserverRole::on_truth(const void *data, size_t len) {
 
 MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_path, bool log_received)
     : d_(d), bus_(bus), model_(d) {
-    trace_ = std::fopen(trace_path.c_str(), "w");
+    trace_.reset(std::fopen(trace_path.c_str(), "w"));
     if (!trace_) throw HarnessError("cannot write " + trace_path);
     write_header();
     if (log_received) {
@@ -358,10 +358,6 @@ MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_pat
             std::fprintf(stderr, "spo-harness monitor: rejected: %s\n", e.what());
         }
     });
-}
-
-MonitorRole::~MonitorRole() {
-    if (trace_) std::fclose(trace_);
 }
 
 void MonitorRole::write_header() {
@@ -384,7 +380,7 @@ void MonitorRole::write_header() {
     cols("v1", d_.n_ys());
     cols("v2", d_.n_yf());
     h += ",sent_slow,sent_fast,sent_input,delivered_slow,delivered_fast,delivered_input,accepted,rejected,saturations\n";
-    std::fputs(h.c_str(), trace_);
+    std::fputs(h.c_str(), trace_.get());
 }
 
 void MonitorRole::on_truth(const void *data, size_t len) {
@@ -489,7 +485,7 @@ void MonitorRole::try_pair(int64_t utime) {
     row += buf;
     std::snprintf(buf, sizeof buf, ",%d,%lld,%d\n", es.accepted, rejected, es.saturations + es.harness_saturations);
     row += buf;
-    std::fputs(row.c_str(), trace_);
+    std::fputs(row.c_str(), trace_.get());
     ++rows_;
     truths_.erase(truths_.begin(), std::next(ti));
     estimates_.erase(estimates_.begin(), std::next(ei));

@@ -122,7 +122,6 @@ class ObserverRole {
 class MonitorRole {
   public:
     MonitorRole(const Design &d, Bus &bus, const std::string &trace_path, bool log_received);
-    ~MonitorRole();
     bool done() const { return done_; }
     int64_t rows() const { return rows_; }
 
@@ -135,7 +134,10 @@ class MonitorRole {
     const Design &d_;
     Bus &bus_;
     ErrorModel model_;
-    std::FILE *trace_ = nullptr;
+    struct Closer {
+        void operator()(std::FILE *f) const { std::fclose(f); }
+    };
+    std::unique_ptr<std::FILE, Closer> trace_;
     std::map<int64_t, spo_lcm::spo_truth_t> truths_;
     std::map<int64_t, spo_lcm::spo_estimate_t> estimates_;
     bool have_xi0_ = false;

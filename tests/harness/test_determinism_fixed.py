@@ -7,6 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import SCENARIOS
+from spo_harness.trace import read_trace
 
 
 def run_once(
@@ -80,3 +81,24 @@ def test_fixed_point_tracks_float_within_stated_bound(harness, scenario, case):
     assert diff <= bound
     assert diff > 0  # two different arithmetics really ran
     assert np.abs(q.xi - f.xi).max() <= 4 * bound
+
+
+def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
+    # u_s = 1000 is outside Q(31-q_sig).q_sig for the paper design (range 512):
+    # the observer node clamps the packet value and counts it; the run goes on.
+    d = harness.design("paper")
+    assert 1000.0 * 2.0 ** d.raw["fixed"]["q_sig"] > 2**31
+    text = (SCENARIOS / "profiles.toml").read_text()
+    start = text.index("[[cases]]")
+    scenario = tmp_path / "big_input.toml"
+    scenario.write_text(
+        text[:start]
+        + '[[cases]]\nname = "u = 1000"\nslug = "big"\nu = { kind = "constant", value = 1000.0 }\n'
+    )
+    cmd = [str(harness.exe("paper", "q")), "run", "--scenario", str(scenario)]
+    cmd += ["--out", str(tmp_path / "o"), "--duration", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    tr = read_trace(tmp_path / "o" / "big" / "trace.csv")
+    assert tr["saturations"][-1] >= 1  # the initial input packet at least
+    assert tr["u_held_0"][-1] == pytest.approx(2**31 / 2.0 ** d.raw["fixed"]["q_sig"], rel=1e-6)
