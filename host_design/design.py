@@ -29,7 +29,7 @@ import numpy as np
 
 from host_design.appendix import Appendix, appendix_constants
 from host_design.errors import DesignError, InfeasibleError
-from host_design.lmi import Conditions, LMIResult
+from host_design.lmi import Condition, Conditions, LMIResult
 from host_design.matrices import ErrorMatrices, error_matrices
 from host_design.plant import Plant
 from host_design.protocol import ProtocolConstants, protocol_constants
@@ -86,6 +86,24 @@ class Designer:
             return -(gs + gf)
         return t_s
 
+    @staticmethod
+    def _solve_all(
+        cond: Condition, a: np.ndarray, b: np.ndarray, ah: np.ndarray, rhos: tuple[float, ...]
+    ) -> list[LMIResult]:
+        """Certified solutions for each candidate a_rho; a candidate that fails (solver
+        or re-verification) is skipped; if all fail, the first failure is raised."""
+        out: list[LMIResult] = []
+        first: DesignError | None = None
+        for rho in rhos:
+            try:
+                out.append(cond.solve(a, b, ah, rho))
+            except DesignError as exc:
+                first = first or exc
+        if not out:
+            assert first is not None
+            raise first
+        return out
+
     def evaluate(self, values: dict[str, float], coarse: bool = False) -> DesignPoint:
         """Best certified design point for gain parameters ``values``."""
         self.evaluations += 1
@@ -96,8 +114,8 @@ class Designer:
         fracs = LAMBDA_FRACS_SEARCH if coarse else LAMBDA_FRACS
         rho_f = (opts.a_rho_f,) if opts.a_rho_f is not None else grid
         rho_s = (opts.a_rho_s,) if opts.a_rho_s is not None else grid
-        fasts = [self.cond.fast.solve(em.A11f, em.A12f, em.AHf, a) for a in rho_f]
-        slows = [self.cond.slow.solve(em.A11s, em.A12s, em.AHs, a) for a in rho_s]
+        fasts = self._solve_all(self.cond.fast, em.A11f, em.A12f, em.AHf, rho_f)
+        slows = self._solve_all(self.cond.slow, em.A11s, em.A12s, em.AHs, rho_s)
         tau = plant.tau_mati_s
         best: DesignPoint | None = None
         reasons: list[str] = []

@@ -134,7 +134,7 @@ def certify(
     return LMIResult(P, gamma, a_rho, eta_1, lam, -lam / scale, solver)
 
 
-class _Condition:
+class Condition:
     """Parametrised two-stage SDP for one block LMI."""
 
     def __init__(self, name: str, n: int, k: int, a_w: float, abar_w: float, slow: bool) -> None:
@@ -208,7 +208,7 @@ class Conditions:
     def __init__(
         self, nx: int, nes: int, nz: int, nyf: int, ps: ProtocolConstants, pf: ProtocolConstants
     ) -> None:
-        self.fast = _Condition("Condition 1 (eqn: LMI BL)", nz, nyf, pf.a_w, pf.abar_w, slow=False)
-        self.slow = _Condition(
+        self.fast = Condition("Condition 1 (eqn: LMI BL)", nz, nyf, pf.a_w, pf.abar_w, slow=False)
+        self.slow = Condition(
             "Condition 2 (eqn: LMI reduced)", nx, nes, ps.a_w, ps.abar_w, slow=True
         )
