@@ -58,6 +58,24 @@ def test_transmission_instants_satisfy_the_timer_conditions(
         assert np.all(ds == mati_s)
 
 
+def test_periodic_timing_keeps_its_periods_where_the_conditions_allow(harness):
+    # profiles/ramp_delay: slow every 0.1 s, fast every 5 ms, tau_miati_f = 3.5 ms.
+    log = harness.log(harness.run("profiles", "ramp_delay"))
+    ts, tf = transmissions(log, 0), transmissions(log, 1)
+    assert np.all(np.diff(np.r_[0, ts]) == 100_000)
+    df = np.diff(np.r_[0, tf])
+    assert df.min() >= 3500 and df.max() <= 7000
+    # Only fast intervals shortly before or after a slow instant deviate from
+    # the period (with tau_miati_f = tau_mati_f / 2 the slow instant must sit
+    # exactly mid-way between two fast ones, which takes a few steps to reach).
+    ends = tf[df != 5000]
+    assert len(ends) <= 4 * len(ts)
+    upcoming = np.r_[ts, ts[-1] + 100_000]  # the slow instant after the run's end counts too
+    gap = np.min(np.abs(ends[:, None] - upcoming[None, :]), axis=1)
+    assert gap.max() <= 4 * 7000
+    assert np.diff(np.sort(np.r_[0, ts, tf])).min() >= 3500
+
+
 def test_round_robin_and_try_once_discard_schedule_differently(harness):
     d = harness.design("multinode")
     slow_nodes = [i for i, n in enumerate(d.nodes) if n.channel == 0]
