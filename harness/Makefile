@@ -79,9 +79,13 @@ $(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp)
 	@mkdir -p $(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
 
-# main.cpp bakes in the default design.json path, so it is built per design.
+# main.cpp bakes in the default design.json path, so it is built per design,
+# and again whenever DESIGN_ROOT changes (the stamp file holds its value).
+DESIGN_STAMP := $(OBJ)/design_root
+$(shell mkdir -p $(OBJ); [ "$$(cat $(DESIGN_STAMP) 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $(DESIGN_STAMP))
+
 define variant
-$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
+$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP) $(DESIGN_STAMP)
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
 
@@ -99,6 +103,10 @@ $(BIN)/spo-harness-$(1)-$(2): $(filter-out $(OBJ)/common/main.o,$(COMMON_OBJS)) 
 endef
 $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),f32,,$(SPO_LIB_F32))))
 $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),q,-DSPO_FIXED=1,$(SPO_LIB_Q))))
+
+# A missing design is the design tool's to make; say so instead of "No rule".
+$(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c:
+	@echo "harness: $@ is missing; run \`make designs\` at the top level first" >&2; exit 2
 
 # The firmware archives come from the firmware Makefile (always asked, it
 # knows when they are up to date).
