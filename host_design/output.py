@@ -13,7 +13,9 @@ import numpy as np
 from host_design import __version__
 from host_design.codegen import config_arrays, fixed_format, generate
 from host_design.design import Designer, DesignPoint
+from host_design.errors import DesignError
 from host_design.lmi import block_matrix
+from host_design.matrices import error_matrices
 from host_design.plant import MATRICES, Plant
 from host_design.timing import fall_time, mati_T
 
@@ -164,6 +166,8 @@ def _paper_table(plant: Plant, doc: dict[str, Any]) -> list[str]:
     ours = {**doc["mati"], **doc["lmi"], **doc["appendix"], **doc["diss"]}
     ours["tau_mati_f"] = doc["mati"]["eps_star_T_star"]
     ap = doc["appendix"]
+    synth = plant.gains.mode == "search"
+    params = ", ".join(f"{k} = {v:.4g}" for k, v in doc["gains"]["params"].items())
     derived = "'it can be shown' in the paper; ours is the bound derived in docs/theory.md"
     why = {
         "L_s": "B1 = (0,1)^T is our choice (not printed); L_s = |A22^s| includes |C1s B1| = 1.9",
@@ -201,20 +205,33 @@ def _paper_table(plant: Plant, doc: dict[str, Any]) -> list[str]:
             continue
         ok = _agrees(printed, cv)
         reason = "" if ok else why.get(key, derived)
-        if key in ("a_rho_s", "a_rho_f", "lambda_s_star", "lambda_f_star") and ok:
+        choices = ("a_rho_s", "a_rho_f", "lambda_s_star", "lambda_f_star")
+        if key in choices and ok:
             reason = "input (the paper's value, stated in the plant file)"
+        if synth and not ok:
+            if key in choices:
+                reason = "chosen by the tool's grid"
+            elif key != "L_s":
+                reason = f"a different design point: synthesised gains ({params})"
         rows.append(f"| {key} | {printed} | {_fmt(cv)} | {'yes' if ok else 'no'} | {reason} |")
     return rows
 
 
 def _paper_checks(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
-    em = pt.em
+    # The printed P_s and P_f belong to the paper's gains, whatever this design's are.
+    paper_gains = {
+        "L1s": np.array([[0.02], [0.0]]),
+        "L2s": np.array([[-0.01], [-0.01]]),
+        "L1f": np.array([[0.0], [0.18]]),
+        "L2f": np.array([[0.0], [0.0]]),
+    }
+    em = error_matrices(plant, paper_gains, dz.ps, dz.pf)
     out = []
     m = block_matrix(PAPER_P_S, em.A11s, em.A12s, em.AHs, 0.14, 3.4, 0.0, dz.ps.a_w, dz.ps.abar_w)
     top = m[: plant.n_x, : plant.n_x]
     out.append(
-        f"- Printed P_s = {PAPER_P_S.tolist()} in Condition 2 with a_rho_s = 0.14, "
-        f"gamma_s = 3.4, eta_1 = 0: largest eigenvalue of the top-left block "
+        f"- Printed P_s = {PAPER_P_S.tolist()} in Condition 2 with the paper's gains, "
+        f"a_rho_s = 0.14, gamma_s = 3.4, eta_1 = 0: largest eigenvalue of the top-left block "
         f"{np.linalg.eigvalsh(top)[-1]:+.4f}, of the whole matrix "
         f"{np.linalg.eigvalsh(m)[-1]:+.4f} (must be <= 0): **fails**."
     )
@@ -222,8 +239,8 @@ def _paper_checks(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
     out.append(
         f"- Printed P_f = {PAPER_P_F.tolist()} in Condition 1 with a_rho_f = 2.5, gamma_f = 1.6: "
         f"largest eigenvalue {np.linalg.eigvalsh(mf)[-1]:+.4f} (the printed entries are "
-        f"rounded); our P_f is the Lyapunov "
-        f"solution {np.round(pt.fast.P, 4).tolist()}."
+        f"rounded); this design's P_f is {np.round(pt.fast.P, 4).tolist()} "
+        "(with L2f = 0 and a_rho_f = 2.5 it is the Lyapunov solution)."
     )
     out.append(
         f"- T(0, 1.6, 0.456) = {mati_T(0.0, 1.6, 0.456):.4f} (paper T* = 0.45); "
@@ -233,10 +250,40 @@ def _paper_checks(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
         f"0.016 · 0.45 = {0.016 * 0.45 * 1e3:.2f} ms."
     )
     out.append(
-        f"- Slow error modes (eigenvalues of A11^r): "
-        f"{np.round(np.linalg.eigvals(em.A11r).real, 5).tolist()}."
+        f"- Slow error modes (eigenvalues of A11^r) with the paper's gains: "
+        f"{np.round(np.linalg.eigvals(em.A11r).real, 5).tolist()}; with this design's gains: "
+        f"{np.round(np.linalg.eigvals(pt.em.A11r).real, 5).tolist()}."
     )
     return out
+
+
+def _synth_vs_initial(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
+    init = plant.gains.initial
+    if set(init) != set(plant.gains.params):
+        return ["(no complete `gains.initial` point to compare with)"]
+    try:
+        ref = dz.evaluate(init, coarse=False)
+    except DesignError as exc:
+        return [f"- initial point {init}: no certified design ({exc})"]
+    rows = ["| | initial point (paper's gains) | synthesis |", "|---|---|---|"]
+    rows.append(f"| parameters | {init} | {pt.params} |")
+    for label, a, b in (
+        ("eps*·T* (s)", ref.app.eps_star * ref.T_star, pt.app.eps_star * pt.T_star),
+        ("eps*", ref.app.eps_star, pt.app.eps_star),
+        ("T*", ref.T_star, pt.T_star),
+        ("gamma_s", ref.slow.gamma, pt.slow.gamma),
+        ("gamma_f", ref.fast.gamma, pt.fast.gamma),
+        ("T(L_s, gamma_s, lambda_s) (s)", ref.T_s, pt.T_s),
+        ("a_rho_s / a_rho_f", f"{ref.slow.a_rho:g} / {ref.fast.a_rho:g}",
+         f"{pt.slow.a_rho:g} / {pt.fast.a_rho:g}"),
+    ):  # fmt: skip
+        rows.append(f"| {label} | {_fmt(a)} | {_fmt(b)} |")
+    return [
+        "Both columns use this file's free choices (a_rho, lambda* grids); the initial "
+        "point is the paper's gains.",
+        "",
+        *rows,
+    ]
 
 
 def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) -> str:
@@ -319,11 +366,15 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
         lines += _paper_table(plant, doc)
         lines += ["", "Checks:", ""]
         lines += _paper_checks(plant, dz, pt)
-        lines += [
-            "",
-            "The synthesis with the paper's parametrisation (objective max eps*·T*) is "
-            "`host_design/examples/paper_synth.toml`; its report carries the same table.",
-        ]
+        if plant.gains.mode == "search":
+            lines += ["", "## Synthesis against the paper's gains", ""]
+            lines += _synth_vs_initial(plant, dz, pt)
+        else:
+            lines += [
+                "",
+                "The synthesis with the paper's parametrisation (objective max eps*·T*) is "
+                "`host_design/examples/paper_synth.toml`; its report carries the same table.",
+            ]
     return "\n".join(lines) + "\n"
 
 
