@@ -6,6 +6,7 @@
 //   check-log decode and check every message of an LCM log
 //   info      the compiled design and build, as JSON
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -34,6 +35,7 @@ const char *kUsage =
     "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S]\n"
     "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE]\n"
     "       spo-harness check-log FILE\n"
+    "       spo-harness replay FILE [--tolerance X] [--design FILE]\n"
     "       spo-harness info\n";
 
 struct Args {
@@ -53,7 +55,7 @@ Args parse_args(int argc, char **argv) {
     Args a;
     a.cmd = argv[1];
     static const std::vector<std::string> known = {"--scenario", "--case", "--out", "--design", "--seed",
-                                                   "--duration", "--role", "--url", "--speed"};
+                                                   "--duration", "--role", "--url", "--speed", "--tolerance"};
     for (int i = 2; i < argc; ++i) {
         const std::string k = argv[i];
         if (k.rfind("--", 0) == 0) {
@@ -270,6 +272,67 @@ int cmd_check_log(const Args &a) {
     return 0;
 }
 
+// Feed the packets and recording instants of a log to a fresh firmware
+// observer, exactly as the observer role does, and compare its estimates with
+// the logged ones: a log recorded with one firmware (or build) replayed
+// against another.
+int cmd_replay(const Args &a) {
+    if (a.positional.size() != 1) throw HarnessError("replay needs one FILE");
+    const std::string path = a.positional[0];
+    const double tol = a.has("--tolerance") ? parse_double(a.get("--tolerance"), "--tolerance") : 0.0;
+    const Design d = load_checked_design(a);
+    if (!fs::exists(path)) throw HarnessError("no such log " + path);
+    lcm::LogFile log(path, "r");
+    if (!log.good()) throw HarnessError("cannot read LCM log " + path);
+    Bus bus("memq://");
+    ObserverRole observer(d, bus, false);
+    std::map<int64_t, spo_lcm::spo_estimate_t> replayed, logged;
+    bus.subscribe(kChEstimate, [&replayed](const std::string &ch, const void *data, size_t len, int64_t) {
+        auto e = decode<spo_lcm::spo_estimate_t>(data, len, ch);
+        replayed[e.utime] = e;
+    });
+    long n = 0;
+    while (const lcm::LogEvent *ev = log.readNextEvent()) {
+        const std::string ch = ev->channel;
+        const size_t len = static_cast<size_t>(ev->datalen);
+        try {
+            if (ch == kChRun) {
+                const auto h = decode<spo_lcm::spo_run_header_t>(ev->data, len, ch);
+                if (h.phase == 0 && h.design_sha256 != d.sha256) {
+                    throw HarnessError("the log was recorded with design " + h.design_sha256.substr(0, 12) + "..., this binary runs " + d.sha256.substr(0, 12) + "...");
+                }
+            } else if (ch == kChEstimate) {
+                auto e = decode<spo_lcm::spo_estimate_t>(ev->data, len, ch);
+                logged[e.utime] = e;
+                continue;
+            } else if (ch != kChPacket && ch != kChTruth) {
+                continue;
+            }
+        } catch (const HarnessError &e) {
+            throw HarnessError(path + ": event " + std::to_string(n) + ": " + e.what());
+        }
+        bus.publish_raw(ch, ev->timestamp, std::vector<uint8_t>(static_cast<const uint8_t *>(ev->data), static_cast<const uint8_t *>(ev->data) + len));
+        bus.drain();
+        ++n;
+    }
+    if (logged.empty()) throw HarnessError(path + " holds no SPO_ESTIMATE to compare with");
+    double worst = 0;
+    long compared = 0;
+    for (const auto &kv : logged) {
+        auto it = replayed.find(kv.first);
+        if (it == replayed.end()) throw HarnessError(path + ": no replayed estimate at utime " + std::to_string(kv.first));
+        const auto &x = kv.second;
+        const auto &y = it->second;
+        if (x.x_o.size() != y.x_o.size() || x.z_o.size() != y.z_o.size()) throw HarnessError(path + ": logged estimates have other dimensions");
+        for (size_t i = 0; i < x.x_o.size(); ++i) worst = std::max(worst, std::fabs(x.x_o[i] - y.x_o[i]));
+        for (size_t i = 0; i < x.z_o.size(); ++i) worst = std::max(worst, std::fabs(x.z_o[i] - y.z_o[i]));
+        ++compared;
+    }
+    std::printf("replay: %ld estimates compared, max |estimate - logged| = %.3e (%s build), rejected %d\n", compared, worst,
+                firmware_info().build.c_str(), observer.rejected_messages());
+    return worst <= tol ? 0 : 1;
+}
+
 int cmd_info() {
     const FwInfo f = firmware_info();
     nlohmann::ordered_json j;
@@ -298,6 +361,7 @@ int main(int argc, char **argv) {
         if (a.cmd == "run") return cmd_run(a);
         if (a.cmd == "live") return cmd_live(a);
         if (a.cmd == "check-log") return cmd_check_log(a);
+        if (a.cmd == "replay") return cmd_replay(a);
         if (a.cmd == "info") return cmd_info();
         if (a.cmd == "-h" || a.cmd == "--help") {
             std::fputs(kUsage, stdout);

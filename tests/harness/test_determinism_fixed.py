@@ -102,3 +102,30 @@ def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
     tr = read_trace(tmp_path / "o" / "big" / "trace.csv")
     assert tr["saturations"][-1] >= 1  # the initial input packet at least
     assert tr["u_held_0"][-1] == pytest.approx(2**31 / 2.0 ** d.raw["fixed"]["q_sig"], rel=1e-6)
+
+
+def test_replaying_a_log_reproduces_its_estimates(harness):
+    run = harness.run("paper_inputs", "u_t")
+    log = str(run.folder / "run.lcmlog")
+    same = subprocess.run(
+        [str(harness.exe("paper")), "replay", log], capture_output=True, text=True, check=False
+    )
+    assert same.returncode == 0, same.stdout + same.stderr
+    assert "8001 estimates compared, max |estimate - logged| = 0.000e+00" in same.stdout
+    # The fixed-point firmware on the float run's packets: within the stated bound, not identical.
+    d = harness.design("paper")
+    w_max = np.abs(np.hstack([run.block("x_o"), run.block("z_o")])).max()
+    bound = fixed_point_bound(d, w_max)
+    q = subprocess.run(
+        [str(harness.exe("paper", "q")), "replay", log, "--tolerance", repr(float(bound))],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert q.returncode == 0, q.stdout + q.stderr
+    strict = subprocess.run(
+        [str(harness.exe("paper", "q")), "replay", log], capture_output=True, text=True, check=False
+    )
+    assert strict.returncode == 1
+    other = subprocess.run(
+        [str(harness.exe("multinode")), "replay", log], capture_output=True, text=True, check=False
+    )
+    assert other.returncode == 2 and "recorded with design" in other.stderr
