@@ -21,6 +21,9 @@ LCM_LIBDIR  := $(LCM_SP)/lib
 LCM_GEN     := $(LCM_SP)/bin/lcm-gen
 LCM_JAR     := $(LCM_SP)/share/java/lcm.jar
 LCM_SPY     := $(LCM_SP)/bin/lcm-spy
+ifeq ($(wildcard $(LCM_GEN)),)
+$(error harness: no lcm-gen under the venv at $(VENV) (PyPI package lcm); run `make deps` at the top level)
+endif
 
 DESIGN_ROOT ?= $(BUILD)/design
 DESIGNS     := paper multinode
