@@ -32,7 +32,7 @@ using namespace spoh;
 namespace {
 
 const char *kUsage =
-    "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S]\n"
+    "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S] [--drain arrival|record]\n"
     "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE]\n"
     "       spo-harness check-log FILE\n"
     "       spo-harness replay FILE [--tolerance X] [--design FILE]\n"
@@ -55,7 +55,7 @@ Args parse_args(int argc, char **argv) {
     Args a;
     a.cmd = argv[1];
     static const std::vector<std::string> known = {"--scenario", "--case", "--out", "--design", "--seed",
-                                                   "--duration", "--role", "--url", "--speed", "--tolerance"};
+                                                   "--duration", "--role", "--url", "--speed", "--tolerance", "--drain"};
     for (int i = 2; i < argc; ++i) {
         const std::string k = argv[i];
         if (k.rfind("--", 0) == 0) {
@@ -176,6 +176,8 @@ int cmd_run(const Args &a) {
         for (const auto &c : s.cases) cases.push_back(&c);
     }
     const fs::path out = a.get("--out", "build/runs/" + s.name);
+    const std::string drain = a.get("--drain", "arrival");
+    if (drain != "arrival" && drain != "record") throw HarnessError("--drain must be arrival or record");
     for (const CaseSpec *c : cases) {
         const auto wall0 = std::chrono::steady_clock::now();
         const RunInfo info = make_info(s, *c, d, a, "deterministic");
@@ -185,7 +187,7 @@ int cmd_run(const Args &a) {
         {
             Bus bus("memq://");
             bus.open_log((dir / "run.lcmlog").string(), true);
-            ObserverRole observer(d, bus, false);
+            ObserverRole observer(d, bus, false, drain == "arrival");
             MonitorRole monitor(d, bus, (dir / "trace.csv").string(), false);
             PlantRole plant(d, s, *c, info, bus, true, 0.0);
             plant.run();

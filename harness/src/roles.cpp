@@ -247,7 +247,8 @@ void PlantRole::run() {
 
 // ------------------------------------------------------------- observer role
 
-ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end) : d_(d), bus_(bus), fw_(firmware_info()) {
+ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival)
+    : d_(d), bus_(bus), fw_(firmware_info()), drain_on_arrival_(drain_on_arrival) {
     obs_ = std::make_unique<FwObserver>(0);
     bus_.subscribe(kChPacket, [this](const std::string &, const void *data, size_t len, int64_t) { on_packet(data, len); });
     bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
@@ -290,9 +291,10 @@ void ObserverRole::on_packet(const void *data, size_t len) {
         // the firmware's to reject: its counters show them in SPO_ESTIMATE.
         const uint32_t t = static_cast<uint32_t>(p.arrival_utime);
         obs_->receive(p.node, t, p.values);
-        // The main loop drains the reception queue at once, as a firmware
-        // main loop would; packets are still applied at their own stamps.
-        obs_->advance(t);
+        // Packets are applied at their own stamps either way; draining at once
+        // only keeps the firmware queue (SPO_QUEUE_LEN) from overflowing when
+        // many packets arrive between two recording instants.
+        if (drain_on_arrival_) obs_->advance(t);
     } catch (const HarnessError &e) {
         reject(e.what());
     }

@@ -101,7 +101,10 @@ class PlantRole {
 
 class ObserverRole {
   public:
-    ObserverRole(const Design &d, Bus &bus, bool exit_on_end);
+    // drain_on_arrival: call spo_advance right after each spo_receive (a main
+    // loop that drains the reception queue at once); otherwise packets wait in
+    // the firmware queue until the next recording instant.
+    ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival = true);
     bool done() const { return done_; }
     int32_t rejected_messages() const { return rejected_; }
 
@@ -114,6 +117,7 @@ class ObserverRole {
     Bus &bus_;
     FwInfo fw_;
     std::unique_ptr<FwObserver> obs_;
+    bool drain_on_arrival_;
     bool done_ = false;
     int32_t rejected_ = 0;
     int32_t reject_reports_ = 0;

@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import SCENARIOS
-from spo_harness.trace import read_trace
+from spo_harness.trace import load_run, read_trace
 
 
 def run_once(
@@ -129,3 +129,50 @@ def test_replaying_a_log_reproduces_its_estimates(harness):
         [str(harness.exe("multinode")), "replay", log], capture_output=True, text=True, check=False
     )
     assert other.returncode == 2 and "recorded with design" in other.stderr
+
+
+def test_draining_the_queue_at_arrival_or_at_records_gives_identical_runs(harness, tmp_path):
+    # Packets are applied at their own stamps either way (spo_advance), as
+    # long as the firmware queue holds what arrives between two records.
+    runs = {}
+    for drain in ("arrival", "record"):
+        out = tmp_path / drain
+        cmd = [
+            str(harness.exe("multinode")),
+            "run",
+            "--scenario",
+            str(SCENARIOS / "multinode.toml"),
+        ]
+        cmd += ["--case", "round_robin_lossy", "--out", str(out), "--drain", drain]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        assert proc.returncode == 0, proc.stderr
+        runs[drain] = (out / "round_robin_lossy" / "trace.csv").read_bytes()
+    assert runs["arrival"] == runs["record"]
+
+
+def test_firmware_queue_overflow_is_counted_not_fatal(harness, tmp_path):
+    # 50 ms between records and ~1 ms fast MATI: more packets than
+    # SPO_QUEUE_LEN wait for spo_advance, the firmware drops and counts them.
+    text = (
+        (SCENARIOS / "multinode.toml")
+        .read_text()
+        .replace("record_dt_s = 0.005", "record_dt_s = 0.05")
+    )
+    scenario = tmp_path / "slow_records.toml"
+    scenario.write_text(text)
+    cmd = [
+        str(harness.exe("multinode")),
+        "run",
+        "--scenario",
+        str(scenario),
+        "--case",
+        "round_robin",
+    ]
+    cmd += ["--out", str(tmp_path / "o"), "--drain", "record", "--duration", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    assert proc.returncode == 0, proc.stderr
+    log = harness.log(load_run(tmp_path / "o" / "round_robin"))
+    last = log["SPO_ESTIMATE"][-1]
+    assert last.queue_overflows > 0
+    delivered = len(log["SPO_PACKET"])
+    assert last.accepted + last.queue_overflows == delivered
