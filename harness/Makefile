@@ -4,6 +4,7 @@
 #   make -C harness demo   the paper's two scenarios -> build/demo/
 #   make -C harness live   a live run over UDP multicast (ttl=0), wall-clock paced
 #   make -C harness spy    lcm-spy with the generated Java types
+#   make -C harness bench  real-time factor of deterministic runs (target >= 100x)
 # Needs the designs first: `make designs` at the top level.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -53,7 +54,7 @@ LIVE_CASE   ?= u_ramp
 
 export PYTHONPATH := $(GEN)/python:$(HARNESS_DIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 
-.PHONY: all lcmtypes firmware bins demo live spy jar clean
+.PHONY: all lcmtypes firmware bins demo live spy jar bench clean
 all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
 
 firmware:
@@ -123,6 +124,9 @@ demo: all
 live: all
 	$(PY) -m spo_harness.live --bin $(BIN)/spo-harness-paper-f32 --scenario $(LIVE_SCENARIO) \
 	    --case $(LIVE_CASE) --url '$(URL)' --speed $(SPEED) --out $(BUILD)/live
+
+bench: all
+	$(PY) -m spo_harness.bench --bin-dir $(BIN)
 
 jar: $(JAR)
 $(JAR): $(STAMP)

@@ -42,12 +42,6 @@ def test_deterministic_run_repeats_exactly(harness, tmp_path):
     assert (a / "trace.csv").read_bytes() != (c / "trace.csv").read_bytes()
 
 
-def test_deterministic_mode_is_far_faster_than_real_time(harness):
-    run = harness.run("paper_inputs", "u_0")
-    assert run.meta["duration_s"] == 40.0
-    assert run.meta["wall_s"] < 40.0 / 20  # at least 20x real time, even on a loaded machine
-
-
 def fixed_point_bound(d, w_max):
     """The bound docs/harness.md states for |w_q - w_f| (states x_o, z_o):
     16 rounding errors per operand and per step, of the Q(q_sig) grid and of
