@@ -137,7 +137,14 @@ $(JAR): $(STAMP)
 	javac --release 8 -nowarn -cp $(LCM_JAR) -d $(HB)/java/classes $(GEN)/java/spo_lcm/*.java
 	jar cf $@ -C $(HB)/java/classes .
 
+# lcm-spy opens a window: it needs the JRE's X11 toolkit (libawt_xawt.so,
+# Debian default-jre), which the headless JDK lacks.
 spy: $(JAR)
+	@jhome="$$(dirname "$$(dirname "$$(readlink -f "$$(command -v java)")")")"; \
+	if ! ls "$$jhome"/lib/libawt_xawt.so >/dev/null 2>&1; then \
+	  echo "spy: installing default-jre (X11 toolkit for lcm-spy)"; \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends default-jre; fi
 	@echo "spy: lcm-spy on $(URL) with $(JAR)"
 	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
