@@ -186,8 +186,10 @@ Scenario load_scenario(const std::string &path) {
     } catch (const toml::parse_error &e) {
         fail(path, std::string("not valid TOML: ") + std::string(e.description()));
     }
+    // "baseline" (a case slug) is for the analysis side: the demo plots every
+    // other case's difference from it.
     check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network",
-                      "defaults", "cases"},
+                      "defaults", "cases", "baseline"},
                path, "");
     Scenario s;
     s.path = path;
