@@ -4,9 +4,12 @@ options, the DISS bound, and convergence of the multinode design."""
 from __future__ import annotations
 
 import itertools
+import subprocess
 
 import numpy as np
 import pytest
+from conftest import SCENARIOS
+from spo_harness.lcmlog import read_log
 
 RUNS = [
     ("paper_inputs", "u_t"),
@@ -147,3 +150,36 @@ def test_diss_bound_holds_along_every_run(harness, scenario, case):
     )
     assert np.allclose(run.columns["diss_bound"], bound, rtol=1e-8)
     assert np.all(run.xi <= bound)
+
+
+@pytest.mark.parametrize("miati_f", [0.0035, 0.0028, 0.001])
+def test_random_timing_never_breaks_the_timer_conditions(harness, tmp_path, miati_f):
+    # Uniform random slow intervals in a wide window and fast ones in
+    # [miati_f, 7 ms], down to the tightest admissible miati_f = mati_f / 2,
+    # over several seeds: every run is placed (no internal error) and the
+    # logged instants satisfy eqn: Stefan timer - Observer.
+    text = (SCENARIOS / "profiles.toml").read_text()
+    text = text.replace("tau_miati_f = 0.0035", f"tau_miati_f = {miati_f}\ntau_miati_s = 0.02")
+    scenario = tmp_path / "fuzz.toml"
+    scenario.write_text(text)
+    mati_f, mati_s = 7000, 150_000
+    for seed in range(1, 9):
+        out = tmp_path / f"s{seed}"
+        cmd = [
+            str(harness.exe("paper")),
+            "run",
+            "--scenario",
+            str(scenario),
+            "--case",
+            "sine_gauss",
+        ]
+        cmd += ["--out", str(out), "--seed", str(seed), "--duration", "3"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        assert proc.returncode == 0, proc.stderr
+        log = read_log(out / "sine_gauss" / "run.lcmlog")
+        ts, tf = transmissions(log, 0), transmissions(log, 1)
+        ds, df = np.diff(np.r_[0, ts]), np.diff(np.r_[0, tf])
+        assert ds.min() >= 20_000 and ds.max() <= mati_s
+        assert df.min() >= round(miati_f * 1e6) and df.max() <= mati_f
+        assert np.diff(np.sort(np.r_[0, ts, tf])).min() >= round(miati_f * 1e6)
+        assert len(set(ds)) > 3  # really random
