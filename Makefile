@@ -29,8 +29,9 @@ help:
 	@echo "make test    everything CI runs: unit, sanitizer, cross, design and integration tests"
 	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool"
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
-	@echo "make bench   benchmarks (design time, observer cycles and footprint)"
+	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
+	@echo "make lint    ruff on all Python; make clean: remove build/"
 
 deps: deps-apt deps-venv
 
@@ -88,6 +89,7 @@ demo: designs
 bench: deps designs
 	$(MAKE) -C firmware bench
 	$(PY) -m host_design.bench
+	$(MAKE) -C harness bench
 
 live: designs
 	$(MAKE) -C harness all
