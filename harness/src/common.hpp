@@ -25,6 +25,14 @@ class HarnessError : public std::runtime_error {
 inline double us_to_s(int64_t us) { return static_cast<double>(us) * 1e-6; }
 inline int64_t s_to_us(double s) { return static_cast<int64_t>(s * 1e6 + (s >= 0 ? 0.5 : -0.5)); }
 
+// A live role lost a peer (it stopped publishing, or its datagrams stopped
+// arriving). main() prints one line and exits with status 3, so a script can
+// tell it from bad input (2).
+class PeerLost : public std::runtime_error {
+  public:
+    explicit PeerLost(const std::string &what) : std::runtime_error(what) {}
+};
+
 enum Channel : int { kSlow = 0, kFast = 1, kInput = 2 };
 
 }  // namespace spoh

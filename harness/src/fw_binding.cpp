@@ -44,12 +44,16 @@ double from_real(spo_real_t v) {
     }
 }
 
-Vec held(const spo_observer_t *o, uint8_t ch, size_t n, bool observer_side) {
+std::vector<double> from_real(const std::vector<spo_real_t> &v, size_t n) {
+    std::vector<double> out(n);
+    for (size_t i = 0; i < n; ++i) out[i] = from_real(v[i]);
+    return out;
+}
+
+std::vector<double> held(const spo_observer_t *o, uint8_t ch, size_t n, bool observer_side) {
     std::vector<spo_real_t> y(n + 1), yo(n + 1);
     if (spo_get_held(o, ch, y.data(), yo.data(), n) != SPO_OK) throw HarnessError("firmware: spo_get_held failed");
-    Vec out(static_cast<Eigen::Index>(n));
-    for (size_t i = 0; i < n; ++i) out(static_cast<Eigen::Index>(i)) = from_real(observer_side ? yo[i] : y[i]);
-    return out;
+    return from_real(observer_side ? yo : y, n);
 }
 }  // namespace
 
@@ -93,34 +97,36 @@ int FwObserver::receive(int node, uint32_t t_us, const std::vector<double> &valu
 
 int FwObserver::advance(uint32_t t_us) { return spo_advance(&impl_->obs, t_us); }
 
-FwSnapshot FwObserver::snapshot() const {
+void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     const spo_observer_t *o = &impl_->obs;
     const spo_config_t &c = spo_design;
-    FwSnapshot s;
     std::vector<spo_real_t> x(c.n_x), z(c.n_z);
     if (spo_get_estimate(o, x.data(), c.n_x, z.data(), c.n_z) != SPO_OK) throw HarnessError("firmware: spo_get_estimate failed");
-    s.x.resize(c.n_x);
-    s.z.resize(c.n_z);
-    for (int i = 0; i < c.n_x; ++i) s.x(i) = from_real(x[static_cast<size_t>(i)]);
-    for (int i = 0; i < c.n_z; ++i) s.z(i) = from_real(z[static_cast<size_t>(i)]);
-    s.ys = held(o, SPO_CH_SLOW, c.n_ys, false);
-    s.yos = held(o, SPO_CH_SLOW, c.n_ys, true);
-    s.yf = held(o, SPO_CH_FAST, c.n_yf, false);
-    s.yof = held(o, SPO_CH_FAST, c.n_yf, true);
-    s.u = held(o, SPO_CH_INPUT, c.n_u, false);
+    e.n_x = static_cast<int16_t>(c.n_x);
+    e.x_o = from_real(x, c.n_x);
+    e.n_z = static_cast<int16_t>(c.n_z);
+    e.z_o = from_real(z, c.n_z);
+    e.n_ys = static_cast<int16_t>(c.n_ys);
+    e.ys_held = held(o, SPO_CH_SLOW, c.n_ys, false);
+    e.yos_held = held(o, SPO_CH_SLOW, c.n_ys, true);
+    e.n_yf = static_cast<int16_t>(c.n_yf);
+    e.yf_held = held(o, SPO_CH_FAST, c.n_yf, false);
+    e.yof_held = held(o, SPO_CH_FAST, c.n_yf, true);
+    e.n_u = static_cast<int16_t>(c.n_u);
+    e.u_held = held(o, SPO_CH_INPUT, c.n_u, false);
     spo_diag_t d;
     if (spo_get_diag(o, &d) != SPO_OK) throw HarnessError("firmware: spo_get_diag failed");
-    s.t_us = d.t_us;
-    s.accepted = d.accepted;
-    s.rejected_node = d.rejected_node;
-    s.rejected_length = d.rejected_length;
-    s.rejected_nonfinite = d.rejected_nonfinite;
-    s.rejected_stale = d.rejected_stale;
-    s.queue_overflows = d.queue_overflows;
-    s.saturations = d.saturations;
-    s.mati_exceeded_mask = d.mati_exceeded_mask;
-    s.last_error = static_cast<int>(d.last_error);
-    return s;
+    e.fw_t_us = d.t_us;
+    e.accepted = static_cast<int32_t>(d.accepted);
+    e.rejected_node = static_cast<int32_t>(d.rejected_node);
+    e.rejected_length = static_cast<int32_t>(d.rejected_length);
+    e.rejected_nonfinite = static_cast<int32_t>(d.rejected_nonfinite);
+    e.rejected_stale = static_cast<int32_t>(d.rejected_stale);
+    e.queue_overflows = static_cast<int32_t>(d.queue_overflows);
+    e.saturations = static_cast<int32_t>(d.saturations);
+    e.mati_exceeded_mask = static_cast<int32_t>(d.mati_exceeded_mask);
+    e.last_error = static_cast<int32_t>(d.last_error);
+    e.harness_saturations = static_cast<int32_t>(harness_saturations_);
 }
 
 }  // namespace spoh

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "common.hpp"
+#include "spo_lcm/spo_estimate_t.hpp"
 
 namespace spoh {
 
@@ -29,13 +30,6 @@ struct FwInfo {
 
 FwInfo firmware_info();
 
-struct FwSnapshot {
-    Vec x, z, ys, yos, yf, yof, u;
-    uint32_t t_us, accepted, rejected_node, rejected_length, rejected_nonfinite, rejected_stale,
-        queue_overflows, saturations, mati_exceeded_mask;
-    int last_error;
-};
-
 // Owns one spo_observer_t initialised from the generated spo_design.
 class FwObserver {
   public:
@@ -46,9 +40,12 @@ class FwObserver {
 
     // Values in plant units; converted to Q(q_sig) with rounding and
     // saturation in fixed-point builds (saturations are counted).
+    // Returns the spo_status_t (0 = SPO_OK: queued).
     int receive(int node, uint32_t t_us, const std::vector<double> &values);
     int advance(uint32_t t_us);
-    FwSnapshot snapshot() const;
+    // The estimate, the held values (spo_get_held) and every spo_diag_t
+    // field, in plant units, written into the SPO_ESTIMATE message.
+    void fill_estimate(spo_lcm::spo_estimate_t &e) const;
     uint32_t harness_saturations() const { return harness_saturations_; }
 
   private:

@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <functional>
+#include <map>
 #include <lcm/lcm-cpp.hpp>
 #include <memory>
 #include <string>
@@ -84,18 +85,40 @@ class Bus {
     void drain();
     int handle_timeout(int timeout_ms) { return lcm_.handleTimeout(timeout_ms); }
     void close_log() { log_.reset(); }
+    // Steady-clock microseconds of the last message received on `channel`
+    // (any subscription), -1 if none yet: how live roles notice a dead peer.
+    int64_t last_heard_us(const std::string &channel) const;
 
   private:
     struct Sub {
+        Bus *bus;
         Handler h;
-        void on(const lcm::ReceiveBuffer *rbuf, const std::string &channel) {
-            h(channel, rbuf->data, rbuf->data_size, rbuf->recv_utime);
-        }
+        void on(const lcm::ReceiveBuffer *rbuf, const std::string &channel);
     };
     lcm::LCM lcm_;
+    std::map<std::string, int64_t> last_heard_;
     std::unique_ptr<lcm::LogFile> log_;
     bool log_publications_ = false;
     std::vector<std::unique_ptr<Sub>> subs_;
+};
+
+int64_t steady_us();
+
+// Live runs: a role gives up (PeerLost) when a peer has been silent for
+// timeout_s of wall time, or has not been heard at all within
+// timeout_s + kStartupGraceS of the start. timeout_s <= 0 disables it.
+class PeerWatch {
+  public:
+    static constexpr double kStartupGraceS = 5.0;
+    PeerWatch(const Bus &bus, double timeout_s) : bus_(bus), timeout_s_(timeout_s), start_us_(steady_us()) {}
+    // `who` names the peer that publishes `channels` (the latest of them counts).
+    void check(const std::vector<std::string> &channels, const std::string &who) const;
+    double timeout_s() const { return timeout_s_; }
+
+  private:
+    const Bus &bus_;
+    double timeout_s_;
+    int64_t start_us_;
 };
 
 }  // namespace spoh

@@ -33,7 +33,7 @@ namespace {
 
 const char *kUsage =
     "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S] [--drain arrival|record]\n"
-    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE]\n"
+    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE] [--peer-timeout S]\n"
     "       spo-harness check-log FILE\n"
     "       spo-harness replay FILE [--tolerance X] [--design FILE]\n"
     "       spo-harness info\n";
@@ -55,7 +55,7 @@ Args parse_args(int argc, char **argv) {
     Args a;
     a.cmd = argv[1];
     static const std::vector<std::string> known = {"--scenario", "--case", "--out", "--design", "--seed",
-                                                   "--duration", "--role", "--url", "--speed", "--tolerance", "--drain"};
+                                                   "--duration", "--role", "--url", "--speed", "--tolerance", "--drain", "--peer-timeout"};
     for (int i = 2; i < argc; ++i) {
         const std::string k = argv[i];
         if (k.rfind("--", 0) == 0) {
@@ -121,7 +121,7 @@ RunInfo make_info(const Scenario &s, const CaseSpec &c, const Design &d, const A
 }
 
 void write_run_json(const fs::path &dir, const Scenario &s, const CaseSpec &c, const RunInfo &info,
-                    const RunCounts &k, int64_t rows, double wall_s) {
+                    const RunCounts &k, const MonitorRole &m, double wall_s) {
     nlohmann::ordered_json j;
     j["scenario"] = s.name;
     j["title"] = s.title;
@@ -139,7 +139,9 @@ void write_run_json(const fs::path &dir, const Scenario &s, const CaseSpec &c, c
     j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
     j["lost"] = k.lost;
     j["duplicated"] = k.duplicated;
-    j["rows"] = rows;
+    j["rows"] = m.rows();
+    j["incomplete_records"] = m.incomplete();
+    j["unpaired_records"] = m.unpaired();
     j["wall_s"] = wall_s;
     std::ofstream out(dir / "run.json");
     out << j.dump(2) << "\n";
@@ -182,25 +184,25 @@ int cmd_run(const Args &a) {
         const auto wall0 = std::chrono::steady_clock::now();
         const RunInfo info = make_info(s, *c, d, a, "deterministic");
         const fs::path dir = make_dir(out / c->slug);
-        RunCounts counts;
-        int64_t rows = 0;
-        {
-            Bus bus("memq://");
-            bus.open_log((dir / "run.lcmlog").string(), true);
-            ObserverRole observer(d, bus, false, drain == "arrival");
-            MonitorRole monitor(d, bus, (dir / "trace.csv").string(), false);
-            PlantRole plant(d, s, *c, info, bus, true, 0.0);
-            plant.run();
-            bus.drain();
-            counts = plant.counts();
-            rows = monitor.rows();
-            if (observer.rejected_messages() != 0) throw HarnessError("observer rejected messages in a deterministic run");
-        }
+        Bus bus("memq://");
+        bus.open_log((dir / "run.lcmlog").string(), true);
+        ObserverRole observer(d, bus, false, drain == "arrival");
+        MonitorRole monitor(d, bus, (dir / "trace.csv").string(), false);
+        PlantRole plant(d, s, *c, info, bus, true, 0.0);
+        plant.run();
+        bus.drain();
+        bus.close_log();
+        if (observer.rejected_messages() != 0) throw HarnessError("observer rejected messages in a deterministic run");
+        const RunCounts &counts = plant.counts();
         const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-        write_run_json(dir, s, *c, info, counts, rows, wall);
+        write_run_json(dir, s, *c, info, counts, monitor, wall);
         std::printf("%s/%s: %.1f s simulated in %.2f s wall, sent slow %d fast %d input %d -> %s\n", s.name.c_str(),
                     c->slug.c_str(), us_to_s(info.duration_us), wall, counts.sent[0], counts.sent[1], counts.sent[2],
                     dir.string().c_str());
+        if (monitor.incomplete() > 0) {
+            std::printf("%s/%s: %lld records not written: the firmware had not applied every published packet (queue overflows)\n",
+                        s.name.c_str(), c->slug.c_str(), static_cast<long long>(monitor.incomplete()));
+        }
     }
     return 0;
 }
@@ -216,33 +218,68 @@ int cmd_live(const Args &a) {
     const std::string url = a.get("--url", "udpm://239.255.76.67:7667?ttl=0");
     const double speed = a.has("--speed") ? parse_double(a.get("--speed"), "--speed") : 1.0;
     if (!(speed > 0)) throw HarnessError("--speed must be > 0");
+    // Silence of a peer that makes this role give up: by default 2 s, or
+    // ten recording periods of wall time when that is longer.
+    const double peer_timeout = a.has("--peer-timeout") ? parse_double(a.get("--peer-timeout"), "--peer-timeout")
+                                                        : std::max(2.0, 10.0 * us_to_s(info.record_us) / speed);
+    if (peer_timeout < 0) throw HarnessError("--peer-timeout must be >= 0 (0: never give up)");
     Bus bus(url);
     if (role == "plant") {
-        PlantRole plant(d, s, c, info, bus, false, speed);
+        PlantRole plant(d, s, c, info, bus, false, speed, peer_timeout);
         plant.run();
         const RunCounts &k = plant.counts();
         std::printf("plant: done, sent slow %d fast %d input %d\n", k.sent[0], k.sent[1], k.sent[2]);
         return 0;
     }
-    // Observer and monitor stop at the end-of-run header, or after the run
-    // length (in wall time) plus a grace period if that header was lost.
+    // Observer and monitor stop at the end-of-run header, when a peer falls
+    // silent (PeerWatch), or at the latest after the run length in wall time
+    // plus a grace period.
     const double limit_s = us_to_s(info.duration_us) / speed + 10.0;
     const auto t0 = std::chrono::steady_clock::now();
     auto expired = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > limit_s; };
+    const PeerWatch watch(bus, peer_timeout);
+    const std::vector<std::string> from_plant = {kChPacket, kChTruth, kChRun};
+    const char *kAborted = "the plant aborted the run (SPO_RUN phase 2: it lost a peer)";
     if (role == "observer") {
         ObserverRole observer(d, bus, true);
-        while (!observer.done() && !expired()) bus.handle_timeout(100);
+        while (!observer.done() && !expired()) {
+            bus.handle_timeout(100);
+            if (!observer.done()) watch.check(from_plant, "plant");
+        }
+        if (observer.aborted()) throw PeerLost(kAborted);
         std::printf("observer: done, rejected %d messages\n", observer.rejected_messages());
-        return 0;
+        return observer.done() ? 0 : 3;
     }
     const fs::path dir = make_dir(a.get("--out", "build/live/" + s.name + "/" + c.slug));
     bus.open_log((dir / "run.lcmlog").string(), false);
     MonitorRole monitor(d, bus, (dir / "trace.csv").string(), true);
-    while (!monitor.done() && !expired()) bus.handle_timeout(100);
+    auto report = [&] {
+        nlohmann::ordered_json j;
+        j["records"] = monitor.rows();
+        j["incomplete_records"] = monitor.incomplete();
+        j["unpaired_records"] = monitor.unpaired();
+        j["completed"] = monitor.done() && !monitor.aborted();
+        std::ofstream((dir / "monitor.json").string()) << j.dump(2) << "\n";
+        std::printf("monitor: %lld records, %lld not written (a published packet did not reach the observer), %lld unpaired -> %s\n",
+                    static_cast<long long>(monitor.rows()), static_cast<long long>(monitor.incomplete()),
+                    static_cast<long long>(monitor.unpaired()), dir.string().c_str());
+    };
+    try {
+        while (!monitor.done() && !expired()) {
+            bus.handle_timeout(100);
+            if (monitor.done()) break;
+            watch.check(from_plant, "plant");
+            watch.check({kChEstimate}, "observer");
+        }
+    } catch (const PeerLost &) {
+        report();
+        throw;
+    }
     // Let the last estimates arrive.
     for (int i = 0; i < 5; ++i) bus.handle_timeout(50);
-    std::printf("monitor: %lld records -> %s\n", static_cast<long long>(monitor.rows()), dir.string().c_str());
-    return monitor.done() ? 0 : 2;
+    report();
+    if (monitor.aborted()) throw PeerLost(kAborted);
+    return monitor.done() ? 0 : 3;
 }
 
 int cmd_check_log(const Args &a) {
@@ -370,6 +407,9 @@ int main(int argc, char **argv) {
             return 0;
         }
         throw HarnessError("unknown command '" + a.cmd + "'");
+    } catch (const PeerLost &e) {
+        std::fprintf(stderr, "spo-harness: error: %s\n", e.what());
+        return 3;
     } catch (const HarnessError &e) {
         std::string msg = e.what();
         const auto nl = msg.find('\n');

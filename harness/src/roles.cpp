@@ -1,6 +1,8 @@
 #include "roles.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <iterator>
 #include <cinttypes>
 #include <cmath>
 #include <limits>
@@ -17,18 +19,32 @@ Vec init_state(const std::vector<double> &v, int n, const std::string &what) {
     return to_vec(v);
 }
 
-int64_t wall_us() {
-    return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
+std::vector<InputProfile> case_inputs(const CaseSpec &c, const Design &d) { return expand(c.u, d.n_u(), "u"); }
+
+void check_counts(const spo_lcm::spo_truth_t &t, const Design &d) {
+    expect_count(t.n_x, d.n_x(), "SPO_TRUTH x_p");
+    expect_count(t.n_z, d.n_z(), "SPO_TRUTH z_p");
+    expect_count(t.n_u, d.n_u(), "SPO_TRUTH u_s");
+    expect_count(t.n_ys, d.n_ys(), "SPO_TRUTH v1");
+    expect_count(t.n_yf, d.n_yf(), "SPO_TRUTH v2");
+    expect_count(t.n_nodes, static_cast<int>(d.nodes.size()), "SPO_TRUTH delivered_seq");
 }
 
-std::vector<InputProfile> case_inputs(const CaseSpec &c, const Design &d) { return expand(c.u, d.n_u(), "u"); }
+void check_counts(const spo_lcm::spo_estimate_t &e, const Design &d) {
+    expect_count(e.n_x, d.n_x(), "SPO_ESTIMATE x_o");
+    expect_count(e.n_z, d.n_z(), "SPO_ESTIMATE z_o");
+    expect_count(e.n_u, d.n_u(), "SPO_ESTIMATE u_held");
+    expect_count(e.n_ys, d.n_ys(), "SPO_ESTIMATE ys_held");
+    expect_count(e.n_yf, d.n_yf(), "SPO_ESTIMATE yf_held");
+    expect_count(e.n_nodes, static_cast<int>(d.nodes.size()), "SPO_ESTIMATE applied_seq");
+}
 
 }  // namespace
 
 // ---------------------------------------------------------------- plant role
 
 PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, const RunInfo &info, Bus &bus,
-                     bool drain_after_publish, double speed)
+                     bool drain_after_publish, double speed, double peer_timeout_s)
     : d_(d),
       s_(s),
       c_(c),
@@ -40,7 +56,8 @@ PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, cons
       schedule_(d, c.network, info.seed),
       proto_s_(c.network.slow_protocol.value_or(d.protocol_slow), d.nodes_of(kSlow), "slow"),
       proto_f_(c.network.fast_protocol.value_or(d.protocol_fast), d.nodes_of(kFast), "fast"),
-      net_rng_(Rng::derive(info.seed, 0x2e7)) {
+      net_rng_(Rng::derive(info.seed, 0x2e7)),
+      watch_(bus, peer_timeout_s) {
     if (d.nodes_of(kInput).empty()) throw HarnessError("design: no input node carries u_s");
     noise_[kSlow] = expand(c.v1, d.n_ys(), "v1");
     noise_[kFast] = expand(c.v2, d.n_yf(), "v2");
@@ -54,6 +71,23 @@ PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, cons
         y_tx_[ch] = Vec::Zero(rows[ch]);
     }
     seq_.assign(d.nodes.size(), 0);
+    delivered_seq_.assign(d.nodes.size(), -1);
+    if (peer_timeout_s > 0) {
+        // Only heard, for the liveness of the peers (Bus::last_heard_us).
+        auto heard = [](const std::string &, const void *, size_t, int64_t) {};
+        bus_.subscribe(kChEstimate, heard);
+        bus_.subscribe(kChError, heard);
+    }
+}
+
+void PlantRole::check_peers(int64_t t_us) {
+    try {
+        watch_.check({kChEstimate}, "observer");
+        watch_.check({kChError}, "monitor");
+    } catch (const PeerLost &) {
+        publish_header(2, t_us);  // the other roles stop at once instead of timing out
+        throw;
+    }
 }
 
 void PlantRole::after_publish() {
@@ -63,8 +97,19 @@ void PlantRole::after_publish() {
 void PlantRole::pace(int64_t t_us) {
     if (speed_ <= 0) return;
     const int64_t target = wall_start_us_ + static_cast<int64_t>(static_cast<double>(t_us) / speed_);
-    const int64_t now = wall_us();
-    if (target > now) std::this_thread::sleep_for(std::chrono::microseconds(target - now));
+    // Wait on the bus rather than sleep, so that the peers' messages are
+    // heard (and a dead peer noticed) while the plant keeps time.
+    for (;;) {
+        check_peers(t_us);
+        const int64_t left = target - steady_us();
+        if (left <= 0) break;
+        if (left < 1000) {
+            std::this_thread::sleep_for(std::chrono::microseconds(left));
+            break;
+        }
+        bus_.handle_timeout(static_cast<int>(std::min<int64_t>(left / 1000, 50)));
+    }
+    bus_.drain();
 }
 
 void PlantRole::publish_header(int8_t phase, int64_t utime) {
@@ -168,6 +213,7 @@ void PlantRole::deliver(const Delivery &dv) {
         for (int k = 0; k < n.count; ++k) v_held_[n.channel](n.first + k) = p.noise[static_cast<size_t>(k)];
     }
     counts_.delivered[n.channel]++;
+    delivered_seq_[static_cast<size_t>(p.node)] = p.seq;
     bus_.publish(kChPacket, p);
     after_publish();
 }
@@ -205,12 +251,14 @@ void PlantRole::record(int64_t t_us) {
         m.sent[i] = counts_.sent[i];
         m.delivered[i] = counts_.delivered[i];
     }
+    m.n_nodes = static_cast<int16_t>(delivered_seq_.size());
+    m.delivered_seq = delivered_seq_;
     bus_.publish(kChTruth, m);
     after_publish();
 }
 
 void PlantRole::run() {
-    wall_start_us_ = wall_us();
+    wall_start_us_ = steady_us();
     publish_header(0, 0);
     const int64_t dur = info_.duration_us, rec = info_.record_us;
     if (c_.network.initial_sync) {
@@ -250,6 +298,7 @@ void PlantRole::run() {
 ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival)
     : d_(d), bus_(bus), fw_(firmware_info()), drain_on_arrival_(drain_on_arrival) {
     obs_ = std::make_unique<FwObserver>(0);
+    applied_seq_.assign(d.nodes.size(), -1);
     bus_.subscribe(kChPacket, [this](const std::string &, const void *data, size_t len, int64_t) { on_packet(data, len); });
     bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
     bus_.subscribe(kChRun, [this, exit_on_end](const std::string &ch, const void *data, size_t len, int64_t) {
@@ -259,6 +308,7 @@ ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool dra
                 reject("run header names design " + h.design_sha256.substr(0, 12) + ", this observer was built for " + fw_.design_sha256.substr(0, 12));
             }
             if (h.phase == 1 && exit_on_end) done_ = true;
+            if (h.phase == 2) done_ = aborted_ = true;
         } catch (const HarnessError &e) {
             reject(e.what());
         }
@@ -290,14 +340,25 @@ void ObserverRole::on_packet(const void *data, size_t len) {
         // Node index, block length, NaN (float build) and stale timestamps are
         // the firmware's to reject: its counters show them in SPO_ESTIMATE.
         const uint32_t t = static_cast<uint32_t>(p.arrival_utime);
-        obs_->receive(p.node, t, p.values);
+        const bool stale = p.arrival_utime < fw_t_us_;  // the firmware will reject it in spo_advance
+        if (obs_->receive(p.node, t, p.values) == 0 && !stale) queued_.push_back({p.arrival_utime, p.node, p.seq});
         // Packets are applied at their own stamps either way; draining at once
         // only keeps the firmware queue (SPO_QUEUE_LEN) from overflowing when
         // many packets arrive between two recording instants.
-        if (drain_on_arrival_) obs_->advance(t);
+        if (drain_on_arrival_) advance_to(p.arrival_utime);
     } catch (const HarnessError &e) {
         reject(e.what());
     }
+}
+
+void ObserverRole::advance_to(int64_t t_us) {
+    obs_->advance(static_cast<uint32_t>(t_us));
+    if (t_us < fw_t_us_) return;  // refused by the firmware (it cannot flow backwards)
+    fw_t_us_ = t_us;
+    std::stable_sort(queued_.begin(), queued_.end(), [](const Queued &a, const Queued &b) { return a.t_us < b.t_us; });
+    size_t k = 0;
+    for (; k < queued_.size() && queued_[k].t_us <= t_us; ++k) applied_seq_[static_cast<size_t>(queued_[k].node)] = queued_[k].seq;
+    queued_.erase(queued_.begin(), queued_.begin() + static_cast<std::ptrdiff_t>(k));
 }
 
 void ObserverRole::on_truth(const void *data, size_t len) {
@@ -305,34 +366,13 @@ void ObserverRole::on_truth(const void *data, size_t len) {
         const auto tr = decode<spo_lcm::spo_truth_t>(data, len, kChTruth);
         if (tr.utime < 0 || tr.utime > static_cast<int64_t>(UINT32_MAX)) throw HarnessError("SPO_TRUTH utime outside the firmware's 32-bit clock");
         // Only the recording instant is used: the observer never sees the plant state.
-        obs_->advance(static_cast<uint32_t>(tr.utime));
-        const FwSnapshot s = obs_->snapshot();
+        advance_to(tr.utime);
         spo_lcm::spo_estimate_t e;
         e.utime = tr.utime;
-        e.n_x = static_cast<int16_t>(s.x.size());
-        e.x_o = to_std(s.x);
-        e.n_z = static_cast<int16_t>(s.z.size());
-        e.z_o = to_std(s.z);
-        e.n_ys = static_cast<int16_t>(s.ys.size());
-        e.ys_held = to_std(s.ys);
-        e.yos_held = to_std(s.yos);
-        e.n_yf = static_cast<int16_t>(s.yf.size());
-        e.yf_held = to_std(s.yf);
-        e.yof_held = to_std(s.yof);
-        e.n_u = static_cast<int16_t>(s.u.size());
-        e.u_held = to_std(s.u);
-        e.fw_t_us = s.t_us;
-        e.accepted = static_cast<int32_t>(s.accepted);
-        e.rejected_node = static_cast<int32_t>(s.rejected_node);
-        e.rejected_length = static_cast<int32_t>(s.rejected_length);
-        e.rejected_nonfinite = static_cast<int32_t>(s.rejected_nonfinite);
-        e.rejected_stale = static_cast<int32_t>(s.rejected_stale);
-        e.queue_overflows = static_cast<int32_t>(s.queue_overflows);
-        e.saturations = static_cast<int32_t>(s.saturations);
-        e.mati_exceeded_mask = static_cast<int32_t>(s.mati_exceeded_mask);
-        e.last_error = s.last_error;
-        e.harness_saturations = static_cast<int32_t>(obs_->harness_saturations());
+        obs_->fill_estimate(e);
         e.rejected_messages = rejected_;
+        e.n_nodes = static_cast<int16_t>(applied_seq_.size());
+        e.applied_seq = applied_seq_;
         bus_.publish(kChEstimate, e);
     } catch (const HarnessError &e) {
         reject(e.what());
@@ -348,14 +388,20 @@ MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_pat
     write_header();
     if (log_received) {
         bus_.subscribe("SPO_.*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) {
-            bus_.log_raw(ch, recv, data, len);
+            try {
+                bus_.log_raw(ch, recv, data, len);
+            } catch (const HarnessError &e) {
+                std::fprintf(stderr, "spo-harness monitor: %s\n", e.what());
+            }
         });
     }
-    bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
-    bus_.subscribe(kChEstimate, [this](const std::string &, const void *data, size_t len, int64_t) { on_estimate(data, len); });
+    bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_message(data, len, kChTruth, truths_); });
+    bus_.subscribe(kChEstimate, [this](const std::string &, const void *data, size_t len, int64_t) { on_message(data, len, kChEstimate, estimates_); });
     bus_.subscribe(kChRun, [this](const std::string &ch, const void *data, size_t len, int64_t) {
         try {
-            if (decode<spo_lcm::spo_run_header_t>(data, len, ch).phase == 1) done_ = true;
+            const int8_t phase = decode<spo_lcm::spo_run_header_t>(data, len, ch).phase;
+            if (phase == 1) done_ = true;
+            if (phase == 2) done_ = aborted_ = true;
         } catch (const HarnessError &e) {
             std::fprintf(stderr, "spo-harness monitor: rejected: %s\n", e.what());
         }
@@ -385,35 +431,16 @@ void MonitorRole::write_header() {
     std::fputs(h.c_str(), trace_.get());
 }
 
-void MonitorRole::on_truth(const void *data, size_t len) {
+template <class T>
+void MonitorRole::on_message(const void *data, size_t len, const char *channel, std::map<int64_t, T> &into) {
     try {
-        auto t = decode<spo_lcm::spo_truth_t>(data, len, kChTruth);
-        expect_count(t.n_x, d_.n_x(), "SPO_TRUTH x_p");
-        expect_count(t.n_z, d_.n_z(), "SPO_TRUTH z_p");
-        expect_count(t.n_u, d_.n_u(), "SPO_TRUTH u_s");
-        expect_count(t.n_ys, d_.n_ys(), "SPO_TRUTH v1");
-        expect_count(t.n_yf, d_.n_yf(), "SPO_TRUTH v2");
-        const int64_t u = t.utime;
-        truths_[u] = std::move(t);
+        T m = decode<T>(data, len, channel);
+        check_counts(m, d_);
+        const int64_t u = m.utime;
+        into[u] = std::move(m);
         try_pair(u);
     } catch (const HarnessError &e) {
         std::fprintf(stderr, "spo-harness monitor: rejected: %s\n", e.what());
-    }
-}
-
-void MonitorRole::on_estimate(const void *data, size_t len) {
-    try {
-        auto e = decode<spo_lcm::spo_estimate_t>(data, len, kChEstimate);
-        expect_count(e.n_x, d_.n_x(), "SPO_ESTIMATE x_o");
-        expect_count(e.n_z, d_.n_z(), "SPO_ESTIMATE z_o");
-        expect_count(e.n_u, d_.n_u(), "SPO_ESTIMATE u_held");
-        expect_count(e.n_ys, d_.n_ys(), "SPO_ESTIMATE ys_held");
-        expect_count(e.n_yf, d_.n_yf(), "SPO_ESTIMATE yf_held");
-        const int64_t u = e.utime;
-        estimates_[u] = std::move(e);
-        try_pair(u);
-    } catch (const HarnessError &ex) {
-        std::fprintf(stderr, "spo-harness monitor: rejected: %s\n", ex.what());
     }
 }
 
@@ -421,19 +448,37 @@ void MonitorRole::try_pair(int64_t utime) {
     auto ti = truths_.find(utime);
     auto ei = estimates_.find(utime);
     if (ti == truths_.end() || ei == estimates_.end()) return;
+    // Older entries without a partner stay unpaired for good (records are published in time order).
+    unpaired_ += std::distance(truths_.begin(), ti) + std::distance(estimates_.begin(), ei);
     const auto &tr = ti->second;
     const auto &es = ei->second;
+    auto consume = [&] {
+        truths_.erase(truths_.begin(), std::next(ti));
+        estimates_.erase(estimates_.begin(), std::next(ei));
+    };
+    // v1_held / v2_held are the noise inside the packets the plant published;
+    // they are the observer's only if it applied the same packet of every
+    // output node. The input node does not matter: e_us uses the firmware's
+    // own u_held.
+    for (size_t i = 0; i < d_.nodes.size(); ++i) {
+        if (d_.nodes[i].channel != kInput && tr.delivered_seq[i] != es.applied_seq[i]) {
+            ++incomplete_;
+            consume();
+            return;
+        }
+    }
     ErrorInputs in{to_vec(tr.x_p), to_vec(tr.z_p), to_vec(tr.u_s), to_vec(es.x_o), to_vec(es.z_o),
                    to_vec(es.ys_held), to_vec(es.yos_held), to_vec(es.yf_held), to_vec(es.yof_held),
                    to_vec(es.u_held), to_vec(tr.v1_held), to_vec(tr.v2_held)};
     const ErrorCoords c = model_.compute(in);
-    if (!have_xi0_) {
+    if (!have_xi0_ && utime == 0) {
         xi0_ = c.xi_norm;
         have_xi0_ = true;
     }
     const double t = us_to_s(utime);
-    // eqn: DISS with design.json's constants (the rate applies to t).
-    const double bound = d_.diss_k * xi0_ * std::exp(-d_.diss_rate * t) + d_.gamma_v1 * tr.v1_sup +
+    // eqn: DISS with design.json's constants (the rate applies to t); not
+    // known (NaN) if the record at t = 0 never arrived.
+    const double bound = !have_xi0_ ? std::numeric_limits<double>::quiet_NaN() : d_.diss_k * xi0_ * std::exp(-d_.diss_rate * t) + d_.gamma_v1 * tr.v1_sup +
                          d_.gamma_v2 * tr.v2_sup + d_.gamma_udot * tr.u_dot_sup;
     spo_lcm::spo_error_t m;
     m.utime = utime;
@@ -489,8 +534,7 @@ void MonitorRole::try_pair(int64_t utime) {
     row += buf;
     std::fputs(row.c_str(), trace_.get());
     ++rows_;
-    truths_.erase(truths_.begin(), std::next(ti));
-    estimates_.erase(estimates_.begin(), std::next(ei));
+    consume();
 }
 
 }  // namespace spoh

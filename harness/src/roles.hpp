@@ -52,8 +52,10 @@ struct RunCounts {
 class PlantRole {
   public:
     // speed <= 0: as fast as possible (deterministic); else simulated seconds per wall second.
+    // peer_timeout_s > 0 (live): give up (SPO_RUN phase 2, then PeerLost)
+    // when the observer's SPO_ESTIMATE or the monitor's SPO_ERROR stop.
     PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, const RunInfo &info, Bus &bus,
-              bool drain_after_publish, double speed);
+              bool drain_after_publish, double speed, double peer_timeout_s = 0);
     void run();
     const RunCounts &counts() const { return counts_; }
 
@@ -74,6 +76,7 @@ class PlantRole {
     void publish_header(int8_t phase, int64_t utime);
     void after_publish();
     void update_noise_sup();
+    void check_peers(int64_t t_us);
 
     const Design &d_;
     const Scenario &s_;
@@ -93,10 +96,12 @@ class PlantRole {
     Vec y_tx_[2];      // last transmitted noisy values (what a node believes the observer holds)
     double v_sup_[2] = {0, 0};
     std::vector<int32_t> seq_;
+    std::vector<int32_t> delivered_seq_;  // last seq published per node (-1: none)
     std::priority_queue<Delivery, std::vector<Delivery>, std::greater<Delivery>> pending_;
     uint64_t order_ = 0;
     RunCounts counts_;
     int64_t wall_start_us_ = 0;
+    PeerWatch watch_;
 };
 
 class ObserverRole {
@@ -106,11 +111,18 @@ class ObserverRole {
     // the firmware queue until the next recording instant.
     ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival = true);
     bool done() const { return done_; }
+    bool aborted() const { return aborted_; }
     int32_t rejected_messages() const { return rejected_; }
 
   private:
+    struct Queued {
+        int64_t t_us;
+        int node;
+        int32_t seq;
+    };
     void on_packet(const void *data, size_t len);
     void on_truth(const void *data, size_t len);
+    void advance_to(int64_t t_us);
     void reject(const std::string &why);
 
     const Design &d_;
@@ -118,8 +130,15 @@ class ObserverRole {
     FwInfo fw_;
     std::unique_ptr<FwObserver> obs_;
     bool drain_on_arrival_;
-    bool done_ = false;
+    bool done_ = false, aborted_ = false;
     int32_t rejected_ = 0;
+    // Which packet of each node the firmware holds, mirrored from its rules:
+    // spo_receive queues (unless the queue is full), spo_advance applies the
+    // queued packets stamped up to its instant in time order and rejects
+    // those stamped before the time already processed.
+    int64_t fw_t_us_ = 0;
+    std::vector<Queued> queued_;
+    std::vector<int32_t> applied_seq_;
     int32_t reject_reports_ = 0;
 };
 
@@ -127,11 +146,18 @@ class MonitorRole {
   public:
     MonitorRole(const Design &d, Bus &bus, const std::string &trace_path, bool log_received);
     bool done() const { return done_; }
+    bool aborted() const { return aborted_; }
     int64_t rows() const { return rows_; }
+    // Paired records not written because a packet the plant published had
+    // not been applied by the observer (a lost datagram, a full queue): their
+    // held noise v1_held / v2_held would not be the observer's.
+    int64_t incomplete() const { return incomplete_; }
+    // Truths and estimates that never found their partner (a lost datagram).
+    int64_t unpaired() const { return unpaired_ + static_cast<int64_t>(truths_.size() + estimates_.size()); }
 
   private:
-    void on_truth(const void *data, size_t len);
-    void on_estimate(const void *data, size_t len);
+    template <class T>
+    void on_message(const void *data, size_t len, const char *channel, std::map<int64_t, T> &into);
     void try_pair(int64_t utime);
     void write_header();
 
@@ -146,8 +172,8 @@ class MonitorRole {
     std::map<int64_t, spo_lcm::spo_estimate_t> estimates_;
     bool have_xi0_ = false;
     double xi0_ = 0;
-    bool done_ = false;
-    int64_t rows_ = 0;
+    bool done_ = false, aborted_ = false;
+    int64_t rows_ = 0, incomplete_ = 0, unpaired_ = 0;
 };
 
 }  // namespace spoh
