@@ -15,6 +15,7 @@ import argparse
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -29,8 +30,13 @@ def run_live(
     out: Path,
     duration: float | None = None,
     settle_s: float = 0.5,
+    grace_s: float = 30.0,
 ) -> dict[str, subprocess.CompletedProcess[str]]:
-    """Start monitor, observer and plant; wait for all three; return their results."""
+    """Start monitor, observer and plant; wait for all three; return their results.
+
+    Each role gives up by itself when a peer falls silent (exit status 3);
+    should one still run `grace_s` after the run's wall-clock length, it is
+    killed and reported with status -9."""
     if "ttl=0" not in url:
         raise ValueError(f"live URL {url} must carry ?ttl=0 so that packets stay on this machine")
     common = ["--scenario", str(scenario), "--case", case, "--url", url, "--speed", str(speed)]
@@ -58,12 +64,30 @@ def run_live(
         stderr=subprocess.PIPE,
         text=True,
     )
+    length_s = (duration if duration is not None else _scenario_duration(scenario)) / speed
+    deadline = time.monotonic() + length_s + grace_s
     results = {}
     for name in ("plant", "observer", "monitor"):
         p = procs[name]
-        out_s, err_s = p.communicate()
+        try:
+            out_s, err_s = p.communicate(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out_s, err_s = p.communicate()
+            err_s += f"spo_harness.live: the {name} role did not stop in time and was killed\n"
         results[name] = subprocess.CompletedProcess(p.args, p.returncode, out_s, err_s)
     return results
+
+
+def _scenario_duration(scenario: Path) -> float:
+    """The longest run length a scenario file states (the binary validates the rest)."""
+    try:
+        data = tomllib.loads(scenario.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ValueError(f"cannot read scenario {scenario}: {e}") from e
+    lengths = [data.get("duration_s", 0)]
+    lengths += [c.get("duration_s", 0) for c in data.get("cases", []) if isinstance(c, dict)]
+    return max(float(x) for x in lengths if isinstance(x, int | float)) or 0.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--out", type=Path, default=Path("build/live"))
     args = ap.parse_args(argv)
+    if not args.speed > 0:
+        print("spo_harness.live: error: --speed must be > 0", file=sys.stderr)
+        return 2
     if not args.bin.exists():
         print(
             f"spo_harness.live: error: {args.bin} does not exist; run make -C harness all",
@@ -100,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         for line in (r.stdout + r.stderr).strip().splitlines():
             print(f"live {name}: {line}")
         if r.returncode != 0:
-            status = 2
+            # 3: a role lost a peer; anything else (bad input, killed): 2.
+            status = max(status, 3 if r.returncode == 3 else 2)
     print(f"live: run.lcmlog and trace.csv in {args.out / args.case}")
     return status
 

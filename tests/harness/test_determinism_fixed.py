@@ -38,6 +38,10 @@ def test_deterministic_run_repeats_exactly(harness, tmp_path):
     b = run_once(harness, tmp_path / "b")
     assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
     assert (a / "run.lcmlog").read_bytes() == (b / "run.lcmlog").read_bytes()
+    # Lost and duplicated packets are the network's: every record is complete.
+    meta = load_run(a).meta
+    assert meta["incomplete_records"] == 0 and meta["unpaired_records"] == 0
+    assert meta["rows"] == 601
     c = run_once(harness, tmp_path / "c", seed=99)
     assert (a / "trace.csv").read_bytes() != (c / "trace.csv").read_bytes()
 
@@ -165,8 +169,17 @@ def test_firmware_queue_overflow_is_counted_not_fatal(harness, tmp_path):
     cmd += ["--out", str(tmp_path / "o"), "--drain", "record", "--duration", "2"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
-    log = harness.log(load_run(tmp_path / "o" / "round_robin"))
+    run = load_run(tmp_path / "o" / "round_robin")
+    log = harness.log(run)
     last = log["SPO_ESTIMATE"][-1]
     assert last.queue_overflows > 0
     delivered = len(log["SPO_PACKET"])
     assert last.accepted + last.queue_overflows == delivered
+    # A dropped packet leaves the firmware holding an older one than the
+    # plant published: those records are counted, not written (2 s / 50 ms + 1).
+    assert run.meta["incomplete_records"] > 0
+    assert run.meta["rows"] + run.meta["incomplete_records"] == 41 == len(log["SPO_TRUTH"])
+    outputs = [i for i, n in enumerate(harness.design("multinode").nodes) if n.channel != 2]
+    for tr, es in zip(log["SPO_TRUTH"], log["SPO_ESTIMATE"], strict=True):
+        complete = all(tr.delivered_seq[i] == es.applied_seq[i] for i in outputs)
+        assert complete == (round(tr.utime * 1e-6, 6) in set(run.t.round(6)))
