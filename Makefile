@@ -14,10 +14,11 @@ JOBS       ?= 2
 
 export ROOT BUILD VENV PY
 
-# Debian packages the project needs to build and test (issue #2).
+# Debian packages the project needs to build and test (issue #2); the JDK
+# builds the Java LCM types lcm-spy decodes with.
 APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 libnewlib-arm-none-eabi libglib2.0-0 python3 python3-venv iproute2 \
-                nlohmann-json3-dev libtomlplusplus-dev
+                nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
         bench lint live spy clean help
