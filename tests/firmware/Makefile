@@ -14,7 +14,7 @@ include $(ROOT)/firmware/spo.mk
 CC          ?= cc
 CXX         ?= c++
 OUT         := $(BUILD)/tests/firmware
-TESTS       := test_spo test_paper_run test_arith
+TESTS       := test_spo test_paper_run test_arith test_property
 SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 # numeric build, atomics path, sanitizers
 VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
@@ -66,6 +66,9 @@ $(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_confi
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+$(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 endef
 $(foreach v,$(VARIANTS) $(TSAN_VARIANTS),$(eval $(call variant_rules,$(v))))
