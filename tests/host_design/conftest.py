@@ -33,3 +33,19 @@ def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @pytest.fixture(scope="session")
 def multinode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return _design("multinode", tmp_path_factory.mktemp("multinode"))
+
+
+@pytest.fixture(scope="session")
+def random_designs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """Designs of three seeded random plants (tests/host_design/hybrid.py): one with
+    slow-jump coupling (B2, L2s != 0), one plain, one with 2 + 2 nodes (RR / TOD)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from hybrid import design_doc, random_plant_doc
+
+    out = {}
+    for seed, couple, split in ((1, True, False), (5, False, False), (0, False, True)):
+        raw = random_plant_doc(seed, couple, split)
+        out[raw["name"]] = design_doc(raw, tmp_path_factory.mktemp(raw["name"]))
+    return out
