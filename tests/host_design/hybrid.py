@@ -67,7 +67,9 @@ def random_plant_doc(seed: int, couple: bool, split: bool = False) -> dict[str, 
         "A11": _rows(a11), "A12": _rows(a12), "A21": _rows(a21), "A22": _rows(a22),
         "B1": _rows(b1), "B2": _rows(b2), "C1s": _rows(c1s), "C2s": _rows(c2s),
         "C2f": _rows(c2f),
-        "timing": {"tau_mati_s": 0.05, "tau_miati_s": 0.03, "a": 0.25},
+        "timing": {"tau_mati_s": 0.05, "tau_miati_s": 0.03, "a": 0.25}
+        if not split
+        else {"tau_mati_s": 0.02, "tau_miati_s": 0.01, "a": 0.25},
         "gains": {"mode": "given", "L1s": _rows(l1s), "L1f": _rows(l1f), "L2s": _rows(l2s),
                   "L2f": _rows(np.zeros((nz, nyf)))},
     }  # fmt: skip
@@ -319,7 +321,7 @@ def schedule(m: Model, sc: Scenario, rng: np.random.Generator) -> list[tuple[int
     return out
 
 
-def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str, np.ndarray]:
+def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str, Any]:
     """Plant + observer in physical coordinates; returns t, |xi|_E and the sups of
     |v1|, |v2|, |udot| over [0, t] at every recorded instant (before and after each
     transmission and midway through every interval)."""
@@ -381,12 +383,20 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
         s = cache[k] @ s
 
     rec_t, rec_xi, rec_v1, rec_v2 = [], [], [], []
+    trace: list[dict[str, Any]] = []
+    last = {"s": 0, "f": 0}
 
-    def record(t: float) -> None:
+    def record(t: float, event: str = "flow", nu: np.ndarray | None = None) -> None:
+        e = xi()
         rec_t.append(t)
-        rec_xi.append(xi_norm(xi()))
+        rec_xi.append(xi_norm(e))
         rec_v1.append(sup["v1"])
         rec_v2.append(sup["v2"])
+        e.update(v1h=hold["v1"].copy(), v2h=hold["v2"].copy())
+        tick = round(t / unit)
+        trace.append({"t": t, "xi": e, "event": event, "nu": nu, "ks": kappa["s"],
+                      "kf": kappa["f"], "tau_s": (tick - last["s"]) * unit,
+                      "sigma_f": (tick - last["f"]) * unit / eps})  # fmt: skip
 
     def noise(k: int, amp: float) -> np.ndarray:
         return amp * rng.choice([-1.0, 1.0], size=k)
@@ -404,8 +414,10 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
         t = when
         record(t * unit)
         xp, zp, xo, zo = s[ixp], s[izp], s[ixo], s[izo]
+        nu = None
         if kind == "slow":
             e = xi()
+            v1_before = hold["v1"].copy()
             j = m.sender_s(kappa["s"], e["eys"])
             rows = m.slow[j]
             v1 = noise(nys, sc.v1)
@@ -415,6 +427,8 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
             hold["os"][rows] = (p["C1s"] @ xo)[rows]
             hold["u"][:] = u_now()  # the input travels with every slow packet
             kappa["s"] += 1
+            last["s"] = t
+            nu = v1_before - hold["v1"]
         else:
             e = xi()
             j = m.sender_f(kappa["f"], e["ef"])
@@ -425,10 +439,12 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
             hold["v2"][rows] = v2[rows]
             hold["of"][rows] = (p["C2s"] @ xo + p["C2f"] @ zo)[rows]
             kappa["f"] += 1
+            last["f"] = t
         s[iw] = forcing()
-        record(t * unit)
+        record(t * unit, kind, nu)
     return {"t": np.array(rec_t), "xi": np.array(rec_xi), "v1": np.array(rec_v1),
-            "v2": np.array(rec_v2), "udot": np.full(len(rec_t), sup["ud"])}  # fmt: skip
+            "v2": np.array(rec_v2), "udot": np.full(len(rec_t), sup["ud"]),
+            "trace": trace, "unit": unit}  # fmt: skip
 
 
 def diss_rhs(doc: dict[str, Any], run: dict[str, np.ndarray], sharp: bool) -> np.ndarray:
