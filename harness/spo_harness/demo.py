@@ -29,7 +29,10 @@ def run_scenario(scenario: Path, out: Path, bin_dir: Path, build: str = "f32") -
         spec = tomllib.loads(scenario.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise HarnessToolError(f"cannot read scenario {scenario}: {e}") from e
-    exe = binary(str(spec["design"]), build, bin_dir)
+    design = spec.get("design")
+    if not isinstance(design, str):
+        raise HarnessToolError(f"scenario {scenario}: 'design' must name the design (a string)")
+    exe = binary(design, build, bin_dir)
     folder = out / str(spec["name"])
     proc = subprocess.run(
         [str(exe), "run", "--scenario", str(scenario), "--out", str(folder)],

@@ -9,7 +9,11 @@ namespace {
 using json = nlohmann::json;
 
 const json &at(const json &j, const std::string &key, const std::string &where) {
-    if (!j.is_object() || !j.contains(key)) {
+    if (!j.is_object()) {
+        throw HarnessError("design.json: " + (where.empty() ? std::string("the top level") : where.substr(0, where.size() - 1)) +
+                           " must be an object");
+    }
+    if (!j.contains(key)) {
         throw HarnessError("design.json: missing key " + where + key);
     }
     return j.at(key);
@@ -19,6 +23,15 @@ double num(const json &j, const std::string &key, const std::string &where) {
     const json &v = at(j, key, where);
     if (!v.is_number()) throw HarnessError("design.json: " + where + key + " must be a number");
     return v.get<double>();
+}
+
+// An integer-valued number in [lo, hi] (a node's rows, the Q formats).
+int integer(const json &j, const std::string &key, const std::string &where, int lo, int hi) {
+    const double v = num(j, key, where);
+    if (!(v >= lo && v <= hi) || v != static_cast<double>(static_cast<int>(v))) {
+        throw HarnessError("design.json: " + where + key + " must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    }
+    return static_cast<int>(v);
 }
 
 // A matrix given as a list of rows; rows/cols < 0 mean "any".
@@ -48,6 +61,8 @@ Mat matrix(const json &j, const std::string &key, const std::string &where, int 
 }
 }  // namespace
 
+Design parse_design(const std::string &path);
+
 std::vector<int> Design::nodes_of(Channel ch) const {
     std::vector<int> out;
     for (size_t i = 0; i < nodes.size(); ++i) {
@@ -57,12 +72,23 @@ std::vector<int> Design::nodes_of(Channel ch) const {
 }
 
 Design load_design(const std::string &path) {
+    // Every message names the file: "design.json PATH: what is wrong".
+    try {
+        return parse_design(path);
+    } catch (const HarnessError &e) {
+        std::string why = e.what();
+        if (why.rfind("design.json: ", 0) == 0) why = why.substr(13);
+        throw HarnessError("design.json " + path + ": " + why);
+    }
+}
+
+Design parse_design(const std::string &path) {
     const std::string text = read_file(path);
     json j;
     try {
         j = json::parse(text);
-    } catch (const json::parse_error &e) {
-        throw HarnessError("design.json: " + path + " is not valid JSON (" + e.what() + ")");
+    } catch (const json::exception &e) {  // syntax errors and numbers out of double range
+        throw HarnessError("design.json: not valid JSON (" + std::string(e.what()) + ")");
     }
     Design d;
     d.sha256 = sha256_hex(text);
@@ -114,8 +140,8 @@ Design load_design(const std::string &path) {
         else throw HarnessError("design.json: " + w + "channel is '" + c + "', expected slow, fast or input");
         if (n.channel < last_channel) throw HarnessError("design.json: nodes must list all slow, then fast, then input nodes");
         last_channel = n.channel;
-        n.first = static_cast<int>(num(nodes[i], "first", w));
-        n.count = static_cast<int>(num(nodes[i], "count", w));
+        n.first = integer(nodes[i], "first", w, 0, 255);
+        n.count = integer(nodes[i], "count", w, 1, 255);
         const int size = n.channel == kSlow ? nys : n.channel == kFast ? nyf : nu;
         if (n.count < 1 || n.first < 0 || n.first + n.count > size) {
             throw HarnessError("design.json: " + w + "rows [first, first+count) outside the channel's " + std::to_string(size) + " rows");
@@ -142,7 +168,11 @@ Design load_design(const std::string &path) {
     for (const char *ch : {"slow", "fast"}) {
         const json &k = at(at(pr, ch, "protocol."), "kind", std::string("protocol.") + ch + ".");
         if (!k.is_string()) throw HarnessError(std::string("design.json: protocol.") + ch + ".kind must be a string");
-        (std::string(ch) == "slow" ? d.protocol_slow : d.protocol_fast) = k.get<std::string>();
+        const std::string kind = k.get<std::string>();
+        if (kind != "single" && kind != "round_robin" && kind != "tod") {
+            throw HarnessError(std::string("design.json: protocol.") + ch + ".kind is '" + kind + "', expected single, round_robin or tod");
+        }
+        (std::string(ch) == "slow" ? d.protocol_slow : d.protocol_fast) = kind;
     }
     const json &diss = at(j, "diss", "");
     d.gamma_v1 = num(diss, "gamma_v1", "diss.");
@@ -150,9 +180,13 @@ Design load_design(const std::string &path) {
     d.gamma_udot = num(diss, "gamma_udot", "diss.");
     d.diss_k = num(diss, "k", "diss.");
     d.diss_rate = num(diss, "rate", "diss.");
+    for (const auto &[key, v] : {std::pair<const char *, double>{"gamma_v1", d.gamma_v1}, {"gamma_v2", d.gamma_v2},
+                                  {"gamma_udot", d.gamma_udot}, {"k", d.diss_k}, {"rate", d.diss_rate}}) {
+        if (!(v >= 0)) throw HarnessError(std::string("design.json: diss.") + key + " must be >= 0 (a bound of eqn: DISS)");
+    }
     const json &fx = at(j, "fixed", "");
-    d.q_sig = static_cast<int>(num(fx, "q_sig", "fixed."));
-    d.q_coef = static_cast<int>(num(fx, "q_coef", "fixed."));
+    d.q_sig = integer(fx, "q_sig", "fixed.", 0, 31);
+    d.q_coef = integer(fx, "q_coef", "fixed.", 0, 31);
     return d;
 }
 

@@ -2,11 +2,66 @@
 
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 
 namespace spoh {
 
 int64_t steady_us() {
     return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+LogReader::LogReader(const std::string &path) : path_(path) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(path, ec)) throw HarnessError("no such log file " + path);
+    f_.reset(std::fopen(path.c_str(), "rb"));
+    if (!f_) throw HarnessError("cannot read LCM log " + path);
+    size_ = static_cast<int64_t>(std::filesystem::file_size(path, ec));
+    if (ec) throw HarnessError("cannot read LCM log " + path + ": " + ec.message());
+}
+
+LogReader::~LogReader() = default;
+
+namespace {
+uint64_t be(const uint8_t *p, int n) {
+    uint64_t v = 0;
+    for (int i = 0; i < n; ++i) v = (v << 8) | p[i];
+    return v;
+}
+}  // namespace
+
+bool LogReader::next(Event &ev) {
+    constexpr uint32_t kMagic = 0xEDA1DA01u;  // LCM event log marker
+    constexpr int kHeader = 4 + 8 + 8 + 4 + 4;
+    if (pos_ == size_) return false;
+    const std::string where = path_ + ": event " + std::to_string(count_) + " at byte " + std::to_string(pos_);
+    if (size_ - pos_ < kHeader) {
+        throw HarnessError(where + ": truncated (" + std::to_string(size_ - pos_) + " bytes left, an event header has " +
+                           std::to_string(kHeader) + ")");
+    }
+    uint8_t h[kHeader];
+    if (std::fread(h, 1, kHeader, f_.get()) != static_cast<size_t>(kHeader)) throw HarnessError(where + ": read error");
+    if (be(h, 4) != kMagic) throw HarnessError(where + ": no LCM event marker (corrupt log)");
+    ev.eventnum = static_cast<int64_t>(be(h + 4, 8));
+    ev.timestamp = static_cast<int64_t>(be(h + 12, 8));
+    const int64_t ch_len = static_cast<int32_t>(be(h + 20, 4));
+    const int64_t data_len = static_cast<int32_t>(be(h + 24, 4));
+    // LCM channel names are at most 63 characters; allow some slack, never a negative length.
+    if (ch_len < 1 || ch_len > 256) throw HarnessError(where + ": channel name length " + std::to_string(ch_len) + " (corrupt log)");
+    if (data_len < 0) throw HarnessError(where + ": negative payload length (corrupt log)");
+    const int64_t left = size_ - pos_ - kHeader;
+    if (ch_len + data_len > left) {
+        throw HarnessError(where + ": truncated (channel and payload need " + std::to_string(ch_len + data_len) + " bytes, " +
+                           std::to_string(left) + " left)");
+    }
+    ev.channel.resize(static_cast<size_t>(ch_len));
+    ev.data.resize(static_cast<size_t>(data_len));
+    if (std::fread(&ev.channel[0], 1, ev.channel.size(), f_.get()) != ev.channel.size() ||
+        (data_len > 0 && std::fread(ev.data.data(), 1, ev.data.size(), f_.get()) != ev.data.size())) {
+        throw HarnessError(where + ": read error");
+    }
+    pos_ += kHeader + ch_len + data_len;
+    ++count_;
+    return true;
 }
 
 void Bus::Sub::on(const lcm::ReceiveBuffer *rbuf, const std::string &channel) {

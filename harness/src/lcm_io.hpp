@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <map>
 #include <lcm/lcm-cpp.hpp>
@@ -103,6 +104,36 @@ class Bus {
 };
 
 int64_t steady_us();
+
+// A strict reader of LCM log files (check-log, replay). lcm::LogFile skips
+// garbage until the next event marker and stops quietly at a truncated
+// event; this reader instead throws HarnessError naming the byte offset and
+// the event for a missing marker, a truncated header, channel or payload, or
+// an impossible channel length.
+class LogReader {
+  public:
+    struct Event {
+        int64_t eventnum = 0, timestamp = 0;
+        std::string channel;
+        std::vector<uint8_t> data;
+    };
+    explicit LogReader(const std::string &path);
+    ~LogReader();
+    LogReader(const LogReader &) = delete;
+    LogReader &operator=(const LogReader &) = delete;
+    // false at the end of the file (exactly after the last event).
+    bool next(Event &ev);
+    long count() const { return count_; }
+
+  private:
+    struct Closer {
+        void operator()(std::FILE *f) const { std::fclose(f); }
+    };
+    std::string path_;
+    std::unique_ptr<std::FILE, Closer> f_;
+    int64_t size_ = 0, pos_ = 0;
+    long count_ = 0;
+};
 
 // Live runs: a role gives up (PeerLost) when a peer has been silent for
 // timeout_s of wall time, or has not been heard at all within

@@ -109,7 +109,7 @@ RunInfo make_info(const Scenario &s, const CaseSpec &c, const Design &d, const A
     info.seed = s.seed;
     if (a.has("--seed")) {
         const double v = parse_double(a.get("--seed"), "--seed");
-        if (v < 0 || v != static_cast<double>(static_cast<uint64_t>(v))) throw HarnessError("--seed must be a non-negative integer");
+        if (!(v >= 0 && v <= 9007199254740992.0) || v != std::floor(v)) throw HarnessError("--seed must be an integer in [0, 2^53]");
         info.seed = static_cast<uint64_t>(v);
     }
     double dur = c.duration_s.value_or(s.duration_s);
@@ -157,6 +157,24 @@ const CaseSpec &find_case(const Scenario &s, const std::string &slug) {
     throw HarnessError("scenario " + s.name + " has no case '" + slug + "' (cases:" + all + ")");
 }
 
+// Every case is checked (run length, signals against the design, timing,
+// protocols, initial state: what building its plant role checks) before the
+// first one runs, so a bad case cannot leave half a scenario's folders behind.
+void validate_cases(const Scenario &s, const std::vector<const CaseSpec *> &cases, const Design &d, const Args &a,
+                    const std::string &mode) {
+    for (const CaseSpec *c : cases) {
+        try {
+            const RunInfo info = make_info(s, *c, d, a, mode);
+            Bus probe("memq://");
+            PlantRole plant(d, s, *c, info, probe, false, 0.0);
+        } catch (const HarnessError &e) {
+            std::string why = e.what();
+            if (why.rfind("scenario: ", 0) == 0) why = why.substr(10);
+            throw HarnessError("scenario " + s.path + ": case '" + c->slug + "': " + why);
+        }
+    }
+}
+
 fs::path make_dir(const fs::path &p) {
     std::error_code ec;
     fs::create_directories(p, ec);
@@ -180,6 +198,7 @@ int cmd_run(const Args &a) {
     const fs::path out = a.get("--out", "build/runs/" + s.name);
     const std::string drain = a.get("--drain", "arrival");
     if (drain != "arrival" && drain != "record") throw HarnessError("--drain must be arrival or record");
+    validate_cases(s, cases, d, a, "deterministic");
     for (const CaseSpec *c : cases) {
         const auto wall0 = std::chrono::steady_clock::now();
         const RunInfo info = make_info(s, *c, d, a, "deterministic");
@@ -214,6 +233,10 @@ int cmd_live(const Args &a) {
     const Design d = load_checked_design(a);
     const Scenario s = load_scenario(a.get("--scenario"));
     const CaseSpec &c = find_case(s, a.get("--case"));
+    if (s.design != d.name) {
+        throw HarnessError("scenario " + s.name + " is written for design '" + s.design + "', this binary runs '" + d.name + "'");
+    }
+    validate_cases(s, {&c}, d, a, "live");
     const RunInfo info = make_info(s, c, d, a, "live");
     const std::string url = a.get("--url", "udpm://239.255.76.67:7667?ttl=0");
     const double speed = a.has("--speed") ? parse_double(a.get("--speed"), "--speed") : 1.0;
@@ -285,20 +308,20 @@ int cmd_live(const Args &a) {
 int cmd_check_log(const Args &a) {
     if (a.positional.size() != 1) throw HarnessError("check-log needs one FILE");
     const std::string path = a.positional[0];
-    if (!fs::exists(path)) throw HarnessError("no such log " + path);
-    lcm::LogFile log(path, "r");
-    if (!log.good()) throw HarnessError("cannot read LCM log " + path);
+    LogReader log(path);
     std::map<std::string, long> counts;
     long n = 0;
-    while (const lcm::LogEvent *ev = log.readNextEvent()) {
-        const std::string ch = ev->channel;
-        const size_t len = static_cast<size_t>(ev->datalen);
+    LogReader::Event ev;
+    while (log.next(ev)) {
+        const std::string &ch = ev.channel;
+        const void *data = ev.data.data();
+        const size_t len = ev.data.size();
         try {
-            if (ch == kChPacket) decode<spo_lcm::spo_packet_t>(ev->data, len, ch);
-            else if (ch == kChTruth) decode<spo_lcm::spo_truth_t>(ev->data, len, ch);
-            else if (ch == kChEstimate) decode<spo_lcm::spo_estimate_t>(ev->data, len, ch);
-            else if (ch == kChError) decode<spo_lcm::spo_error_t>(ev->data, len, ch);
-            else if (ch == kChRun) decode<spo_lcm::spo_run_header_t>(ev->data, len, ch);
+            if (ch == kChPacket) decode<spo_lcm::spo_packet_t>(data, len, ch);
+            else if (ch == kChTruth) decode<spo_lcm::spo_truth_t>(data, len, ch);
+            else if (ch == kChEstimate) decode<spo_lcm::spo_estimate_t>(data, len, ch);
+            else if (ch == kChError) decode<spo_lcm::spo_error_t>(data, len, ch);
+            else if (ch == kChRun) decode<spo_lcm::spo_run_header_t>(data, len, ch);
             else throw HarnessError("unknown channel " + ch);
         } catch (const HarnessError &e) {
             throw HarnessError(path + ": event " + std::to_string(n) + ": " + e.what());
@@ -319,10 +342,9 @@ int cmd_replay(const Args &a) {
     if (a.positional.size() != 1) throw HarnessError("replay needs one FILE");
     const std::string path = a.positional[0];
     const double tol = a.has("--tolerance") ? parse_double(a.get("--tolerance"), "--tolerance") : 0.0;
+    if (!(tol >= 0)) throw HarnessError("--tolerance must be >= 0");
     const Design d = load_checked_design(a);
-    if (!fs::exists(path)) throw HarnessError("no such log " + path);
-    lcm::LogFile log(path, "r");
-    if (!log.good()) throw HarnessError("cannot read LCM log " + path);
+    LogReader log(path);
     Bus bus("memq://");
     ObserverRole observer(d, bus, false);
     std::map<int64_t, spo_lcm::spo_estimate_t> replayed, logged;
@@ -331,29 +353,33 @@ int cmd_replay(const Args &a) {
         replayed[e.utime] = e;
     });
     long n = 0;
-    while (const lcm::LogEvent *ev = log.readNextEvent()) {
-        const std::string ch = ev->channel;
-        const size_t len = static_cast<size_t>(ev->datalen);
+    LogReader::Event ev;
+    while (log.next(ev)) {
+        const std::string &ch = ev.channel;
+        const size_t len = ev.data.size();
         try {
             if (ch == kChRun) {
-                const auto h = decode<spo_lcm::spo_run_header_t>(ev->data, len, ch);
+                const auto h = decode<spo_lcm::spo_run_header_t>(ev.data.data(), len, ch);
                 if (h.phase == 0 && h.design_sha256 != d.sha256) {
                     throw HarnessError("the log was recorded with design " + h.design_sha256.substr(0, 12) + "..., this binary runs " + d.sha256.substr(0, 12) + "...");
                 }
             } else if (ch == kChEstimate) {
-                auto e = decode<spo_lcm::spo_estimate_t>(ev->data, len, ch);
+                auto e = decode<spo_lcm::spo_estimate_t>(ev.data.data(), len, ch);
                 logged[e.utime] = e;
                 continue;
             } else if (ch != kChPacket && ch != kChTruth) {
                 continue;
             }
         } catch (const HarnessError &e) {
-            throw HarnessError(path + ": event " + std::to_string(n) + ": " + e.what());
+            throw HarnessError(path + ": event " + std::to_string(log.count() - 1) + ": " + e.what());
         }
-        bus.publish_raw(ch, ev->timestamp, std::vector<uint8_t>(static_cast<const uint8_t *>(ev->data), static_cast<const uint8_t *>(ev->data) + len));
+        // Packets and truths go to the observer as they are: it refuses and
+        // counts corrupt ones exactly as it did live.
+        bus.publish_raw(ch, ev.timestamp, ev.data);
         bus.drain();
         ++n;
     }
+    if (log.count() == 0) throw HarnessError(path + " holds no LCM event");
     if (logged.empty()) throw HarnessError(path + " holds no SPO_ESTIMATE to compare with");
     double worst = 0;
     long compared = 0;

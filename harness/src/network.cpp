@@ -20,8 +20,13 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
     const double miati_s = bound(n.tau_miati_s, std::min(d.tau_miati_s, mati_s), "tau_miati_s", false);
     const double mati_f = bound(n.tau_mati_f, d.tau_mati_f, "tau_mati_f", true);
     const double miati_f = bound(n.tau_miati_f, std::min(d.tau_miati_f, mati_f / 2), "tau_miati_f", false);
-    if (miati_s > mati_s || miati_f > mati_f / 2 + 1e-12) {
-        throw HarnessError("network: need tau_miati_s <= tau_mati_s and tau_miati_f <= tau_mati_f / 2 (section Network of the paper)");
+    if (miati_s > mati_s) {
+        throw HarnessError("network: tau_miati_s = " + std::to_string(miati_s) + " s exceeds tau_mati_s = " + std::to_string(mati_s) +
+                           " s (eqn: timer eqn1 - Observer needs tau_miati_s <= tau_mati_s)");
+    }
+    if (miati_f > mati_f / 2 + 1e-12) {
+        throw HarnessError("network: tau_miati_f = " + std::to_string(miati_f) + " s exceeds tau_mati_f / 2 = " + std::to_string(mati_f / 2) +
+                           " s (section Network: eqn: Stefan timer - Observer can only be met with tau_miati_f <= tau_mati_f / 2)");
     }
     // Whole microseconds: MATIs round down, MIATIs to the nearest, and a
     // MIATI of exactly half the MATI stays half of the rounded MATI (the
@@ -31,7 +36,11 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
     mati_f_ = static_cast<int64_t>(std::floor(mati_f * 1e6 + 1e-6));
     miati_f_ = std::min(mati_f_ / 2, static_cast<int64_t>(std::llround(miati_f * 1e6)));
     if (miati_f_ < 1 || miati_s_ < 1) throw HarnessError("network: the MIATIs must be at least 1 us");
-    if (mati_s_ < mati_f_ + 2 * miati_f_) throw HarnessError("network: tau_mati_s is too short next to the fast timing");
+    if (mati_s_ < mati_f_ + 2 * miati_f_) {
+        throw HarnessError("network: tau_mati_s = " + std::to_string(mati_s_ * 1e-6) + " s is below tau_mati_f + 2 tau_miati_f = " +
+                           std::to_string((mati_f_ + 2 * miati_f_) * 1e-6) +
+                           " s: no fast instant fits between two slow ones under eqn: Stefan timer - Observer");
+    }
     period_s_ = n.slow_period_s ? s_to_us(*n.slow_period_s) : mati_s_;
     period_f_ = n.fast_period_s ? s_to_us(*n.fast_period_s) : mati_f_;
     if (mode_ == "periodic") {

@@ -1,5 +1,7 @@
 #include "scenario.hpp"
 
+#include <cmath>
+#include <cstdio>
 #include <set>
 #include <toml++/toml.h>
 
@@ -8,6 +10,12 @@ namespace {
 
 [[noreturn]] void fail(const std::string &path, const std::string &msg) {
     throw HarnessError("scenario " + path + ": " + msg);
+}
+
+std::string fmt(double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%g", v);
+    return buf;
 }
 
 void check_keys(const toml::table &t, const std::set<std::string> &allowed, const std::string &path,
@@ -25,8 +33,26 @@ double get_num(const toml::table &t, const std::string &key, const std::string &
         if (dflt) return *dflt;
         fail(path, "missing '" + where + key + "'");
     }
-    if (auto v = n->value<double>()) return *v;
-    fail(path, "'" + where + key + "' must be a number");
+    auto v = n->value<double>();
+    if (!v) fail(path, "'" + where + key + "' must be a number");
+    if (!std::isfinite(*v)) fail(path, "'" + where + key + "' must be a finite number, got " + fmt(*v));
+    return *v;
+}
+
+// A time in seconds the simulated clock can hold (32-bit microseconds: 4000 s covers every run).
+double get_time(const toml::table &t, const std::string &key, const std::string &path, const std::string &where,
+                std::optional<double> dflt = std::nullopt) {
+    const double v = get_num(t, key, path, where, dflt);
+    if (std::fabs(v) > 4000) fail(path, "'" + where + key + "' = " + fmt(v) + " s is beyond the 4000 s the firmware clock covers");
+    return v;
+}
+
+// A sub-table that may be absent; present with another type is an error, not ignored.
+const toml::table *get_table(const toml::table &t, const std::string &key, const std::string &path, const std::string &where) {
+    const toml::node *n = t.get(key);
+    if (!n) return nullptr;
+    if (const toml::table *tt = n->as_table()) return tt;
+    fail(path, "'" + where + key + "' must be a table");
 }
 
 std::string get_str(const toml::table &t, const std::string &key, const std::string &path,
@@ -40,15 +66,16 @@ std::string get_str(const toml::table &t, const std::string &key, const std::str
     fail(path, "'" + where + key + "' must be a string");
 }
 
-std::vector<double> get_vec(const toml::table &t, const std::string &key, const std::string &path) {
+std::vector<double> get_vec(const toml::table &t, const std::string &key, const std::string &path, const std::string &where) {
     const toml::node *n = t.get(key);
     if (!n) return {};
     const toml::array *a = n->as_array();
-    if (!a) fail(path, "'" + key + "' must be a list of numbers");
+    if (!a) fail(path, "'" + where + key + "' must be a list of numbers");
     std::vector<double> out;
     for (const auto &e : *a) {
         auto v = e.value<double>();
-        if (!v) fail(path, "'" + key + "' must be a list of numbers");
+        if (!v) fail(path, "'" + where + key + "' must be a list of numbers");
+        if (!std::isfinite(*v)) fail(path, "'" + where + key + "' must hold finite numbers");
         out.push_back(*v);
     }
     return out;
@@ -78,7 +105,7 @@ InputProfile parse_input(const toml::table &t, const std::string &path, const st
         p.kind = InputProfile::kRateLimitedStep;
         p.initial = get_num(t, "initial", path, w, 0.0);
         p.final_ = get_num(t, "final", path, w);
-        p.t_step = get_num(t, "t_step", path, w, 0.0);
+        p.t_step = get_time(t, "t_step", path, w, 0.0);
         p.rate = get_num(t, "rate", path, w);
         if (!(p.rate > 0)) fail(path, "'" + w + "rate' must be > 0");
         if (p.t_step < 0) fail(path, "'" + w + "t_step' must be >= 0");
@@ -145,8 +172,8 @@ void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path
     if (n.timing != "periodic" && n.timing != "uniform" && n.timing != "worst_case") {
         fail(path, "'" + w + "timing' is '" + n.timing + "', expected periodic, uniform or worst_case");
     }
-    if (t.get("slow_period_s")) n.slow_period_s = get_num(t, "slow_period_s", path, w);
-    if (t.get("fast_period_s")) n.fast_period_s = get_num(t, "fast_period_s", path, w);
+    if (t.get("slow_period_s")) n.slow_period_s = get_time(t, "slow_period_s", path, w);
+    if (t.get("fast_period_s")) n.fast_period_s = get_time(t, "fast_period_s", path, w);
     for (const char *k : {"slow_protocol", "fast_protocol"}) {
         if (!t.get(k)) continue;
         const std::string v = get_str(t, k, path, w);
@@ -157,18 +184,18 @@ void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path
     }
     n.loss = get_num(t, "loss", path, w, n.loss);
     n.duplicate = get_num(t, "duplicate", path, w, n.duplicate);
-    n.delay_s = get_num(t, "delay_s", path, w, n.delay_s);
-    n.jitter_s = get_num(t, "jitter_s", path, w, n.jitter_s);
-    n.duplicate_gap_s = get_num(t, "duplicate_gap_s", path, w, n.duplicate_gap_s);
+    n.delay_s = get_time(t, "delay_s", path, w, n.delay_s);
+    n.jitter_s = get_time(t, "jitter_s", path, w, n.jitter_s);
+    n.duplicate_gap_s = get_time(t, "duplicate_gap_s", path, w, n.duplicate_gap_s);
     if (const toml::node *b = t.get("initial_sync")) {
         auto v = b->value<bool>();
         if (!v) fail(path, "'" + w + "initial_sync' must be true or false");
         n.initial_sync = *v;
     }
-    if (t.get("tau_mati_s")) n.tau_mati_s = get_num(t, "tau_mati_s", path, w);
-    if (t.get("tau_miati_s")) n.tau_miati_s = get_num(t, "tau_miati_s", path, w);
-    if (t.get("tau_mati_f")) n.tau_mati_f = get_num(t, "tau_mati_f", path, w);
-    if (t.get("tau_miati_f")) n.tau_miati_f = get_num(t, "tau_miati_f", path, w);
+    if (t.get("tau_mati_s")) n.tau_mati_s = get_time(t, "tau_mati_s", path, w);
+    if (t.get("tau_miati_s")) n.tau_miati_s = get_time(t, "tau_miati_s", path, w);
+    if (t.get("tau_mati_f")) n.tau_mati_f = get_time(t, "tau_mati_f", path, w);
+    if (t.get("tau_miati_f")) n.tau_miati_f = get_time(t, "tau_miati_f", path, w);
     if (n.loss < 0 || n.loss >= 1 || n.duplicate < 0 || n.duplicate > 1) {
         fail(path, "'" + w + "loss' must be in [0, 1) and 'duplicate' in [0, 1]");
     }
@@ -199,22 +226,25 @@ Scenario load_scenario(const std::string &path) {
     s.duration_s = get_num(root, "duration_s", path, "");
     s.record_dt_s = get_num(root, "record_dt_s", path, "", 0.005);
     const double seed = get_num(root, "seed", path, "", 1.0);
-    if (seed < 0 || seed != static_cast<double>(static_cast<uint64_t>(seed))) fail(path, "'seed' must be a non-negative integer");
+    // Below 2^53 every integer is exact in the double toml++ hands over.
+    if (!(seed >= 0 && seed <= 9007199254740992.0) || seed != std::floor(seed)) {
+        fail(path, "'seed' must be an integer in [0, 2^53]");
+    }
     s.seed = static_cast<uint64_t>(seed);
     if (!(s.duration_s > 0) || s.duration_s > 4000) fail(path, "'duration_s' must be in (0, 4000] (the firmware clock is 32-bit microseconds)");
     if (!(s.record_dt_s >= 1e-4) || s.record_dt_s > s.duration_s) fail(path, "'record_dt_s' must be in [1e-4, duration_s]");
-    if (const toml::table *init = root["initial"].as_table()) {
+    if (const toml::table *init = get_table(root, "initial", path, "")) {
         check_keys(*init, {"x_p", "z_p"}, path, "initial.");
-        s.x_p0 = get_vec(*init, "x_p", path);
-        s.z_p0 = get_vec(*init, "z_p", path);
+        s.x_p0 = get_vec(*init, "x_p", path, "initial.");
+        s.z_p0 = get_vec(*init, "z_p", path, "initial.");
     }
     NetworkSpec net;
-    if (const toml::table *n = root["network"].as_table()) parse_network(*n, net, path, "network.");
+    if (const toml::table *n = get_table(root, "network", path, "")) parse_network(*n, net, path, "network.");
     CaseSpec defaults;
     defaults.u = {InputProfile{}};
     defaults.v1 = {NoiseModel{}};
     defaults.v2 = {NoiseModel{}};
-    if (const toml::table *d = root["defaults"].as_table()) {
+    if (const toml::table *d = get_table(root, "defaults", path, "")) {
         check_keys(*d, {"u", "v1", "v2"}, path, "defaults.");
         if (const toml::node *n = d->get("u")) defaults.u = parse_list<InputProfile>(n, path, "defaults.u", parse_input);
         if (const toml::node *n = d->get("v1")) defaults.v1 = parse_list<NoiseModel>(n, path, "defaults.v1", parse_noise);
@@ -240,9 +270,20 @@ Scenario load_scenario(const std::string &path) {
         if (const toml::node *n = t->get("u")) c.u = parse_list<InputProfile>(n, path, w + "u", parse_input);
         if (const toml::node *n = t->get("v1")) c.v1 = parse_list<NoiseModel>(n, path, w + "v1", parse_noise);
         if (const toml::node *n = t->get("v2")) c.v2 = parse_list<NoiseModel>(n, path, w + "v2", parse_noise);
-        if (const toml::table *n = (*t)["network"].as_table()) parse_network(*n, c.network, path, w + "network.");
-        if (t->get("duration_s")) c.duration_s = get_num(*t, "duration_s", path, w);
+        if (const toml::table *n = get_table(*t, "network", path, w)) parse_network(*n, c.network, path, w + "network.");
+        if ((c.network.slow_period_s || c.network.fast_period_s) && c.network.timing != "periodic") {
+            fail(path, "'" + w + "network': slow_period_s / fast_period_s apply only to timing = \"periodic\", this case's timing is \"" +
+                           c.network.timing + "\"");
+        }
+        if (t->get("duration_s")) {
+            c.duration_s = get_num(*t, "duration_s", path, w);
+            if (!(*c.duration_s > 0) || *c.duration_s > 4000) fail(path, "'" + w + "duration_s' must be in (0, 4000]");
+        }
         s.cases.push_back(c);
+    }
+    if (root.get("baseline")) {
+        const std::string b = get_str(root, "baseline", path, "");
+        if (!slugs.count(b)) fail(path, "'baseline' is '" + b + "', which is not the slug of a case");
     }
     return s;
 }

@@ -3,6 +3,7 @@
 #include <array>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <vector>
@@ -74,6 +75,8 @@ std::string sha256_hex(const std::string &data) {
 }
 
 std::string read_file(const std::string &path) {
+    std::error_code ec;
+    if (std::filesystem::is_directory(path, ec)) throw HarnessError(path + " is a directory, not a file");
     std::ifstream in(path, std::ios::binary);
     if (!in) throw HarnessError("cannot read " + path);
     std::ostringstream ss;
