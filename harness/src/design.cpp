@@ -25,6 +25,11 @@ double num(const json &j, const std::string &key, const std::string &where) {
     return v.get<double>();
 }
 
+// Several numbers of one section, each into its field.
+void read_nums(const json &section, const std::string &where, std::initializer_list<std::pair<const char *, double *>> fields) {
+    for (const auto &[key, field] : fields) *field = num(section, key, where);
+}
+
 // An integer-valued number in [lo, hi] (a node's rows, the Q formats).
 int integer(const json &j, const std::string &key, const std::string &where, int lo, int hi) {
     const double v = num(j, key, where);
@@ -155,12 +160,9 @@ Design parse_design(const std::string &path) {
         }
     }
 
-    const json &t = at(j, "timing", "");
-    d.tau_mati_s = num(t, "tau_mati_s", "timing.");
-    d.tau_miati_s = num(t, "tau_miati_s", "timing.");
-    d.tau_mati_f = num(t, "tau_mati_f", "timing.");
-    d.tau_miati_f = num(t, "tau_miati_f", "timing.");
-    d.tau_mati_u = num(t, "tau_mati_u", "timing.");
+    read_nums(at(j, "timing", ""), "timing.",
+              {{"tau_mati_s", &d.tau_mati_s}, {"tau_miati_s", &d.tau_miati_s}, {"tau_mati_f", &d.tau_mati_f},
+               {"tau_miati_f", &d.tau_miati_f}, {"tau_mati_u", &d.tau_mati_u}});
     if (!(0 < d.tau_miati_s && d.tau_miati_s <= d.tau_mati_s && 0 < d.tau_miati_f && d.tau_miati_f <= d.tau_mati_f)) {
         throw HarnessError("design.json: timing needs 0 < tau_miati <= tau_mati for slow and fast");
     }
@@ -174,15 +176,11 @@ Design parse_design(const std::string &path) {
         }
         (std::string(ch) == "slow" ? d.protocol_slow : d.protocol_fast) = kind;
     }
-    const json &diss = at(j, "diss", "");
-    d.gamma_v1 = num(diss, "gamma_v1", "diss.");
-    d.gamma_v2 = num(diss, "gamma_v2", "diss.");
-    d.gamma_udot = num(diss, "gamma_udot", "diss.");
-    d.diss_k = num(diss, "k", "diss.");
-    d.diss_rate = num(diss, "rate", "diss.");
-    for (const auto &[key, v] : {std::pair<const char *, double>{"gamma_v1", d.gamma_v1}, {"gamma_v2", d.gamma_v2},
-                                  {"gamma_udot", d.gamma_udot}, {"k", d.diss_k}, {"rate", d.diss_rate}}) {
-        if (!(v >= 0)) throw HarnessError(std::string("design.json: diss.") + key + " must be >= 0 (a bound of eqn: DISS)");
+    const std::initializer_list<std::pair<const char *, double *>> diss = {
+        {"gamma_v1", &d.gamma_v1}, {"gamma_v2", &d.gamma_v2}, {"gamma_udot", &d.gamma_udot}, {"k", &d.diss_k}, {"rate", &d.diss_rate}};
+    read_nums(at(j, "diss", ""), "diss.", diss);
+    for (const auto &[key, field] : diss) {
+        if (!(*field >= 0)) throw HarnessError(std::string("design.json: diss.") + key + " must be >= 0 (a bound of eqn: DISS)");
     }
     const json &fx = at(j, "fixed", "");
     d.q_sig = integer(fx, "q_sig", "fixed.", 0, 31);

@@ -35,33 +35,51 @@ class Harness:
     def design(self, name: str) -> Design:
         return load_design(DESIGNS / name / "design.json")
 
+    def cmd(
+        self, *args: str, design: str = "paper", build: str = "f32"
+    ) -> subprocess.CompletedProcess[str]:
+        """Run the harness binary of a design and build with these arguments (no check)."""
+        return subprocess.run(
+            [str(self.exe(design, build)), *args], capture_output=True, text=True, check=False
+        )
+
+    def run_case(
+        self,
+        scenario: Path,
+        case: str,
+        out: Path,
+        *extra: str,
+        design: str = "paper",
+        build: str = "f32",
+    ) -> Path:
+        """`run` one case of a scenario file into out/<case>; fails the test on an error."""
+        args = ["run", "--scenario", str(scenario), "--case", case, "--out", str(out), *extra]
+        proc = self.cmd(*args, design=design, build=build)
+        assert proc.returncode == 0, proc.stderr
+        return out / case
+
     def run(self, scenario: str, case: str, build: str = "f32", design: str | None = None) -> Run:
         """Run (once per session) one case of harness/scenarios/<scenario>.toml."""
         design = design or ("multinode" if scenario == "multinode" else "paper")
         folder = self.out / build / scenario
         key = (scenario, build, case)
         if key not in self._done:
-            proc = subprocess.run(
-                [
-                    str(self.exe(design, build)),
-                    "run",
-                    "--scenario",
-                    str(SCENARIOS / f"{scenario}.toml"),
-                    "--case",
-                    case,
-                    "--out",
-                    str(folder),
-                ],
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            assert proc.returncode == 0, proc.stderr
+            path = SCENARIOS / f"{scenario}.toml"
+            self.run_case(path, case, folder, design=design, build=build)
             self._done.add(key)
         return load_run(folder / case)
 
     def log(self, run: Run) -> dict[str, list[object]]:
         return read_log(run.folder / "run.lcmlog")
+
+
+def one_line_error(proc: subprocess.CompletedProcess[str]) -> str:
+    """The one stderr line of a run refused with exit status 2."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr and "terminate" not in proc.stderr
+    return lines[0]
 
 
 @pytest.fixture(scope="session")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-
 import numpy as np
 import pytest
 from conftest import SCENARIOS
@@ -13,23 +11,8 @@ from spo_harness.trace import load_run, read_trace
 def run_once(
     harness, out, seed=None, design="multinode", scenario="multinode", case="round_robin_lossy"
 ):
-    cmd = [
-        str(harness.exe(design)),
-        "run",
-        "--scenario",
-        str(SCENARIOS / f"{scenario}.toml"),
-        "--case",
-        case,
-        "--out",
-        str(out),
-        "--duration",
-        "3",
-    ]
-    if seed is not None:
-        cmd += ["--seed", str(seed)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    assert proc.returncode == 0, proc.stderr
-    return out / case
+    extra = ["--duration", "3"] + (["--seed", str(seed)] if seed is not None else [])
+    return harness.run_case(SCENARIOS / f"{scenario}.toml", case, out, *extra, design=design)
 
 
 def test_deterministic_run_repeats_exactly(harness, tmp_path):
@@ -93,11 +76,8 @@ def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
         text[:start]
         + '[[cases]]\nname = "u = 1000"\nslug = "big"\nu = { kind = "constant", value = 1000.0 }\n'
     )
-    cmd = [str(harness.exe("paper", "q")), "run", "--scenario", str(scenario)]
-    cmd += ["--out", str(tmp_path / "o"), "--duration", "1"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    assert proc.returncode == 0, proc.stderr
-    tr = read_trace(tmp_path / "o" / "big" / "trace.csv")
+    folder = harness.run_case(scenario, "big", tmp_path / "o", "--duration", "1", build="q")
+    tr = read_trace(folder / "trace.csv")
     assert tr["saturations"][-1] >= 1  # the initial input packet at least
     assert tr["u_held_0"][-1] == pytest.approx(2**31 / 2.0 ** d.raw["fixed"]["q_sig"], rel=1e-6)
 
@@ -105,27 +85,18 @@ def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
 def test_replaying_a_log_reproduces_its_estimates(harness):
     run = harness.run("paper_inputs", "u_t")
     log = str(run.folder / "run.lcmlog")
-    same = subprocess.run(
-        [str(harness.exe("paper")), "replay", log], capture_output=True, text=True, check=False
-    )
+    same = harness.cmd("replay", log)
     assert same.returncode == 0, same.stdout + same.stderr
     assert "8001 estimates compared, max |estimate - logged| = 0.000e+00" in same.stdout
     # The fixed-point firmware on the float run's packets: within the stated bound, not identical.
     d = harness.design("paper")
     w_max = np.abs(np.hstack([run.block("x_o"), run.block("z_o")])).max()
     bound = fixed_point_bound(d, w_max)
-    q = subprocess.run(
-        [str(harness.exe("paper", "q")), "replay", log, "--tolerance", repr(float(bound))],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+    q = harness.cmd("replay", log, "--tolerance", repr(float(bound)), build="q")
     assert q.returncode == 0, q.stdout + q.stderr
-    strict = subprocess.run(
-        [str(harness.exe("paper", "q")), "replay", log], capture_output=True, text=True, check=False
-    )
+    strict = harness.cmd("replay", log, build="q")
     assert strict.returncode == 1
-    other = subprocess.run(
-        [str(harness.exe("multinode")), "replay", log], capture_output=True, text=True, check=False
-    )
+    other = harness.cmd("replay", log, design="multinode")
     assert other.returncode == 2 and "recorded with design" in other.stderr
 
 
@@ -134,17 +105,11 @@ def test_draining_the_queue_at_arrival_or_at_records_gives_identical_runs(harnes
     # long as the firmware queue holds what arrives between two records.
     runs = {}
     for drain in ("arrival", "record"):
-        out = tmp_path / drain
-        cmd = [
-            str(harness.exe("multinode")),
-            "run",
-            "--scenario",
-            str(SCENARIOS / "multinode.toml"),
-        ]
-        cmd += ["--case", "round_robin_lossy", "--out", str(out), "--drain", drain]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        assert proc.returncode == 0, proc.stderr
-        runs[drain] = (out / "round_robin_lossy" / "trace.csv").read_bytes()
+        folder = harness.run_case(
+            SCENARIOS / "multinode.toml", "round_robin_lossy", tmp_path / drain,
+            "--drain", drain, design="multinode",
+        )  # fmt: skip
+        runs[drain] = (folder / "trace.csv").read_bytes()
     assert runs["arrival"] == runs["record"]
 
 
@@ -158,18 +123,9 @@ def test_firmware_queue_overflow_is_counted_not_fatal(harness, tmp_path):
     )
     scenario = tmp_path / "slow_records.toml"
     scenario.write_text(text)
-    cmd = [
-        str(harness.exe("multinode")),
-        "run",
-        "--scenario",
-        str(scenario),
-        "--case",
-        "round_robin",
-    ]
-    cmd += ["--out", str(tmp_path / "o"), "--drain", "record", "--duration", "2"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    assert proc.returncode == 0, proc.stderr
-    run = load_run(tmp_path / "o" / "round_robin")
+    folder = harness.run_case(scenario, "round_robin", tmp_path / "o", "--drain", "record",
+                              "--duration", "2", design="multinode")  # fmt: skip
+    run = load_run(folder)
     log = harness.log(run)
     last = log["SPO_ESTIMATE"][-1]
     assert last.queue_overflows > 0

@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import DESIGNS, ROOT, SCENARIOS
+from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
 from spo_harness.design import load_design
 from spo_harness.lcmlog import read_log
 from spo_harness.paths import HarnessToolError
@@ -114,20 +114,6 @@ SCENARIO_ERRORS = {
 }
 
 
-def harness_cmd(harness, *args, design="paper", build="f32"):
-    return subprocess.run(
-        [str(harness.exe(design, build)), *args], capture_output=True, text=True, check=False
-    )
-
-
-def one_line_error(proc):
-    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr and "terminate" not in proc.stderr
-    return lines[0]
-
-
 @pytest.mark.parametrize("name", sorted(SCENARIO_ERRORS))
 def test_bad_scenario_gives_one_line_naming_the_problem(harness, tmp_path, name):
     old, new, expect = SCENARIO_ERRORS[name]
@@ -135,14 +121,14 @@ def test_bad_scenario_gives_one_line_naming_the_problem(harness, tmp_path, name)
     path = tmp_path / "bad.toml"
     path.write_text(PROFILES.replace(old, new, 1))
     out = tmp_path / "out"
-    line = one_line_error(harness_cmd(harness, "run", "--scenario", str(path), "--out", str(out)))
+    line = one_line_error(harness.cmd("run", "--scenario", str(path), "--out", str(out)))
     assert line.startswith("spo-harness: error: scenario "), line
     assert str(path) in line and expect in line, line
     # Every case is checked before the first runs: nothing is left behind.
     assert not out.exists()
     # The live roles check the same way, before opening the bus.
     slug = expect.split("case '")[1].split("'")[0] if "case '" in expect else "step_uniform"
-    live = harness_cmd(harness, "live", "--role", "observer", "--scenario", str(path),
+    live = harness.cmd("live", "--role", "observer", "--scenario", str(path),
                        "--case", slug, "--url", "memq://")  # fmt: skip
     assert expect in one_line_error(live)
 
@@ -152,8 +138,8 @@ def test_the_shipped_scenarios_pass_the_same_checks(harness):
         ("paper_inputs", "paper"), ("paper_noise", "paper"), ("profiles", "paper"),
         ("live", "paper"), ("multinode", "multinode"),
     ]:  # fmt: skip
-        proc = harness_cmd(
-            harness, "run", "--scenario", str(SCENARIOS / f"{scenario}.toml"),
+        proc = harness.cmd(
+            "run", "--scenario", str(SCENARIOS / f"{scenario}.toml"),
             "--duration", "0.01", "--out", "/dev/null/never", design=design,
         )  # fmt: skip
         # Validation passed; the run then fails only on the impossible out dir.
@@ -172,7 +158,7 @@ def test_the_shipped_scenarios_pass_the_same_checks(harness):
     ],
 )
 def test_bad_run_arguments(harness, tmp_path, args, expect):
-    proc = harness_cmd(harness, "run", "--scenario", str(SCENARIOS / "profiles.toml"),
+    proc = harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"),
                        "--out", str(tmp_path / "o"), *args)  # fmt: skip
     assert expect in one_line_error(proc)
 
@@ -191,7 +177,7 @@ def test_bad_live_arguments(harness, args, expect):
     for k, v in zip(args[::2], args[1::2], strict=True):
         base[k] = v
     flat = [x for kv in base.items() for x in kv]
-    assert expect in one_line_error(harness_cmd(harness, "live", *flat, "--url", "memq://"))
+    assert expect in one_line_error(harness.cmd("live", *flat, "--url", "memq://"))
 
 
 # ------------------------------------------------------------------ design.json
@@ -286,7 +272,7 @@ def test_bad_design_json_gives_one_line_naming_the_key(harness, tmp_path, name):
     mutate(d)
     path = tmp_path / "design.json"
     path.write_text(json.dumps(d))
-    proc = harness_cmd(harness, "run", "--scenario", str(SCENARIOS / "profiles.toml"),
+    proc = harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"),
                        "--design", str(path), "--out", str(tmp_path / "o"))  # fmt: skip
     line = one_line_error(proc)
     # The file's own checks come before the SHA-256 comparison, so the line says what is wrong.
@@ -310,7 +296,7 @@ def test_bad_design_json_gives_one_line_naming_the_key(harness, tmp_path, name):
 def test_unparsable_design_json(harness, tmp_path, text, expect):
     path = tmp_path / "design.json"
     path.write_text(text)
-    proc = harness_cmd(harness, "replay", str(tmp_path / "x.lcmlog"), "--design", str(path))
+    proc = harness.cmd("replay", str(tmp_path / "x.lcmlog"), "--design", str(path))
     assert expect in one_line_error(proc)
     with pytest.raises(HarnessToolError, match=r"design\.json"):
         load_design(path)
@@ -318,9 +304,9 @@ def test_unparsable_design_json(harness, tmp_path, text, expect):
 
 def test_design_path_that_is_a_directory_or_missing(harness, tmp_path):
     for path, expect in [(tmp_path, "is a directory"), (tmp_path / "none.json", "cannot read")]:
-        proc = harness_cmd(harness, "info", "--design", str(path))
+        proc = harness.cmd("info", "--design", str(path))
         assert proc.returncode == 0  # info prints the compiled design, it reads no file
-        proc = harness_cmd(harness, "run", "--scenario", str(SCENARIOS / "profiles.toml"),
+        proc = harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"),
                            "--design", str(path))  # fmt: skip
         assert expect in one_line_error(proc)
 
@@ -345,7 +331,7 @@ def _corruptions(log: bytes):
 def small_log(tmp_path_factory, harness):
     out = tmp_path_factory.mktemp("small_log")
     profiles = str(SCENARIOS / "profiles.toml")
-    proc = harness_cmd(harness, "run", "--scenario", profiles, "--case", "step_uniform",
+    proc = harness.cmd("run", "--scenario", profiles, "--case", "step_uniform",
                        "--duration", "0.5", "--out", str(out))  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     return (out / "step_uniform" / "run.lcmlog").read_bytes()
@@ -369,7 +355,7 @@ def test_corrupt_log_files_are_refused_by_check_log_replay_and_python(
     path = tmp_path / "bad.lcmlog"
     path.write_bytes(data)
     for cmd in (["check-log", str(path)], ["replay", str(path)]):
-        line = one_line_error(harness_cmd(harness, *cmd))
+        line = one_line_error(harness.cmd(*cmd))
         assert str(path) in line, line
         if expect:
             assert expect in line, line
@@ -379,8 +365,8 @@ def test_corrupt_log_files_are_refused_by_check_log_replay_and_python(
 
 def test_missing_log_files(harness, tmp_path):
     for cmd in ("check-log", "replay"):
-        assert "no such log file" in one_line_error(harness_cmd(harness, cmd, str(tmp_path / "x")))
-        assert "no such log file" in one_line_error(harness_cmd(harness, cmd, str(tmp_path)))
+        assert "no such log file" in one_line_error(harness.cmd(cmd, str(tmp_path / "x")))
+        assert "no such log file" in one_line_error(harness.cmd(cmd, str(tmp_path)))
     with pytest.raises(HarnessToolError, match="does not exist"):
         read_log(tmp_path / "x")
 

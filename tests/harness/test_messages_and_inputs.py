@@ -9,7 +9,7 @@ import sys
 
 import lcm
 import pytest
-from conftest import ROOT, SCENARIOS
+from conftest import ROOT, SCENARIOS, one_line_error
 from spo_harness.lcmlog import decode_checked, read_log
 from spo_harness.paths import HarnessToolError, import_types
 
@@ -34,14 +34,6 @@ def check_log(harness, path):
         text=True,
         check=False,
     )
-
-
-def one_line_error(proc):
-    assert proc.returncode == 2, (proc.returncode, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr and "terminate" not in proc.stderr
-    return lines[0]
 
 
 @pytest.mark.parametrize(
@@ -84,12 +76,6 @@ def test_corrupt_packet_in_a_log_is_rejected(harness, tmp_path, name, mutate, ex
         read_log(bad)
 
 
-def run_harness(harness, *args, design="paper"):
-    return subprocess.run(
-        [str(harness.exe(design)), *args], capture_output=True, text=True, check=False
-    )
-
-
 def test_bad_scenario_files_are_rejected_with_one_line(harness, tmp_path):
     good = (SCENARIOS / "profiles.toml").read_text()
     cases = {
@@ -112,22 +98,18 @@ def test_bad_scenario_files_are_rejected_with_one_line(harness, tmp_path):
         path = tmp_path / name
         path.write_text(text)
         line = one_line_error(
-            run_harness(harness, "run", "--scenario", str(path), "--out", str(tmp_path / "o"))
+            harness.cmd("run", "--scenario", str(path), "--out", str(tmp_path / "o"))
         )
         assert expect in line, (name, line)
-    line = one_line_error(
-        run_harness(harness, "run", "--scenario", str(SCENARIOS / "multinode.toml"))
-    )
+    line = one_line_error(harness.cmd("run", "--scenario", str(SCENARIOS / "multinode.toml")))
     assert "written for design 'multinode'" in line
-    line = one_line_error(run_harness(harness, "run", "--scenario", str(tmp_path / "missing.toml")))
+    line = one_line_error(harness.cmd("run", "--scenario", str(tmp_path / "missing.toml")))
     assert "missing.toml" in line
     line = one_line_error(
-        run_harness(
-            harness, "run", "--scenario", str(SCENARIOS / "profiles.toml"), "--case", "nope"
-        )
+        harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"), "--case", "nope")
     )
     assert "no case 'nope'" in line
-    one_line_error(run_harness(harness, "run", "--bogus", "1"))
+    one_line_error(harness.cmd("run", "--bogus", "1"))
 
 
 def test_design_json_must_match_the_compiled_configuration(harness, tmp_path):
@@ -135,9 +117,7 @@ def test_design_json_must_match_the_compiled_configuration(harness, tmp_path):
     changed = tmp_path / "design.json"
     changed.write_text(src.read_text().replace('"epsilon": 0.016', '"epsilon": 0.017'))
     line = one_line_error(
-        run_harness(
-            harness, "run", "--scenario", str(SCENARIOS / "profiles.toml"), "--design", str(changed)
-        )
+        harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"), "--design", str(changed))
     )
     assert "is not the design.json this binary's configuration was generated from" in line
 

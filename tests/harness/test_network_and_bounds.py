@@ -4,7 +4,6 @@ options, the DISS bound, and convergence of the multinode design."""
 from __future__ import annotations
 
 import itertools
-import subprocess
 
 import numpy as np
 import pytest
@@ -165,18 +164,10 @@ def test_random_timing_never_breaks_the_timer_conditions(harness, tmp_path, miat
     mati_f, mati_s = 7000, 150_000
     for seed in range(1, 9):
         out = tmp_path / f"s{seed}"
-        cmd = [
-            str(harness.exe("paper")),
-            "run",
-            "--scenario",
-            str(scenario),
-            "--case",
-            "sine_gauss",
-        ]
-        cmd += ["--out", str(out), "--seed", str(seed), "--duration", "3"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        assert proc.returncode == 0, proc.stderr
-        log = read_log(out / "sine_gauss" / "run.lcmlog")
+        folder = harness.run_case(
+            scenario, "sine_gauss", out, "--seed", str(seed), "--duration", "3"
+        )
+        log = read_log(folder / "run.lcmlog")
         ts, tf = transmissions(log, 0), transmissions(log, 1)
         ds, df = np.diff(np.r_[0, ts]), np.diff(np.r_[0, tf])
         assert ds.min() >= 20_000 and ds.max() <= mati_s
