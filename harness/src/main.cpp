@@ -157,6 +157,19 @@ const CaseSpec &find_case(const Scenario &s, const std::string &slug) {
     throw HarnessError("scenario " + s.name + " has no case '" + slug + "' (cases:" + all + ")");
 }
 
+// True if a udpm:// URL sets ttl=0 (LCM's options: ?key=value&key=value).
+bool ttl_is_zero(const std::string &url) {
+    const auto q = url.find('?');
+    if (q == std::string::npos) return false;
+    size_t i = q + 1;
+    while (i <= url.size()) {
+        const size_t end = std::min(url.find('&', i), url.size());
+        if (url.compare(i, end - i, "ttl=0") == 0) return true;
+        i = end + 1;
+    }
+    return false;
+}
+
 // Every case is checked (run length, signals against the design, timing,
 // protocols, initial state: what building its plant role checks) before the
 // first one runs, so a bad case cannot leave half a scenario's folders behind.
@@ -239,6 +252,9 @@ int cmd_live(const Args &a) {
     validate_cases(s, {&c}, d, a, "live");
     const RunInfo info = make_info(s, c, d, a, "live");
     const std::string url = a.get("--url", "udpm://239.255.76.67:7667?ttl=0");
+    if (url.rfind("udpm://", 0) == 0 && !ttl_is_zero(url)) {
+        throw HarnessError("live URL " + url + " must carry ?ttl=0, so that no datagram leaves this machine");
+    }
     const double speed = a.has("--speed") ? parse_double(a.get("--speed"), "--speed") : 1.0;
     if (!(speed > 0)) throw HarnessError("--speed must be > 0");
     // Silence of a peer that makes this role give up: by default 2 s, or

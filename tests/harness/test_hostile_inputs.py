@@ -170,14 +170,18 @@ def test_bad_run_arguments(harness, tmp_path, args, expect):
         (["--speed", "0"], "--speed must be > 0"),
         (["--case", "nope"], "no case 'nope'"),
         (["--role", "referee"], "live needs --role plant, observer or monitor"),
+        (["--url", "udpm://239.255.76.67:7667"], "must carry ?ttl=0"),
+        (["--url", "udpm://239.255.76.67:7667?ttl=1"], "must carry ?ttl=0"),
+        (["--url", "udpm://239.255.76.67:7667?ttl=01"], "must carry ?ttl=0"),
     ],
 )
 def test_bad_live_arguments(harness, args, expect):
-    base = {"--role": "observer", "--scenario": str(SCENARIOS / "live.toml"), "--case": "u_ramp"}
+    base = {"--role": "observer", "--scenario": str(SCENARIOS / "live.toml"), "--case": "u_ramp",
+            "--url": "memq://"}  # fmt: skip
     for k, v in zip(args[::2], args[1::2], strict=True):
         base[k] = v
     flat = [x for kv in base.items() for x in kv]
-    assert expect in one_line_error(harness.cmd("live", *flat, "--url", "memq://"))
+    assert expect in one_line_error(harness.cmd("live", *flat))
 
 
 # ------------------------------------------------------------------ design.json
