@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import IntegrationWarning
 
 from host_design.design import Designer
 from host_design.errors import DesignError
-from host_design.output import write_outputs
+from host_design.output import render_outputs
 from host_design.plant import load_plant
 
 
@@ -44,23 +47,35 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     t0 = time.perf_counter()
     try:
-        plant = load_plant(args.plant)
-        dz = Designer(plant)
-        point = dz.run()
+        with warnings.catch_warnings():
+            # An overflow or invalid value anywhere means a number in the outputs cannot be
+            # trusted: make it an error (one line, exit 2) instead of a printed warning.
+            warnings.simplefilter("error", RuntimeWarning)
+            warnings.simplefilter("error", IntegrationWarning)
+            plant = load_plant(args.plant)
+            dz = Designer(plant)
+            point = dz.run()
+            files = render_outputs(plant, dz, point)
         out: Path = args.out
         if out.exists() and not out.is_dir():
             raise DesignError(f"--out {out}: exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
-        doc = write_outputs(plant, dz, point, out)
+        # everything is computed: only now touch the output directory
+        (out / "firmware").mkdir(parents=True, exist_ok=True)
+        for rel, data in files.items():
+            (out / rel).write_bytes(data)
+        doc = json.loads(files["design.json"])
     except DesignError as exc:
-        sys.stderr.write(f"host_design: error: {exc}\n")
+        msg = " ".join(str(exc).split())  # one line, whatever a solver put in its message
+        sys.stderr.write(f"host_design: error: {msg}\n")
         return 2
     except OSError as exc:
-        sys.stderr.write(f"host_design: error: {exc.filename or ''}: {exc.strerror}\n")
+        what = exc.strerror or str(exc)
+        sys.stderr.write(f"host_design: error: --out {exc.filename or args.out}: {what}\n")
         return 2
-    except (np.linalg.LinAlgError, ArithmeticError, ValueError) as exc:
+    except (np.linalg.LinAlgError, ArithmeticError, ValueError, Warning) as exc:
         # Numerical failures on legal but degenerate data (singular blocks, overflow).
-        sys.stderr.write(f"host_design: error: numerical failure: {type(exc).__name__}: {exc}\n")
+        msg = " ".join(str(exc).split())
+        sys.stderr.write(f"host_design: error: numerical failure: {type(exc).__name__}: {msg}\n")
         return 2
     if not args.quiet:
         mt = doc["mati"]

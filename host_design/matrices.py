@@ -75,6 +75,14 @@ def error_matrices(
     d = (a12 - l1f @ c2f) @ inv
     a11r = (a11 - l1s @ c1s - l1f @ c2s) - d @ (a21 - l2s @ c1s - l2f @ c2s)
     a12r = l1s - d @ l2s
+    ev = np.linalg.eigvals(a11r)
+    if np.any(ev.real >= 0.0):
+        # P A + A^T P < 0 in the top-left block of `eqn: LMI reduced` needs A11^r Hurwitz
+        raise InfeasibleError(
+            "Condition 2 (eqn: LMI reduced)",
+            f"A11^r is not Hurwitz for these gains (eigenvalue {max(ev.real):.3g}); "
+            "the slow gains L1s, L1f must stabilise the reduced error dynamics",
+        )
     a13r = b1 - d @ b2
     a14r = a12r
     a15r = l1f - d @ l2f

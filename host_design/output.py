@@ -65,7 +65,8 @@ def euler_steps(plant: Plant, tau_miati_f: float) -> tuple[float, float]:
     flow = np.block([[m["A11"], m["A12"]], [m["A21"] / e, m["A22"] / e]])
     eig = np.linalg.eigvals(flow)
     stable = [mu for mu in eig if mu.real < 0.0]
-    h_max = min((-2.0 * mu.real / abs(mu) ** 2 for mu in stable), default=math.inf)
+    # -2 Re(mu) / |mu| / |mu|: |mu|^2 would overflow for a tiny epsilon
+    h_max = min((-2.0 * mu.real / abs(mu) / abs(mu) for mu in stable), default=math.inf)
     rec = min(h_max / 10.0, tau_miati_f / 2.0)
     return h_max, rec
 
@@ -378,25 +379,68 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(plant: Plant, dz: Designer, pt: DesignPoint, out: Path) -> dict[str, Any]:
-    """Write design.json, report.md, firmware/spo_design.{h,c}; return the JSON document."""
+UINT32_MAX = 2**32 - 1
+MAX_STEP_US = 1_000_000  # firmware/src/spo.c SPO_MAX_STEP_LIMIT_US
+
+
+def firmware_timing(doc: dict[str, Any]) -> tuple[int, tuple[int, int, int]]:
+    """max_step_us and mati_us of spo_config_t, checked against what the firmware accepts.
+
+    The firmware counts microseconds in uint32 and rejects max_step_us outside
+    1..1e6 and a zero MATI (firmware/src/spo.c). A recommended step above 1 s is
+    lowered to 1 s (a smaller Euler step stays stable); a step or a MATI below
+    1 us cannot be represented and is an error rather than a silently rounded
+    (unstable, or rejected) configuration.
+    """
+    tm, eu = doc["timing"], doc["euler"]
+    mati: list[int] = []
+    for key in ("tau_mati_s", "tau_mati_f", "tau_mati_u"):
+        us = math.floor(tm[key] * 1e6)
+        if us < 1:
+            raise DesignError(
+                f"timing.{key} = {tm[key]:.3g} s is below the firmware's 1 us timer "
+                "resolution (raise epsilon or the MATI)"
+            )
+        if us > UINT32_MAX:
+            raise DesignError(
+                f"timing.{key} = {tm[key]:.6g} s exceeds the firmware's uint32 microsecond "
+                f"counter ({UINT32_MAX} us)"
+            )
+        mati.append(us)
+    step = eu["recommended_step_s"]
+    step_us = math.floor(step * 1e6) if math.isfinite(step) else MAX_STEP_US
+    if step_us < 1:
+        raise DesignError(
+            f"euler.recommended_step_s = {step:.3g} s is below the firmware's 1 us step "
+            f"(largest stable Euler step {eu['max_stable_step_s']:.3g} s): the plant is too "
+            "stiff or tau_miati_f too short for the firmware's Euler flow"
+        )
+    return min(step_us, MAX_STEP_US), (mati[0], mati[1], mati[2])
+
+
+def render_outputs(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, bytes]:
+    """Every output file (relative path -> bytes), computed before anything is written,
+    so that an error in any of them leaves the output directory untouched."""
     doc = build_json(plant, dz, pt)
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     data = text.encode("utf-8")
     sha = hashlib.sha256(data).hexdigest()
-    fw = out / "firmware"
-    fw.mkdir(parents=True, exist_ok=True)
-    (out / "design.json").write_bytes(data)
-    tm = doc["timing"]
-    mati_us = (
-        int(tm["tau_mati_s"] * 1e6),
-        int(tm["tau_mati_f"] * 1e6),
-        int(tm["tau_mati_u"] * 1e6),
-    )
-    step_us = max(1, int(doc["euler"]["recommended_step_s"] * 1e6))
+    step_us, mati_us = firmware_timing(doc)
     arrays = config_arrays(plant, pt.gains)
     header, source = generate(plant, pt.gains, fixed_format(plant, arrays), step_us, mati_us, sha)
-    (fw / "spo_design.h").write_text(header, encoding="utf-8")
-    (fw / "spo_design.c").write_text(source, encoding="utf-8")
-    (out / "report.md").write_text(report_md(plant, dz, pt, doc), encoding="utf-8")
+    return {
+        "design.json": data,
+        "firmware/spo_design.h": header.encode("utf-8"),
+        "firmware/spo_design.c": source.encode("utf-8"),
+        "report.md": report_md(plant, dz, pt, doc).encode("utf-8"),
+    }
+
+
+def write_outputs(plant: Plant, dz: Designer, pt: DesignPoint, out: Path) -> dict[str, Any]:
+    """Write design.json, report.md, firmware/spo_design.{h,c}; return the JSON document."""
+    files = render_outputs(plant, dz, pt)
+    (out / "firmware").mkdir(parents=True, exist_ok=True)
+    for rel, data in files.items():
+        (out / rel).write_bytes(data)
+    doc: dict[str, Any] = json.loads(files["design.json"])
     return doc

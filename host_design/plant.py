@@ -28,6 +28,9 @@ OBJECTIVES = ("eps_T", "gamma", "tau_mati_s")
 
 # Capacities of firmware/include/spo/spo.h (defaults of its SPO_MAX_* macros).
 MAX_NX, MAX_NZ, MAX_NY, MAX_NU, MAX_NODES, MAX_NODE_LEN = 10, 10, 10, 4, 16, 8
+# Largest magnitude of a matrix or gain entry: beyond it the products formed by the
+# design (A_H^T A_H, P A, ...) lose every significant digit or overflow; scale the model.
+MAX_ENTRY = 1e9
 
 _TOP_KEYS = {"name", "epsilon", *MATRICES, "node", "protocol", "timing", "gains", "design"}
 _TOP_KEYS |= {"ranges", "x0", "z0", "note"}
@@ -148,6 +151,10 @@ def _matrix(raw: Any, fieldname: str, shape: tuple[int | None, int | None]) -> n
     mat = np.array(raw, dtype=float)
     if not np.all(np.isfinite(mat)):
         raise PlantFileError(fieldname, "contains a non-finite value (nan or inf)")
+    if np.any(np.abs(mat) > MAX_ENTRY):
+        raise PlantFileError(
+            fieldname, f"entry {float(np.max(np.abs(mat))):g} exceeds {MAX_ENTRY:g} in magnitude"
+        )
     rows, cols = shape
     if (rows is not None and mat.shape[0] != rows) or (cols is not None and mat.shape[1] != cols):
         want = f"{rows if rows is not None else '?'}x{cols if cols is not None else '?'}"
@@ -206,6 +213,8 @@ def _gain_entry(v: Any, fieldname: str, params: dict[str, tuple[float, float]]) 
     if isinstance(v, int | float):
         if not math.isfinite(v):
             raise PlantFileError(fieldname, "contains a non-finite value")
+        if abs(v) > MAX_ENTRY:
+            raise PlantFileError(fieldname, f"entry {v:g} exceeds {MAX_ENTRY:g} in magnitude")
         return GainEntry(const=float(v))
     if isinstance(v, str):
         m = _PARAM_RE.match(v)
@@ -214,7 +223,12 @@ def _gain_entry(v: Any, fieldname: str, params: dict[str, tuple[float, float]]) 
         sign, coef, name = m.groups()
         if name not in params:
             raise PlantFileError(fieldname, f"parameter {name!r} is not declared in gains.params")
-        c = float(coef) if coef else 1.0
+        try:
+            c = float(coef) if coef else 1.0
+        except ValueError:
+            raise PlantFileError(fieldname, f"entry {v!r}: {coef!r} is not a number") from None
+        if not (math.isfinite(c) and abs(c) <= MAX_ENTRY):
+            raise PlantFileError(fieldname, f"entry {v!r}: coefficient must be finite, <= 1e9")
         return GainEntry(const=0.0, name=name, coef=-c if sign == "-" else c)
     raise PlantFileError(fieldname, f"entry {v!r} is not a number or parameter name")
 
@@ -235,6 +249,8 @@ def _gains(doc: dict[str, Any], dims: dict[str, tuple[int, int]]) -> GainSpec:
             ok = ok and all(isinstance(b, int | float) and not isinstance(b, bool) for b in box)
             if not ok or not all(math.isfinite(b) for b in box) or not box[0] < box[1]:
                 raise PlantFileError(f"gains.params.{name}", "must be [lo, hi] with lo < hi")
+            if max(abs(box[0]), abs(box[1])) > MAX_ENTRY:
+                raise PlantFileError(f"gains.params.{name}", f"bounds exceed {MAX_ENTRY:g}")
             params[name] = (float(box[0]), float(box[1]))
         raw_init = t.get("initial", {})
         if not isinstance(raw_init, dict):
@@ -388,9 +404,10 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     tt = _table(doc, "timing", {"tau_mati_s", "tau_miati_s", "a"})
     if "tau_mati_s" not in tt:
         raise PlantFileError("timing.tau_mati_s", "missing (requested slow MATI, seconds)")
-    tau_s = _number(tt, "tau_mati_s", "timing.tau_mati_s", lo=0.0, hi=1e4)
+    # microseconds, uint32 in the firmware: 1 us .. 4000 s
+    tau_s = _number(tt, "tau_mati_s", "timing.tau_mati_s", lo=1e-6, lo_open=False, hi=4000.0)
     assert tau_s is not None
-    tau_mi = _number(tt, "tau_miati_s", "timing.tau_miati_s", default=tau_s, lo=0.0)
+    tau_mi = _number(tt, "tau_miati_s", "timing.tau_miati_s", default=tau_s, lo=1e-6, lo_open=False)
     assert tau_mi is not None
     if tau_mi > tau_s:
         raise PlantFileError("timing.tau_miati_s", f"{tau_mi} exceeds tau_mati_s = {tau_s}")
@@ -439,8 +456,9 @@ def _options(doc: dict[str, Any]) -> Options:
     if obj not in OBJECTIVES:
         raise PlantFileError("design.objective", f"must be one of {list(OBJECTIVES)}, got {obj!r}")
     o.objective = obj
-    o.a_rho_s = _number(t, "a_rho_s", "design.a_rho_s", lo=0.0)
-    o.a_rho_f = _number(t, "a_rho_f", "design.a_rho_f", lo=0.0)
+    # a_rho far outside the grid 1e-3..1e2 makes Lambda11 or the LMI scaling degenerate
+    o.a_rho_s = _number(t, "a_rho_s", "design.a_rho_s", lo=1e-9, lo_open=False, hi=1e9)
+    o.a_rho_f = _number(t, "a_rho_f", "design.a_rho_f", lo=1e-9, lo_open=False, hi=1e9)
     o.lambda_s_star = _number(
         t, "lambda_s_star", "design.lambda_s_star", lo=0.0, hi=1.0, hi_open=True
     )
@@ -454,13 +472,14 @@ def _options(doc: dict[str, Any]) -> Options:
         if not ok or not all(math.isfinite(v) and v > 0 for v in sp):
             raise PlantFileError("design.eta_split_s", "must be three positive weights")
         o.eta_split_s = (float(sp[0]), float(sp[1]), float(sp[2]))
-    mu = _number(t, "mu_frac", "design.mu_frac", default=0.6, lo=0.0, hi=1.0, hi_open=True)
-    mu1 = _number(t, "mu1_frac", "design.mu1_frac", default=0.4, lo=0.0, hi=1.0, hi_open=True)
+    frac = {"lo": 1e-6, "lo_open": False, "hi": 1.0, "hi_open": True}
+    mu = _number(t, "mu_frac", "design.mu_frac", default=0.6, **frac)  # type: ignore[arg-type]
+    mu1 = _number(t, "mu1_frac", "design.mu1_frac", default=0.4, **frac)  # type: ignore[arg-type]
     assert mu is not None and mu1 is not None
     if mu1 >= mu:
         raise PlantFileError("design.mu1_frac", f"must be < mu_frac = {mu}, got {mu1}")
     o.mu_frac, o.mu1_frac = mu, mu1
-    th = _number(t, "theta_frac", "design.theta_frac", default=0.1, lo=0.0, hi=10.0)
+    th = _number(t, "theta_frac", "design.theta_frac", default=0.1, lo=1e-6, lo_open=False, hi=10.0)
     assert th is not None
     o.theta_frac = th
     for k, lo, hi in (("grid", 2, 50), ("refine", 0, 200)):

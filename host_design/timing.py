@@ -63,10 +63,14 @@ def fall_time(L: float, gamma: float, lam_star: float, eta: float) -> float:
     if not (0.0 < lam_star < 1.0):
         raise ValueError(f"lambda* must be in (0, 1), got {lam_star}")
 
-    def inv(phi: float) -> float:
-        return 1.0 / (2.0 * L * phi + gamma * ((1.0 + eta) * phi * phi + 1.0))
+    # phi = exp(s): the integrand phi/|phi'| is smooth and bounded on [ln lam*, -ln lam*]
+    # however small lam* is (in phi the range spans 1/lam*^2 and quad may not converge).
+    def inv(s: float) -> float:
+        phi = math.exp(s)
+        return phi / (2.0 * L * phi + gamma * ((1.0 + eta) * phi * phi + 1.0))
 
-    val, _ = quad(inv, lam_star, 1.0 / lam_star, epsabs=1e-14, epsrel=1e-12, limit=200)
+    a = math.log(lam_star)
+    val, _ = quad(inv, a, -a, epsabs=1e-14, epsrel=1e-12, limit=200)
     return float(val)
 
 

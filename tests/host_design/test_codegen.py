@@ -110,14 +110,20 @@ def _reference(case) -> np.ndarray:
     t_now = 0
     n = nx + nz
 
+    # exact flow of x' = m x + w (w held): [x; w]' = [[m, I], [0, 0]] [x; w]; one matrix
+    # exponential per interval length (a few distinct microsecond counts) serves the run
+    aug = np.zeros((2 * n, 2 * n))
+    aug[:n, :n], aug[:n, n:] = m, np.eye(n)
+    phis: dict[int, np.ndarray] = {}
+
     def flow(t_to: int) -> None:
         nonlocal state, t_now
-        dt = (t_to - t_now) * 1e-6
-        if dt > 0:
+        k = t_to - t_now
+        if k > 0:
+            if k not in phis:
+                phis[k] = expm(aug * (k * 1e-6))[:n]
             w = bu @ u + ls @ (ys - yos) + lf @ (yf - yof)
-            aug = np.zeros((n + 1, n + 1))
-            aug[:n, :n], aug[:n, n] = m, w
-            state = (expm(aug * dt) @ np.append(state, 1.0))[:n]
+            state = phis[k] @ np.concatenate([state, w])
         t_now = t_to
 
     def receive(k: int, t_us: int) -> None:

@@ -60,7 +60,7 @@ CASES = [
     ("bogus", 1, "bogus", "unknown key"),
     ("name", "a b", "name", "characters"),
     ("timing.tau_mati_s", _DELETE, "timing.tau_mati_s", "missing"),
-    ("timing.tau_mati_s", -1.0, "timing.tau_mati_s", "> 0"),
+    ("timing.tau_mati_s", -1.0, "timing.tau_mati_s", ">= 1e-06"),
     ("timing.tau_miati_s", 0.2, "timing.tau_miati_s", "exceeds"),
     ("timing.a", 0.7, "timing.a", "<= 0.5"),
     ("timing.extra", 1, "timing.extra", "unknown key"),
