@@ -167,3 +167,54 @@ def test_a_wrong_constant_is_falsified(designs):
     good = Model(doc)
     assert lyapunov_excess(good, simulate(good, sc, np.full(m.nx, 0.8), np.full(m.nz, -0.5)),
                            0.0)["flow"] < 0.0  # fmt: skip
+
+
+def _g(doc: dict[str, Any]) -> tuple[float, float, float]:
+    """g1, g2, g3 of docs/theory.md A10 from the appendix constants."""
+    ap, ps = doc["appendix"], doc["protocol"]["slow"]
+    c1s, mats = np.array(doc["plant"]["C1s"]), doc["matrices"]
+    a1 = ps["M"] * np.linalg.norm(c1s @ np.array(mats["A12r"]), 2)
+    a2 = ps["M"] * np.linalg.norm(c1s @ np.array(mats["A15r"]), 2)
+    d = ap["d"]
+    g1 = a1**2 / ap["eta_s1"] + ap["a_Vs_v1"] + d * ap["a_Delta1"]
+    g2 = a2**2 / ap["eta_s2"] + ap["a_Vs_v2"] + d * ap["a_Delta2"]
+    g3 = ps["M"] ** 2 / ap["eta_s3"] + d * ap["a_Delta3"]
+    return g1, g2, g3
+
+
+@pytest.mark.parametrize("name", ["rand1c", "rand5", "rand0n", "multinode", "paper"])
+@pytest.mark.parametrize("inputs", [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.3, 0.5, 2.0)])
+def test_comparison_system_gives_the_diss_constants(designs, paper, name, inputs):
+    """docs/theory.md A10: the worst comparison system (slow jumps exactly tau_miati_s
+    apart, y(0) = abar_U |xi0|^2, G and N at their sups) stays below the DISS bound, in
+    both forms; k, rate and the gammas therefore follow from the appendix constants."""
+    doc = paper["doc"] if name == "paper" else designs[name]
+    ap, d = doc["appendix"], doc["diss"]
+    v1, v2, ud = inputs
+    g1, g2, g3 = _g(doc)
+    G, N = g1 * v1**2 + g2 * v2**2 + g3 * ud**2, 4.0 * v1**2
+    mu, a_d, a_v, tau_m = ap["mu"], ap["a_d"], ap["a_v"], doc["timing"]["tau_miati_s"]
+    xi0 = 1.0
+    y = ap["abar_U"] * xi0**2
+    horizon = 8.0 / ap["r_U"]
+    steps = int(min(horizon / tau_m, 200_000))
+    ts = np.arange(1, steps + 1) * tau_m
+    decay = math.exp(-mu * tau_m)
+    # exact flow over one interval, then the jump: post_i = A post_{i-1} + b (affine)
+    A, b = a_d * decay, a_d * G * (1.0 - decay) / mu + a_v * N
+    powers = A ** np.arange(1, steps + 1)
+    geo = np.arange(1, steps + 1, dtype=float) if A == 1.0 else (1.0 - powers) / (1.0 - A)
+    post = powers * y + b * geo
+    pre = (post - a_v * N) / a_d
+    for sharp in (False, True):
+        k, r = (d["k_sharp"], d["rate_sharp"]) if sharp else (d["k"], d["rate"])
+        bound = k * xi0 * np.exp(-r * ts) + d["gamma_v1"] * v1 + d["gamma_v2"] * v2
+        bound = bound + d["gamma_udot"] * ud
+        assert np.all(np.sqrt(post / ap["a_U"]) <= bound * (1 + 1e-9))
+        assert np.all(np.sqrt(pre / ap["a_U"]) <= bound * (1 + 1e-9))
+    # the gammas are not vacuous: the ultimate level of the comparison system is a fair
+    # fraction of gamma-terms (the bound is the sum of square roots of the parts)
+    if G > 0.0:
+        level = math.sqrt(post[-1] / ap["a_U"])
+        total = d["gamma_v1"] * v1 + d["gamma_v2"] * v2 + d["gamma_udot"] * ud
+        assert 0.05 * total < level <= total
