@@ -279,6 +279,8 @@ int cmd_live(const Args &a) {
     const PeerWatch watch(bus, peer_timeout);
     const std::vector<std::string> from_plant = {kChPacket, kChTruth, kChRun};
     const char *kAborted = "the plant aborted the run (SPO_RUN phase 2: it lost a peer)";
+    char late[96];
+    std::snprintf(late, sizeof late, "no end of the run (SPO_RUN phase 1) within %.1f s of wall time", limit_s);
     if (role == "observer") {
         ObserverRole observer(d, bus, true);
         while (!observer.done() && !expired()) {
@@ -286,8 +288,9 @@ int cmd_live(const Args &a) {
             if (!observer.done()) watch.check(from_plant, "plant");
         }
         if (observer.aborted()) throw PeerLost(kAborted);
+        if (!observer.done()) throw PeerLost(late);
         std::printf("observer: done, rejected %d messages\n", observer.rejected_messages());
-        return observer.done() ? 0 : 3;
+        return 0;
     }
     const fs::path dir = make_dir(a.get("--out", "build/live/" + s.name + "/" + c.slug));
     bus.open_log((dir / "run.lcmlog").string(), false);
@@ -318,7 +321,8 @@ int cmd_live(const Args &a) {
     for (int i = 0; i < 5; ++i) bus.handle_timeout(50);
     report();
     if (monitor.aborted()) throw PeerLost(kAborted);
-    return monitor.done() ? 0 : 3;
+    if (!monitor.done()) throw PeerLost(late);
+    return 0;
 }
 
 int cmd_check_log(const Args &a) {
