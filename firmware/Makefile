@@ -2,6 +2,7 @@
 #   make -C firmware lib     host static libraries (float32 and fixed point)
 #   make -C firmware cross   Cortex-M4F float / Cortex-M0+ fixed, -O2 and -Os
 #   make -C firmware bench   instruction counts (unicorn) and footprint
+#   make -C firmware fuzz    libFuzzer target (clang), not part of make test
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 include $(abspath $(dir $(lastword $(MAKEFILE_LIST))))/spo.mk
@@ -11,7 +12,7 @@ HOST_DIR    := $(BUILD)/firmware/host
 CC          ?= cc
 HOST_CFLAGS := $(SPO_STD) $(SPO_WARN) -O2 -g -I$(SPO_INC)
 
-.PHONY: lib cross bench clean
+.PHONY: lib cross bench fuzz clean
 lib: $(SPO_LIB_F32) $(SPO_LIB_Q)
 
 $(HOST_DIR)/spo_f32.o: $(SPO_SRCS) $(SPO_HDRS)
@@ -30,6 +31,7 @@ $(SPO_LIB_Q): $(HOST_DIR)/spo_q.o
 
 include $(SPO_DIR)/cross.mk
 include $(SPO_DIR)/bench.mk
+include $(SPO_DIR)/fuzz.mk
 
 clean:
 	rm -rf $(BUILD)/firmware

@@ -26,6 +26,9 @@
 typedef char spo_check_queue_pow2[((SPO_QUEUE_LEN & SPO_QUEUE_MASK) == 0u && SPO_QUEUE_LEN > 0u)
                                       ? 1
                                       : -1];
+/* The ring indices are bytes counting mod 256: head - tail must stay
+ * unambiguous (<= SPO_QUEUE_LEN <= 128) and slots must divide 256. */
+typedef char spo_check_queue_fits_u8[(SPO_QUEUE_LEN <= 128u) ? 1 : -1];
 /* Row masks are uint32 and built as (1 << rows) - 1: rows must stay below 32. */
 typedef char spo_check_rows_fit_mask[(SPO_MAX_NY < 32u && SPO_MAX_NU < 32u) ? 1 : -1];
 typedef char spo_check_nodes_fit_mask[(SPO_MAX_NODES <= 32u) ? 1 : -1];
@@ -35,7 +38,10 @@ typedef char spo_check_u8_dims[(SPO_MAX_NX <= 255u && SPO_MAX_NZ <= 255u && SPO_
                                    ? 1
                                    : -1];
 /* Both shared-field paths must give the C++/C99 view of the struct. */
-typedef char spo_check_shared_size[(sizeof(spo_shared_u32_t) == sizeof(uint32_t)) ? 1 : -1];
+typedef char spo_check_shared_size[(sizeof(spo_shared_u32_t) == sizeof(uint32_t) &&
+                                    sizeof(spo_shared_u8_t) == sizeof(uint8_t))
+                                       ? 1
+                                       : -1];
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -75,26 +81,91 @@ static uint8_t spo_channel_rows(const spo_config_t *cfg, uint8_t channel)
     }
 }
 
+/* Consistent copy of the receive-side counters, taken by the main context
+ * while the receive context may interrupt it or run on another core. */
+typedef struct {
+    uint32_t rejected_node, rejected_length, rejected_nonfinite, queue_overflows;
+    uint32_t errors, last_error;
+} spo_rx_snap_t;
+
+/* Attempts before spo_rx_snapshot settles for a copy that receive errors
+ * overwrote meanwhile. An attempt fails only if two receive errors complete
+ * during it (the first publishes the other copy, the second rewrites the
+ * one being read), so a stalled receive context cannot block the main
+ * context; the bound keeps an error storm from stalling it either. */
+#define SPO_SNAPSHOT_TRIES 16u
+
+static void spo_rx_copy(const spo_rx_counters_t *c, spo_rx_snap_t *s)
+{
+    s->rejected_node = SPO_LOAD_RLX(&c->rejected_node);
+    s->rejected_length = SPO_LOAD_RLX(&c->rejected_length);
+    s->rejected_nonfinite = SPO_LOAD_RLX(&c->rejected_nonfinite);
+    s->queue_overflows = SPO_LOAD_RLX(&c->queue_overflows);
+    s->errors = SPO_LOAD_RLX(&c->errors);
+    s->last_error = SPO_LOAD_RLX(&c->last_error);
+}
+
+static void spo_rx_snapshot(const spo_observer_t *obs, spo_rx_snap_t *s)
+{
+    uint32_t tries;
+    for (tries = 0u; tries < SPO_SNAPSHOT_TRIES; tries++) {
+        /* Acquire: the copy published with this version is visible. */
+        const uint32_t ver = SPO_LOAD_ACQ(&obs->rx_ver);
+        spo_rx_copy(&obs->rx[ver & 1u], s);
+        /* The loads above may not move after the re-read of the version
+         * (pairs with the release fence of spo_rx_error). */
+        SPO_FENCE_ACQ();
+        if (SPO_LOAD_RLX(&obs->rx_ver) == ver) {
+            return; /* no update was published meanwhile */
+        }
+    }
+}
+
 /* Main-context error record: remembers how many receive-side errors had
  * happened, so spo_get_diag can tell which context failed last without
  * either context writing the other's fields. */
 static spo_status_t spo_main_error(spo_observer_t *obs, spo_status_t st)
 {
+    spo_rx_snap_t s;
+    spo_rx_snapshot(obs, &s);
     obs->main.last_error = st;
-    obs->main.rx_errors_seen = SPO_LOAD_ACQ(&obs->rx.errors);
+    obs->main.rx_errors_seen = s.errors;
     obs->main.has_error = 1u;
     return st;
 }
 
-/* Receive-context error record (ISR): single writer of obs->rx. */
-static spo_status_t spo_rx_error(spo_observer_t *obs, spo_shared_u32_t *counter, spo_status_t st)
+/* Which receive counter an error increments. */
+enum { SPO_RX_NONE, SPO_RX_NODE, SPO_RX_LENGTH, SPO_RX_NONFINITE, SPO_RX_OVERFLOW };
+
+static uint32_t spo_rx_next(const spo_shared_u32_t *field, int bump)
 {
-    if (counter != NULL) {
-        SPO_STORE_RLX(counter, spo_sat_inc_u32(SPO_LOAD_RLX(counter)));
-    }
-    SPO_STORE_RLX(&obs->rx.last_error, (uint32_t)st);
-    /* Release: last_error is visible before the count that announces it. */
-    SPO_STORE_REL(&obs->rx.errors, spo_sat_inc_u32(SPO_LOAD_RLX(&obs->rx.errors)));
+    const uint32_t v = SPO_LOAD_RLX(field);
+    return bump ? spo_sat_inc_u32(v) : v;
+}
+
+/* Receive-context error record (ISR), single writer of rx_ver and rx[]:
+ * writes the updated counters into the unpublished copy, then publishes
+ * it. `errors` wraps instead of saturating: it is only compared for
+ * equality with rx_errors_seen, and a saturated count could no longer
+ * announce a newer receive error. */
+static spo_status_t spo_rx_error(spo_observer_t *obs, int which, spo_status_t st)
+{
+    const uint32_t ver = SPO_LOAD_RLX(&obs->rx_ver);
+    const spo_rx_counters_t *cur = &obs->rx[ver & 1u];
+    spo_rx_counters_t *nxt = &obs->rx[(ver + 1u) & 1u];
+    /* A reader that sees any store below into the copy it is reading also
+     * sees the version published before, so it retries. */
+    SPO_FENCE_REL();
+    SPO_STORE_RLX(&nxt->rejected_node, spo_rx_next(&cur->rejected_node, which == SPO_RX_NODE));
+    SPO_STORE_RLX(&nxt->rejected_length,
+                  spo_rx_next(&cur->rejected_length, which == SPO_RX_LENGTH));
+    SPO_STORE_RLX(&nxt->rejected_nonfinite,
+                  spo_rx_next(&cur->rejected_nonfinite, which == SPO_RX_NONFINITE));
+    SPO_STORE_RLX(&nxt->queue_overflows,
+                  spo_rx_next(&cur->queue_overflows, which == SPO_RX_OVERFLOW));
+    SPO_STORE_RLX(&nxt->errors, SPO_LOAD_RLX(&cur->errors) + 1u);
+    SPO_STORE_RLX(&nxt->last_error, (uint32_t)st);
+    SPO_STORE_REL(&obs->rx_ver, ver + 1u); /* publish the updated copy */
     return st;
 }
 
@@ -399,14 +470,17 @@ spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_
     for (i = 0; cfg->z0 != NULL && i < cfg->n_z; i++) {
         obs->z[i] = cfg->z0[i];
     }
-    SPO_SHARED_INIT(&obs->head, 0u);
-    SPO_SHARED_INIT(&obs->tail, 0u);
-    SPO_SHARED_INIT(&obs->rx.rejected_node, 0u);
-    SPO_SHARED_INIT(&obs->rx.rejected_length, 0u);
-    SPO_SHARED_INIT(&obs->rx.rejected_nonfinite, 0u);
-    SPO_SHARED_INIT(&obs->rx.queue_overflows, 0u);
-    SPO_SHARED_INIT(&obs->rx.errors, 0u);
-    SPO_SHARED_INIT(&obs->rx.last_error, (uint32_t)SPO_OK);
+    SPO_SHARED_INIT(&obs->head, (uint8_t)0u);
+    SPO_SHARED_INIT(&obs->tail, (uint8_t)0u);
+    SPO_SHARED_INIT(&obs->rx_ver, 0u);
+    for (i = 0; i < 2u; i++) {
+        SPO_SHARED_INIT(&obs->rx[i].rejected_node, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].rejected_length, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].rejected_nonfinite, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].queue_overflows, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].errors, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].last_error, (uint32_t)SPO_OK);
+    }
     /* Held values start at zero, so the forcing does too. */
     num.q_sig = cfg->q_sig;
     num.q_coef = cfg->q_coef;
@@ -423,8 +497,7 @@ spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
 {
     const spo_config_t *c;
     spo_packet_t *slot;
-    uint32_t head, tail;
-    uint8_t k;
+    uint8_t head, tail, k;
 
     if (obs == NULL) {
         return SPO_ERR_NULL;
@@ -434,23 +507,23 @@ spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
     }
     c = obs->cfg;
     if (values == NULL) {
-        return spo_rx_error(obs, NULL, SPO_ERR_NULL);
+        return spo_rx_error(obs, SPO_RX_NONE, SPO_ERR_NULL);
     }
     if (node >= c->n_nodes) {
-        return spo_rx_error(obs, &obs->rx.rejected_node, SPO_ERR_NODE);
+        return spo_rx_error(obs, SPO_RX_NODE, SPO_ERR_NODE);
     }
     if (count != c->nodes[node].count) {
-        return spo_rx_error(obs, &obs->rx.rejected_length, SPO_ERR_LENGTH);
+        return spo_rx_error(obs, SPO_RX_LENGTH, SPO_ERR_LENGTH);
     }
     for (k = 0; k < count; k++) {
         if (!spo_s_is_finite(values[k])) {
-            return spo_rx_error(obs, &obs->rx.rejected_nonfinite, SPO_ERR_NONFINITE);
+            return spo_rx_error(obs, SPO_RX_NONFINITE, SPO_ERR_NONFINITE);
         }
     }
     head = SPO_LOAD_RLX(&obs->head); /* own index */
-    tail = SPO_LOAD_ACQ(&obs->tail); /* slot reuse only after the consumer is done */
-    if (head - tail >= SPO_QUEUE_LEN) {
-        return spo_rx_error(obs, &obs->rx.queue_overflows, SPO_ERR_QUEUE_FULL);
+    tail = SPO_LOAD_ACQ8(&obs->tail); /* slot reuse only after the consumer is done */
+    if ((uint8_t)(head - tail) >= SPO_QUEUE_LEN) { /* also if > LEN: never overwrite */
+        return spo_rx_error(obs, SPO_RX_OVERFLOW, SPO_ERR_QUEUE_FULL);
     }
     slot = &obs->ring[head & SPO_QUEUE_MASK];
     slot->t_us = t_us;
@@ -459,7 +532,7 @@ spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
     for (k = 0; k < count; k++) {
         slot->values[k] = values[k];
     }
-    SPO_STORE_REL(&obs->head, head + 1u); /* publish the filled slot */
+    SPO_STORE_REL8(&obs->head, (uint8_t)(head + 1u)); /* publish the filled slot */
     return SPO_OK;
 }
 
@@ -487,7 +560,8 @@ spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
 {
     spo_num_t num;
     spo_status_t st = SPO_OK;
-    uint32_t head, tail, n, used;
+    uint8_t head, tail;
+    uint32_t n, used;
     uint32_t stale = 0u, accepted = 0u;
 
     if (obs == NULL) {
@@ -503,9 +577,18 @@ spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
     num.q_coef = obs->cfg->q_coef;
     num.sat = 0u;
 
-    head = SPO_LOAD_ACQ(&obs->head); /* packets published up to here */
-    tail = SPO_LOAD_RLX(&obs->tail); /* own index */
-    n = head - tail;
+    head = SPO_LOAD_ACQ8(&obs->head); /* packets published up to here */
+    tail = SPO_LOAD_RLX(&obs->tail);  /* own index */
+    n = (uint8_t)(head - tail);
+    if (n > SPO_QUEUE_LEN) {
+        /* Impossible with one producer (e.g. two ISRs both calling
+         * spo_receive, or memory corruption): the slots cannot be trusted.
+         * Discard them all and resynchronise, then flow as usual. */
+        SPO_STORE_REL8(&obs->tail, head);
+        spo_flow(obs, &num, (uint32_t)spo_tdiff(t_us, obs->t_us));
+        obs->main.saturations = spo_sat_add_u32(obs->main.saturations, num.sat);
+        return spo_main_error(obs, SPO_ERR_QUEUE_CORRUPT);
+    }
     spo_sort_batch(obs, tail, n, obs->t_us);
 
     for (used = 0u; used < n; used++) {
@@ -524,7 +607,7 @@ spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
         spo_jump(obs, &num, p);
         accepted++;
     }
-    SPO_STORE_REL(&obs->tail, tail + used); /* hand the consumed slots back */
+    SPO_STORE_REL8(&obs->tail, (uint8_t)(tail + used)); /* hand the consumed slots back */
 
     spo_flow(obs, &num, (uint32_t)spo_tdiff(t_us, obs->t_us));
 
@@ -602,7 +685,8 @@ static uint8_t spo_mati_exceeded(const spo_observer_t *obs, uint8_t node)
 
 spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
 {
-    uint32_t rx_errors, mask = 0u;
+    spo_rx_snap_t rx;
+    uint32_t mask = 0u;
     uint8_t j;
 
     if (obs == NULL || diag == NULL) {
@@ -618,17 +702,19 @@ spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
     }
     diag->t_us = obs->t_us;
     diag->accepted = obs->main.accepted;
-    diag->rejected_node = SPO_LOAD_RLX(&obs->rx.rejected_node);
-    diag->rejected_length = SPO_LOAD_RLX(&obs->rx.rejected_length);
-    diag->rejected_nonfinite = SPO_LOAD_RLX(&obs->rx.rejected_nonfinite);
+    /* One consistent copy of the receive side, even if spo_receive
+     * interrupts this call (counters and last_error of the same moment). */
+    spo_rx_snapshot(obs, &rx);
+    diag->rejected_node = rx.rejected_node;
+    diag->rejected_length = rx.rejected_length;
+    diag->rejected_nonfinite = rx.rejected_nonfinite;
     diag->rejected_stale = obs->main.rejected_stale;
-    diag->queue_overflows = SPO_LOAD_RLX(&obs->rx.queue_overflows);
+    diag->queue_overflows = rx.queue_overflows;
     diag->saturations = obs->main.saturations;
     diag->mati_exceeded_mask = mask;
     /* A receive error newer than the main context's last one wins. */
-    rx_errors = SPO_LOAD_ACQ(&obs->rx.errors);
-    if (rx_errors != obs->main.rx_errors_seen) {
-        diag->last_error = (spo_status_t)SPO_LOAD_RLX(&obs->rx.last_error);
+    if (rx.errors != obs->main.rx_errors_seen) {
+        diag->last_error = (spo_status_t)rx.last_error;
     } else if (obs->main.has_error) {
         diag->last_error = obs->main.last_error;
     } else {

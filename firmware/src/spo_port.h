@@ -25,10 +25,14 @@
 #if SPO_USE_C11_ATOMICS
 
 #define SPO_LOAD_ACQ(p) atomic_load_explicit((p), memory_order_acquire)
+#define SPO_LOAD_ACQ8(p) atomic_load_explicit((p), memory_order_acquire)
 #define SPO_LOAD_RLX(p) atomic_load_explicit((p), memory_order_relaxed)
 #define SPO_STORE_REL(p, v) atomic_store_explicit((p), (v), memory_order_release)
+#define SPO_STORE_REL8(p, v) atomic_store_explicit((p), (v), memory_order_release)
 #define SPO_STORE_RLX(p, v) atomic_store_explicit((p), (v), memory_order_relaxed)
 #define SPO_SHARED_INIT(p, v) atomic_init((p), (v))
+#define SPO_FENCE_ACQ() atomic_thread_fence(memory_order_acquire)
+#define SPO_FENCE_REL() atomic_thread_fence(memory_order_release)
 
 #else
 
@@ -40,24 +44,59 @@
 #endif
 #endif
 
+/* Test instrumentation: called before every access to a shared field, so a
+ * test can run a simulated interrupt between any two of them
+ * (tests/firmware/test_isr.c). Empty unless defined. */
+#ifndef SPO_PORT_ACCESS_HOOK
+#define SPO_PORT_ACCESS_HOOK() ((void)0)
+#endif
+
 static inline uint32_t spo_port_load_acq(const spo_shared_u32_t *p)
 {
-    const uint32_t v = *p;
+    uint32_t v;
+    SPO_PORT_ACCESS_HOOK();
+    v = *p;
     SPO_PORT_BARRIER(); /* later accesses may not move before this load */
+    return v;
+}
+
+static inline uint8_t spo_port_load_acq8(const spo_shared_u8_t *p)
+{
+    uint8_t v;
+    SPO_PORT_ACCESS_HOOK();
+    v = *p;
+    SPO_PORT_BARRIER();
     return v;
 }
 
 static inline void spo_port_store_rel(spo_shared_u32_t *p, uint32_t v)
 {
     SPO_PORT_BARRIER(); /* earlier accesses complete before publication */
+    SPO_PORT_ACCESS_HOOK();
     *p = v;
 }
 
+static inline void spo_port_store_rel8(spo_shared_u8_t *p, uint8_t v)
+{
+    SPO_PORT_BARRIER();
+    SPO_PORT_ACCESS_HOOK();
+    *p = v;
+}
+
+/* SPO_PORT_BARRIER() may be a statement (an asm block), so the fences are
+ * used only as statements. */
+static inline void spo_port_fence(void) { SPO_PORT_BARRIER(); }
+
 #define SPO_LOAD_ACQ(p) spo_port_load_acq(p)
-#define SPO_LOAD_RLX(p) (*(p))
+#define SPO_LOAD_ACQ8(p) spo_port_load_acq8(p)
+#define SPO_LOAD_RLX(p) (SPO_PORT_ACCESS_HOOK(), *(p))
 #define SPO_STORE_REL(p, v) spo_port_store_rel((p), (v))
-#define SPO_STORE_RLX(p, v) (*(p) = (v))
+#define SPO_STORE_REL8(p, v) spo_port_store_rel8((p), (v))
+#define SPO_STORE_RLX(p, v) (SPO_PORT_ACCESS_HOOK(), (void)(*(p) = (v)))
 #define SPO_SHARED_INIT(p, v) (*(p) = (v))
+/* A full barrier is both an acquire and a release fence. */
+#define SPO_FENCE_ACQ() spo_port_fence()
+#define SPO_FENCE_REL() spo_port_fence()
 
 #endif
 

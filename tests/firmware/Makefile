@@ -19,6 +19,8 @@ SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-
 # numeric build, atomics path, sanitizers
 VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
 TSAN_VARIANTS := f32-c11-tsan q-c11-tsan
+# test_isr instruments SPO_PORT_BARRIER(), so it exists only on the port-hook path
+PORT_VARIANTS := $(foreach v,$(VARIANTS),$(if $(findstring c99,$(v)),$(v),))
 
 num_flags   = $(if $(findstring q-,$(1)),-DSPO_FIXED=1,)
 std_lib     = $(if $(findstring c11,$(1)),-std=c11 -DSPO_USE_C11_ATOMICS=1,-std=c99 -DSPO_USE_C11_ATOMICS=0)
@@ -31,15 +33,20 @@ test: build
 	  echo "== $$t [$$v]"; \
 	  "$(OUT)/$$v/$$t" || { echo "FAILED: $$t [$$v]"; fail=1; }; \
 	done; done; \
+	for v in $(PORT_VARIANTS); do \
+	  echo "== test_isr [$$v]"; \
+	  "$(OUT)/$$v/test_isr" || { echo "FAILED: test_isr [$$v]"; fail=1; }; \
+	done; \
 	for v in $(TSAN_VARIANTS); do \
 	  echo "== test_spo [$$v]"; \
 	  "$(OUT)/$$v/test_spo" || { echo "FAILED: test_spo [$$v]"; fail=1; }; \
 	done; \
 	if [ $$fail -ne 0 ]; then echo "firmware tests: FAILURES"; exit 1; fi; \
-	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants and test_spo x $(words $(TSAN_VARIANTS)) TSan variants passed"
+	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants, test_isr x $(words $(PORT_VARIANTS)) port-hook variants and test_spo x $(words $(TSAN_VARIANTS)) TSan variants passed"
 
 build: $(foreach v,$(VARIANTS),$(foreach t,$(TESTS),$(OUT)/$(v)/$(t))) \
-       $(foreach v,$(TSAN_VARIANTS),$(OUT)/$(v)/test_spo)
+       $(foreach v,$(TSAN_VARIANTS),$(OUT)/$(v)/test_spo) \
+       $(foreach v,$(PORT_VARIANTS),$(OUT)/$(v)/test_isr)
 
 define variant_rules
 $(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
@@ -47,7 +54,7 @@ $(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
 	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
 	  -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
 
-$(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(SPO_HDRS)
+$(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(HERE)/isr_hook.h $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(CC) $(call std_test,$(1)) -Wall -Wextra -Wshadow -Werror -O1 -g $(call num_flags,$(1)) \
 	  $(call san_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
@@ -69,6 +76,16 @@ $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 $(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+# the library with every port barrier and shared access calling the test's interrupt hook
+$(OUT)/$(1)/spo_isr.o: $(SPO_SRCS) $(SPO_HDRS) $(HERE)/isr_hook.h
+	@mkdir -p $$(@D)
+	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
+	  '-DSPO_PORT_BARRIER()=spo_test_isr_hook()' '-DSPO_PORT_ACCESS_HOOK()=spo_test_isr_hook()' -include $(HERE)/isr_hook.h \
+	  -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
+
+$(OUT)/$(1)/test_isr: $(OUT)/$(1)/test_isr.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo_isr.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 endef
 $(foreach v,$(VARIANTS) $(TSAN_VARIANTS),$(eval $(call variant_rules,$(v))))

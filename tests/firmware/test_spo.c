@@ -781,6 +781,75 @@ static void last_error_reports_the_most_recent_failure_of_either_context(void **
     assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
 }
 
+/* The receive error count only announces "a receive error happened since the main
+ * context's last one"; it wraps. Saturating it (as it once did) made every
+ * receive error after the 2^32 - 1st invisible to last_error. */
+static void receive_error_after_error_count_wrap_is_still_the_newest(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v[1] = {0};
+    (void)state;
+    warm(&o);
+    o.rx[o.rx_ver & 1u].errors = UINT32_MAX; /* white box: 2^32 - 1 receive errors so far */
+    assert_int_equal(spo_advance(&o, 100u), SPO_ERR_STALE); /* main, records UINT32_MAX */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
+    assert_int_equal(spo_receive(&o, 9u, 51000u, v, 1u), SPO_ERR_NODE); /* receive, newer */
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_NODE);
+    assert_int_equal(spo_advance(&o, 100u), SPO_ERR_STALE);
+    assert_int_equal(diag_of(&o).last_error, SPO_ERR_STALE);
+}
+
+/* head - tail > SPO_QUEUE_LEN cannot happen with one producer (two ISRs
+ * calling spo_receive can cause it): the queue is discarded, the status
+ * says so, time still advances and the queue works again afterwards. */
+static void impossible_queue_indices_are_discarded_and_reported(void **state)
+{
+    spo_observer_t o, ref;
+    const spo_real_t v[1] = {to_real(0.5)};
+    spo_diag_t d;
+    (void)state;
+    warm(&o);
+    warm(&ref);
+    o.head = (uint8_t)(o.tail + SPO_QUEUE_LEN + 1u); /* white box */
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 52000u, v, 1u), SPO_ERR_QUEUE_FULL);
+    assert_int_equal(spo_advance(&o, 61000u), SPO_ERR_QUEUE_CORRUPT);
+    assert_int_equal(spo_advance(&ref, 61000u), SPO_OK);
+    d = diag_of(&o);
+    assert_int_equal(d.t_us, 61000u);
+    assert_int_equal(d.accepted, 0u);
+    assert_int_equal(d.last_error, SPO_ERR_QUEUE_CORRUPT);
+    assert_int_equal((uint8_t)(o.head - o.tail), 0u);
+    assert_memory_equal(o.x, ref.x, sizeof o.x); /* no slot was applied */
+    assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
+    assert_int_equal(spo_receive(&o, MN_FAST_A, 62000u, v, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 63000u), SPO_OK);
+    assert_int_equal(diag_of(&o).accepted, 1u);
+}
+
+/* The ring indices are bytes counting mod 256: many more packets than 256
+ * pass through, in bursts that fill the queue exactly, none lost. */
+static void queue_indices_wrap_mod_256_without_losing_packets(void **state)
+{
+    spo_observer_t o;
+    spo_real_t v[1];
+    uint32_t i, t = 0u;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    for (i = 0; i < 1000u; i++) {
+        v[0] = to_real((double)(i % 7u));
+        t += 10u;
+        assert_int_equal(spo_receive(&o, MN_FAST_A, t, v, 1u), SPO_OK);
+        if (i % SPO_QUEUE_LEN == SPO_QUEUE_LEN - 1u) {
+            assert_int_equal(spo_receive(&o, MN_FAST_A, t, v, 1u), SPO_ERR_QUEUE_FULL);
+            assert_int_equal(spo_advance(&o, t), SPO_OK);
+        }
+    }
+    assert_int_equal(spo_advance(&o, t), SPO_OK);
+    assert_int_equal(diag_of(&o).accepted, 1000u);
+    assert_int_equal(diag_of(&o).queue_overflows, 1000u / SPO_QUEUE_LEN);
+    assert_true(from_real(o.yf_hat[0]) == (double)(999u % 7u));
+}
+
 /* ------------------------------------------------------ ages and MATI */
 
 static void node_age_exceeding_channel_mati_sets_flag_until_reception(void **state)
@@ -845,7 +914,7 @@ static void counters_saturate_instead_of_wrapping(void **state)
     assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
     /* white box: start the counters one below the top */
     o.main.accepted = UINT32_MAX - 1u;
-    o.rx.rejected_node = UINT32_MAX - 1u;
+    o.rx[o.rx_ver & 1u].rejected_node = UINT32_MAX - 1u;
     assert_int_equal(spo_receive(&o, MN_FAST_A, 10u, v, 1u), SPO_OK);
     assert_int_equal(spo_receive(&o, MN_FAST_A, 20u, v, 1u), SPO_OK);
     assert_int_equal(spo_receive(&o, MN_FAST_A, 30u, v, 1u), SPO_OK);
@@ -890,6 +959,59 @@ static void state_overflow_saturates_and_is_counted(void **state)
     assert_int_equal(d.saturations, 0u);
 #endif
 }
+
+#if SPO_TEST_FIXED
+/* Fixed point at the extremes of everything spo_init accepts: Q formats 1
+ * and 30, every coefficient and signal at INT32_MIN / INT32_MAX, one
+ * advance of 2^31 - 1 us in 1 s sub-steps. Every intermediate stays in its
+ * int64 / uint64 range (UBSan in the -san variants), results clamp and are
+ * counted. Expected by hand: dx = A11 x + A12 z = (2^31 - 1)^2 + 2^62 > 0
+ * and dz = A21 x + A22 z < 0 push x to INT32_MAX and z to INT32_MIN; after
+ * the slow jump y_os = C1s x clamps to INT32_MAX, the innovation
+ * INT32_MIN - INT32_MAX clamps to INT32_MIN, and the forcings (+2^62 in x,
+ * -2^62 in z) keep both at their clamps. */
+static const spo_coef_t ext_max[] = {INT32_MAX};
+static const spo_coef_t ext_min[] = {INT32_MIN};
+static const spo_real_t ext_x0[] = {INT32_MAX};
+static const spo_real_t ext_z0[] = {INT32_MIN};
+
+static void fixed_point_extremes_saturate_without_overflow(void **state)
+{
+    static const uint8_t q[2] = {1u, 30u};
+    size_t i, j;
+    (void)state;
+    for (i = 0; i < 2u; i++) {
+        for (j = 0; j < 2u; j++) {
+            const spo_config_t c = {
+                1, 1, 1, 0, 0, 1, idle_nodes,
+                ext_max, ext_min, ext_min, ext_max, NULL, NULL,
+                ext_max, NULL, NULL, ext_min, NULL, ext_max, NULL,
+                ext_x0, ext_z0, 1000000u, {150000u, 0u, 0u}, q[i], q[j]};
+            const spo_real_t v[1] = {INT32_MIN};
+            spo_observer_t o;
+            spo_real_t x, z, y, yo;
+            spo_diag_t d;
+            assert_null(spo_config_problem(&c));
+            assert_int_equal(spo_init(&o, &c, 0u), SPO_OK);
+            assert_int_equal(spo_advance(&o, (uint32_t)INT32_MAX), SPO_OK);
+            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_OK);
+            assert_int_equal(x, INT32_MAX);
+            assert_int_equal(z, INT32_MIN);
+            assert_int_equal(spo_receive(&o, 0u, (uint32_t)INT32_MAX, v, 1u), SPO_OK);
+            assert_int_equal(spo_advance(&o, UINT32_MAX - 1u), SPO_OK); /* 2^31 - 1 us again */
+            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_OK);
+            assert_int_equal(spo_get_held(&o, SPO_CH_SLOW, &y, &yo, 1u), SPO_OK);
+            assert_int_equal(y, INT32_MIN);
+            assert_int_equal(yo, INT32_MAX);
+            assert_int_equal(x, INT32_MAX);
+            assert_int_equal(z, INT32_MIN);
+            d = diag_of(&o);
+            assert_true(d.saturations > 2000u); /* every one of ~2147 steps clamps */
+            assert_int_equal(d.accepted, 1u);
+        }
+    }
+}
+#endif
 
 /* The harness includes spo.h from C++17, where the shared fields are
  * volatile; the library may be built with C11 _Atomic fields. Same layout. */
@@ -985,6 +1107,78 @@ static void concurrent_receive_and_advance_lose_no_packet(void **state)
     assert_true(from_real(o.yf_hat[0]) == (double)(c.n % 1000u)); /* the last one */
 }
 
+/* A thread plays a receive ISR on another core that fails on purpose,
+ * alternating unknown node and wrong length; the test thread reads
+ * diagnostics meanwhile (test_isr.c does the single-core interleavings
+ * deterministically). A
+ * consistent snapshot has rejected_node - rejected_length in {0, 1} and
+ * last_error NODE exactly when it is 1. Reading the counters one by one
+ * (as spo_get_diag once did) mixes moments and breaks this. */
+typedef struct {
+    spo_observer_t *obs;
+    uint32_t n;
+    volatile int done;
+} err_ctx_t;
+
+static void *error_producer(void *arg)
+{
+    err_ctx_t *c = (err_ctx_t *)arg;
+    const spo_real_t v[2] = {0, 0};
+    uint32_t i;
+    for (i = 0; i < c->n; i++) {
+        volatile uint32_t spin;
+        /* An interrupt rate, not a storm: spo_get_diag retries a bounded
+         * number of times (SPO_SNAPSHOT_TRIES), so a producer failing
+         * back to back on another core could outlast every attempt. */
+        for (spin = 0u; spin < 1000u; spin++) {
+        }
+        if (i % 2u == 0u) {
+            (void)spo_receive(c->obs, 200u, 0u, v, 1u); /* SPO_ERR_NODE */
+        } else {
+            (void)spo_receive(c->obs, MN_FAST_A, 0u, v, 2u); /* SPO_ERR_LENGTH */
+        }
+    }
+    __atomic_store_n(&c->done, 1, __ATOMIC_RELEASE);
+    return NULL;
+}
+
+static void diag_snapshot_is_consistent_while_receive_errors_interrupt_it(void **state)
+{
+    static spo_observer_t o;
+    err_ctx_t c;
+    pthread_t th;
+    spo_diag_t d;
+    uint32_t reads = 0u, bad = 0u;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    c.obs = &o;
+    c.n = 20000u;
+    c.done = 0;
+    assert_int_equal(pthread_create(&th, NULL, error_producer, &c), 0);
+    while (!__atomic_load_n(&c.done, __ATOMIC_ACQUIRE)) {
+        uint32_t diff;
+        assert_int_equal(spo_get_diag(&o, &d), SPO_OK);
+        reads++;
+        diff = d.rejected_node - d.rejected_length;
+        if (d.rejected_node == 0u && d.last_error == SPO_OK) {
+            continue; /* before the first error */
+        }
+        if (diff > 1u || d.last_error != (diff == 1u ? SPO_ERR_NODE : SPO_ERR_LENGTH)) {
+            if (bad == 0u) {
+                print_error("inconsistent snapshot after %u reads: node %u length %u last %d\n",
+                            reads, d.rejected_node, d.rejected_length, (int)d.last_error);
+            }
+            bad++;
+        }
+    }
+    assert_int_equal(pthread_join(th, NULL), 0);
+    d = diag_of(&o);
+    assert_int_equal(d.rejected_node, c.n / 2u);
+    assert_int_equal(d.rejected_length, c.n / 2u);
+    assert_int_equal(d.last_error, SPO_ERR_LENGTH);
+    assert_int_equal(bad, 0u);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -1019,9 +1213,16 @@ int main(void)
         cmocka_unit_test(node_age_saturates_over_silences_longer_than_the_timer),
         cmocka_unit_test(counters_saturate_instead_of_wrapping),
         cmocka_unit_test(state_overflow_saturates_and_is_counted),
+#if SPO_TEST_FIXED
+        cmocka_unit_test(fixed_point_extremes_saturate_without_overflow),
+#endif
         cmocka_unit_test(cxx_view_of_the_instance_has_the_same_layout),
         cmocka_unit_test(two_instances_do_not_interfere),
         cmocka_unit_test(concurrent_receive_and_advance_lose_no_packet),
+        cmocka_unit_test(diag_snapshot_is_consistent_while_receive_errors_interrupt_it),
+        cmocka_unit_test(receive_error_after_error_count_wrap_is_still_the_newest),
+        cmocka_unit_test(impossible_queue_indices_are_discarded_and_reported),
+        cmocka_unit_test(queue_indices_wrap_mod_256_without_losing_packets),
     };
     return cmocka_run_group_tests_name(SPO_TEST_VARIANT, tests, NULL, NULL);
 }

@@ -44,7 +44,7 @@ extern "C" {
 #define SPO_MAX_NODE_LEN 8u /* values carried by one packet */
 #endif
 #ifndef SPO_QUEUE_LEN
-#define SPO_QUEUE_LEN 16u /* ISR -> main packet queue; power of two */
+#define SPO_QUEUE_LEN 16u /* ISR -> main packet queue; power of two, at most 128 */
 #endif
 
 typedef enum {
@@ -57,7 +57,8 @@ typedef enum {
     SPO_ERR_NONFINITE,  /* NaN or infinity in a float build */
     SPO_ERR_STALE,      /* timestamp older than time already processed */
     SPO_ERR_QUEUE_FULL, /* ISR queue full; packet dropped and counted */
-    SPO_ERR_ARG         /* other argument out of range (size of a buffer, ...) */
+    SPO_ERR_ARG,        /* other argument out of range (size of a buffer, ...) */
+    SPO_ERR_QUEUE_CORRUPT /* queue indices impossible (two producers?); queue discarded */
 } spo_status_t;
 
 /* Channels of the paper's network: slow outputs y_ps, fast outputs y_pf,
@@ -145,8 +146,10 @@ typedef struct {
 #if SPO_USE_C11_ATOMICS
 #include <stdatomic.h>
 typedef _Atomic uint32_t spo_shared_u32_t;
+typedef _Atomic uint8_t spo_shared_u8_t;
 #else
 typedef volatile uint32_t spo_shared_u32_t;
+typedef volatile uint8_t spo_shared_u8_t;
 #endif
 
 /* One queued packet: values of node `node` stamped t_us. */
@@ -158,13 +161,16 @@ typedef struct {
 } spo_packet_t;
 
 /* Counters written only by spo_receive (receive context). The main context
- * only reads them, so neither context read-modify-writes the other's. */
+ * only reads them, so neither context read-modify-writes the other's. The
+ * instance holds two copies: the receive context writes the unpublished one
+ * and then publishes it (rx_ver), so the main context can copy a consistent
+ * set even while an update is in progress (docs/firmware.md). */
 typedef struct {
     spo_shared_u32_t rejected_node;
     spo_shared_u32_t rejected_length;
     spo_shared_u32_t rejected_nonfinite;
     spo_shared_u32_t queue_overflows;
-    spo_shared_u32_t errors;     /* number of non-OK spo_receive calls */
+    spo_shared_u32_t errors;     /* number of non-OK spo_receive calls, mod 2^32 */
     spo_shared_u32_t last_error; /* spo_status_t of the most recent one */
 } spo_rx_counters_t;
 
@@ -199,11 +205,13 @@ typedef struct spo_observer {
     spo_acc_t wz[SPO_MAX_NZ];
     uint32_t age_us[SPO_MAX_NODES]; /* time since node's last reception, saturating */
     spo_main_counters_t main;
-    spo_rx_counters_t rx;
-    /* SPSC ring: free-running indices, slot = index % SPO_QUEUE_LEN. head is
-     * written only by the producer, tail only by the consumer. */
-    spo_shared_u32_t head;
-    spo_shared_u32_t tail;
+    spo_shared_u32_t rx_ver;   /* updates so far; rx[rx_ver % 2] is the published copy */
+    spo_rx_counters_t rx[2];
+    /* SPSC ring: free-running 8-bit indices (mod 256), slot = index %
+     * SPO_QUEUE_LEN. head is written only by the producer, tail only by the
+     * consumer. Bytes, so that no target can tear a read of them. */
+    spo_shared_u8_t head;
+    spo_shared_u8_t tail;
     spo_packet_t ring[SPO_QUEUE_LEN];
 } spo_observer_t;
 

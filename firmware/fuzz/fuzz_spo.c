@@ -1,0 +1,345 @@
+/*
+ * libFuzzer target over the byte-level API surface of the spo runtime
+ * (`make -C firmware fuzz`; clang, -fsanitize=fuzzer,address,undefined).
+ *
+ * The input is decoded into (1) a configuration, from plausible to hostile:
+ * raw dimension and node bytes or a valid partition, NULL or present
+ * matrices whose entries are raw bit patterns (NaN, Inf, subnormals in the
+ * float build; INT32_MIN/MAX in fixed point) or small values, raw or
+ * plausible max_step_us / mati_us / Q formats; then (2) a sequence of
+ * spo_receive / spo_advance / getter calls with raw node indices, counts,
+ * channels, buffer sizes and timestamps.
+ *
+ * Every array handed to the library is heap-allocated at exactly the size
+ * the configuration or the call claims, so any read or write past what a
+ * configuration that passed validation implies is an ASan report.
+ *
+ * Invariants checked (abort on violation, so libFuzzer reports them):
+ *  - spo_init accepts exactly the configurations spo_config_problem accepts;
+ *    a rejected spo_init leaves the instance byte-identical;
+ *  - every status is a member of spo_status_t;
+ *  - packets accepted by spo_receive are conserved: accepted + stale +
+ *    queued == OK receives, and the queue never holds more than its length;
+ *  - the observer time is the last target that was not behind it.
+ * Work per input is bounded by a budget of Euler sub-steps (an advance of
+ * dt costs dt / max_step_us of them), so slow-but-correct inputs do not
+ * time out.
+ */
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "spo/spo.h"
+
+#define FUZZ_STEP_BUDGET 20000u
+#define FUZZ_MAX_OPS 400u
+
+typedef struct {
+    const uint8_t *p;
+    size_t n;
+} rd_t;
+
+static uint8_t rd_u8(rd_t *r)
+{
+    uint8_t v = 0u;
+    if (r->n > 0u) {
+        v = *r->p++;
+        r->n--;
+    }
+    return v;
+}
+
+static uint32_t rd_u32(rd_t *r)
+{
+    uint32_t v = 0u;
+    int i;
+    for (i = 0; i < 4; i++) {
+        v = (v << 8) | rd_u8(r);
+    }
+    return v;
+}
+
+static void check(int ok)
+{
+    if (!ok) {
+        abort();
+    }
+}
+
+/* A coefficient or signal: raw bits, or a small value. */
+static spo_real_t rd_scalar(rd_t *r, int raw)
+{
+#if defined(SPO_FIXED) && SPO_FIXED
+    if (raw) {
+        return (spo_real_t)rd_u32(r);
+    }
+    return (spo_real_t)((int32_t)(int8_t)rd_u8(r) * 65536);
+#else
+    if (raw) {
+        const uint32_t bits = rd_u32(r);
+        float f;
+        memcpy(&f, &bits, sizeof f);
+        return f;
+    }
+    return (float)(int8_t)rd_u8(r) / 16.0f;
+#endif
+}
+
+/* Exactly n entries, or NULL; fill from the input. */
+static spo_real_t *rd_array(rd_t *r, size_t n, int allow_null)
+{
+    const uint8_t mode = rd_u8(r);
+    spo_real_t *a;
+    size_t i;
+    if (allow_null && (mode & 0x0Fu) == 0u) {
+        return NULL;
+    }
+    a = (spo_real_t *)malloc(n == 0u ? 1u : n * sizeof *a);
+    check(a != NULL);
+    for (i = 0; i < n; i++) {
+        a[i] = rd_scalar(r, (mode & 0x30u) == 0x30u);
+    }
+    return a;
+}
+
+static int valid_status(spo_status_t s)
+{
+    return (int)s >= (int)SPO_OK && (int)s <= (int)SPO_ERR_QUEUE_CORRUPT;
+}
+
+static uint8_t rd_dim(rd_t *r, int raw, unsigned max)
+{
+    const uint8_t b = rd_u8(r);
+    return raw ? b : (uint8_t)(b % (max + 2u)); /* mostly in range, sometimes one past */
+}
+
+/* Valid partition of `rows` rows into nodes; returns the new node count. */
+static uint8_t partition(rd_t *r, spo_node_cfg_t *nodes, uint8_t n, uint8_t ch, uint8_t rows)
+{
+    uint8_t first = 0u;
+    while (first < rows && n < SPO_MAX_NODES) {
+        uint8_t cnt = (uint8_t)(1u + rd_u8(r) % SPO_MAX_NODE_LEN);
+        if (cnt > rows - first) {
+            cnt = (uint8_t)(rows - first);
+        }
+        nodes[n].channel = ch;
+        nodes[n].first = first;
+        nodes[n].count = cnt;
+        n++;
+        first = (uint8_t)(first + cnt);
+    }
+    return n;
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    rd_t r = {data, size};
+    spo_config_t c;
+    spo_node_cfg_t *nodes;
+    spo_real_t *mats[13];
+    const uint8_t mode = rd_u8(&r);
+    const int raw_dims = (mode & 0x03u) == 0u;
+    const int raw_nodes = (mode & 0x0Cu) == 0u;
+    const int raw_timing = (mode & 0x30u) == 0u;
+    static spo_observer_t obs, before; /* static: ~1.2 KiB each, keep the fuzzer stack small */
+    spo_status_t st;
+    const char *problem;
+    uint32_t t, budget = FUZZ_STEP_BUDGET, ok_receives = 0u, ops;
+    size_t i;
+
+    memset(&c, 0, sizeof c);
+    c.n_x = rd_dim(&r, raw_dims, SPO_MAX_NX);
+    c.n_z = rd_dim(&r, raw_dims, SPO_MAX_NZ);
+    c.n_ys = rd_dim(&r, raw_dims, SPO_MAX_NY);
+    c.n_yf = rd_dim(&r, raw_dims, SPO_MAX_NY);
+    c.n_u = rd_dim(&r, raw_dims, SPO_MAX_NU);
+    if (raw_nodes) {
+        c.n_nodes = rd_u8(&r);
+        nodes = (spo_node_cfg_t *)malloc(c.n_nodes == 0u ? 1u : c.n_nodes * sizeof *nodes);
+        check(nodes != NULL);
+        for (i = 0; i < c.n_nodes; i++) {
+            nodes[i].channel = (uint8_t)(rd_u8(&r) % 5u);
+            nodes[i].first = rd_u8(&r) % 12u;
+            nodes[i].count = rd_u8(&r) % 10u;
+        }
+    } else {
+        spo_node_cfg_t tmp[SPO_MAX_NODES];
+        uint8_t n = 0u;
+        n = partition(&r, tmp, n, SPO_CH_SLOW, c.n_ys);
+        n = partition(&r, tmp, n, SPO_CH_FAST, c.n_yf);
+        n = partition(&r, tmp, n, SPO_CH_INPUT, c.n_u);
+        c.n_nodes = n;
+        nodes = (spo_node_cfg_t *)malloc(n == 0u ? 1u : n * sizeof *nodes);
+        check(nodes != NULL);
+        memcpy(nodes, tmp, n * sizeof *nodes);
+    }
+    c.nodes = (rd_u8(&r) == 0xFFu) ? NULL : nodes;
+    {
+        const size_t nx = c.n_x, nz = c.n_z, nys = c.n_ys, nyf = c.n_yf, nu = c.n_u;
+        const size_t sizes[13] = {nx * nx, nx * nz, nz * nx, nz * nz, nx * nu, nz * nu, nys * nx,
+                                  nyf * nx, nyf * nz, nx * nys, nx * nyf, nz * nys, nz * nyf};
+        for (i = 0; i < 13u; i++) {
+            mats[i] = rd_array(&r, sizes[i], 1);
+        }
+    }
+    c.A11 = mats[0];
+    c.A12 = mats[1];
+    c.A21_e = mats[2];
+    c.A22_e = mats[3];
+    c.B1 = mats[4];
+    c.B2_e = mats[5];
+    c.C1s = mats[6];
+    c.C2s = mats[7];
+    c.C2f = mats[8];
+    c.L1s = mats[9];
+    c.L1f = mats[10];
+    c.L2s_e = mats[11];
+    c.L2f_e = mats[12];
+    c.x0 = rd_array(&r, c.n_x, 1);
+    c.z0 = rd_array(&r, c.n_z, 1);
+    if (raw_timing) {
+        c.max_step_us = rd_u32(&r);
+        for (i = 0; i < SPO_N_CHANNELS; i++) {
+            c.mati_us[i] = rd_u32(&r);
+        }
+        c.q_sig = rd_u8(&r);
+        c.q_coef = rd_u8(&r);
+    } else {
+        c.max_step_us = 1u + (uint32_t)rd_u8(&r) * 4000u;
+        for (i = 0; i < SPO_N_CHANNELS; i++) {
+            c.mati_us[i] = (uint32_t)rd_u8(&r) * 1000u;
+        }
+        c.q_sig = (uint8_t)(rd_u8(&r) % 32u);
+        c.q_coef = (uint8_t)(rd_u8(&r) % 32u);
+    }
+
+    /* (1) validation and init agree; a rejected init writes nothing */
+    problem = spo_config_problem(&c);
+    t = rd_u32(&r);
+    memset(&obs, 0x5A, sizeof obs);
+    memcpy(&before, &obs, sizeof obs);
+    st = spo_init(&obs, &c, t);
+    check(valid_status(st));
+    check((problem == NULL) == (st == SPO_OK));
+    if (st != SPO_OK) {
+        check(st == SPO_ERR_CONFIG);
+        check(memcmp(&obs, &before, sizeof obs) == 0);
+        goto out;
+    }
+
+    /* (2) the call sequence */
+    for (ops = 0u; ops < FUZZ_MAX_OPS && r.n > 0u; ops++) {
+        const uint8_t op = rd_u8(&r);
+        spo_diag_t d;
+        switch (op % 8u) {
+        case 0:
+        case 1:
+        case 2: { /* receive */
+            const uint8_t nb = rd_u8(&r), cb = rd_u8(&r), tb = rd_u8(&r);
+            const uint8_t node = (nb & 0x80u) ? nb : (uint8_t)(nb % c.n_nodes);
+            const uint8_t count = (cb & 0x80u) || node >= c.n_nodes ? cb : c.nodes[node].count;
+            uint32_t ts;
+            spo_real_t *v = NULL;
+            if ((cb & 0x40u) == 0u) {
+                v = (spo_real_t *)malloc(count == 0u ? 1u : count * sizeof *v);
+                check(v != NULL);
+                for (i = 0; i < count; i++) {
+                    v[i] = rd_scalar(&r, (tb & 0x80u) != 0u);
+                }
+            }
+            switch (tb % 4u) {
+            case 0: ts = t; break;
+            case 1: ts = t + rd_u8(&r) * 97u; break;
+            case 2: ts = t - rd_u8(&r) * 97u; break;
+            default: ts = rd_u32(&r); break;
+            }
+            st = spo_receive(&obs, node, ts, v, count);
+            check(valid_status(st));
+            ok_receives += (st == SPO_OK);
+            free(v);
+            break;
+        }
+        case 3:
+        case 4: { /* advance */
+            const uint8_t kb = rd_u8(&r);
+            uint32_t target, dt;
+            switch (kb % 4u) {
+            case 0: target = t + (uint32_t)rd_u8(&r) * 131u; break;
+            case 1: target = t; break;
+            case 2: target = t - 1u - rd_u8(&r); break;
+            default: target = rd_u32(&r); break;
+            }
+            dt = target - t;
+            if (dt <= (uint32_t)INT32_MAX) {
+                /* forward: charge the Euler sub-steps, clamp to the budget */
+                uint32_t steps = dt / c.max_step_us + 1u;
+                if (steps > budget) {
+                    dt = (budget == 0u) ? 0u : (budget - 1u) * c.max_step_us;
+                    target = t + dt;
+                    steps = budget;
+                }
+                budget -= steps;
+            }
+            st = spo_advance(&obs, target);
+            check(valid_status(st));
+            if (dt <= (uint32_t)INT32_MAX) {
+                t = target;
+            } else {
+                check(st == SPO_ERR_STALE);
+            }
+            break;
+        }
+        case 5: { /* estimate with claimed buffer sizes */
+            const size_t nx = rd_u8(&r) % (SPO_MAX_NX + 2u), nz = rd_u8(&r) % (SPO_MAX_NZ + 2u);
+            spo_real_t *x = (spo_real_t *)malloc(nx == 0u ? 1u : nx * sizeof *x);
+            spo_real_t *z = (spo_real_t *)malloc(nz == 0u ? 1u : nz * sizeof *z);
+            check(x != NULL && z != NULL);
+            st = spo_get_estimate(&obs, x, nx, z, nz);
+            check(st == ((nx >= c.n_x && nz >= c.n_z) ? SPO_OK : SPO_ERR_ARG));
+            free(x);
+            free(z);
+            break;
+        }
+        case 6: { /* held values of a channel */
+            const uint8_t ch = rd_u8(&r) % 5u;
+            const size_t n = rd_u8(&r) % (SPO_MAX_NY + 2u);
+            const int with_yo = (op & 0x80u) != 0u;
+            spo_real_t *y = (spo_real_t *)malloc(n == 0u ? 1u : n * sizeof *y);
+            spo_real_t *yo = with_yo ? (spo_real_t *)malloc(n == 0u ? 1u : n * sizeof *yo) : NULL;
+            check(y != NULL && (!with_yo || yo != NULL));
+            st = spo_get_held(&obs, ch, y, yo, n);
+            check(valid_status(st));
+            free(y);
+            free(yo);
+            break;
+        }
+        default: { /* diagnostics and ages */
+            uint32_t age;
+            uint8_t ex;
+            st = spo_node_age(&obs, rd_u8(&r), &age, &ex);
+            check(st == SPO_OK || st == SPO_ERR_NODE);
+            break;
+        }
+        }
+        /* invariants after every call */
+        check(spo_get_diag(&obs, &d) == SPO_OK);
+        check(valid_status(d.last_error));
+        check(d.t_us == t);
+        {
+            const uint32_t queued = (uint8_t)(obs.head - obs.tail);
+            check(queued <= SPO_QUEUE_LEN);
+            check(d.accepted + d.rejected_stale + queued == ok_receives);
+        }
+    }
+
+out:
+    for (i = 0; i < 13u; i++) {
+        free(mats[i]);
+    }
+    free((void *)c.x0);
+    free((void *)c.z0);
+    free(nodes);
+    return 0;
+}
