@@ -45,16 +45,26 @@ class Run:
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
-    """trace.csv as a dict of float columns."""
-    if not path.exists():
+    """trace.csv as a dict of float columns (empty columns for a trace without rows)."""
+    if not path.is_file():
         raise HarnessToolError(f"{path} does not exist")
-    with path.open() as f:
-        header = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    if data.shape[1] != len(header):
-        raise HarnessToolError(
-            f"{path}: {data.shape[1]} values per row, {len(header)} columns in the header"
-        )
+    lines = path.read_text().splitlines()
+    if not lines or not lines[0].strip():
+        raise HarnessToolError(f"{path} has no header line")
+    header = lines[0].strip().split(",")
+    rows = []
+    for k, line in enumerate(lines[1:], start=2):
+        fields = line.split(",")
+        if len(fields) != len(header):
+            raise HarnessToolError(
+                f"{path}: line {k} has {len(fields)} values, the header {len(header)} columns"
+                " (a truncated or foreign trace?)"
+            )
+        try:
+            rows.append([float(x) for x in fields])
+        except ValueError as e:
+            raise HarnessToolError(f"{path}: line {k}: {e}") from e
+    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
     return {name: data[:, i] for i, name in enumerate(header)}
 
 
@@ -63,5 +73,10 @@ def load_run(folder: Path) -> Run:
     meta_path = folder / "run.json"
     if not meta_path.exists():
         raise HarnessToolError(f"{meta_path} does not exist; is {folder} a run folder?")
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise HarnessToolError(f"{meta_path} is not readable JSON: {e}") from e
+    if not isinstance(meta, dict):
+        raise HarnessToolError(f"{meta_path} must hold a JSON object")
     return Run(folder=folder, meta=meta, columns=read_trace(folder / "trace.csv"))

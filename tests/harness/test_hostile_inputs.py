@@ -16,6 +16,7 @@ from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
 from spo_harness.design import load_design
 from spo_harness.lcmlog import read_log
 from spo_harness.paths import HarnessToolError
+from spo_harness.trace import load_run
 
 PROFILES = (SCENARIOS / "profiles.toml").read_text()
 INITIAL = "[initial]\nx_p = [0.1, 0.1]\nz_p = [-0.2, -0.2]\n"
@@ -406,3 +407,27 @@ def test_live_tool_refuses_bad_arguments(harness, tmp_path):
                                       str(SCENARIOS / "live.toml"), "--case", "u_ramp",
                                       "--url", "udpm://239.255.76.67:7667"))  # fmt: skip
     assert "ttl=0" in line
+
+
+def test_truncated_or_foreign_run_folders(harness, tmp_path):
+    src = harness.run("profiles", "step_uniform").folder
+    text = (src / "trace.csv").read_text()
+    lines = text.splitlines()
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "run.json").write_text((src / "run.json").read_text())
+    # A trace cut inside its 8th line (a monitor killed mid-write).
+    (folder / "trace.csv").write_text("\n".join(lines[:7]) + "\n" + lines[7][:40])
+    with pytest.raises(HarnessToolError, match=r"trace\.csv: line 8 has \d+ values, the header"):
+        load_run(folder)
+    (folder / "trace.csv").write_text(lines[0] + "\n" + lines[1].replace(",", ",x", 1) + "\n")
+    with pytest.raises(HarnessToolError, match=r"line 2: could not convert"):
+        load_run(folder)
+    # Header only: a run whose records were all skipped reads as zero rows.
+    (folder / "trace.csv").write_text(lines[0] + "\n")
+    assert len(load_run(folder).t) == 0
+    (folder / "trace.csv").write_text(text)
+    assert len(load_run(folder).t) == len(lines) - 1
+    (folder / "run.json").write_text('{"scenario": ')
+    with pytest.raises(HarnessToolError, match=r"run\.json is not readable JSON"):
+        load_run(folder)
