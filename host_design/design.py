@@ -192,7 +192,9 @@ class Designer:
         def score_of(vals: dict[str, float]) -> float:
             try:
                 s = self.evaluate(vals, coarse=True).score
-            except DesignError:
+            except (DesignError, np.linalg.LinAlgError, ArithmeticError, RuntimeWarning):
+                # a candidate the conditions reject, or on which the numerics break down
+                # (singular block, overflow), is not a design; the search goes on
                 s = -math.inf
             log.append({"params": dict(vals), "score": s})
             return s

@@ -141,7 +141,9 @@ class Condition:
         self.name, self.n, self.k, self.a_w, self.abar_w, self.slow = name, n, k, a_w, abar_w, slow
         self.A = cp.Parameter((n, n))
         self.B = cp.Parameter((n, k))
-        self.Q = cp.Parameter((n, n), PSD=True)
+        # A_H^T A_H: PSD in exact arithmetic, but cvxpy's PSD check of a parameter value
+        # rejects the rounding of a large product; the LMI is affine in Q either way
+        self.Q = cp.Parameter((n, n), symmetric=True)
         self.a = cp.Parameter(nonneg=True)
         self.gcap = cp.Parameter(nonneg=True)
         self.margin = cp.Parameter(nonneg=True)

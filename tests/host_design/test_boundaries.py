@@ -225,3 +225,29 @@ def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert "Warning" not in r.stderr and not (tmp_path / "o").exists()
+
+
+def test_search_skips_a_candidate_on_which_the_numerics_break(monkeypatch):
+    """A LinAlgError or overflow at one grid point is a failed candidate, not a failed
+    search: the best of the others wins (it used to abort the whole search)."""
+    import numpy as np
+
+    import host_design.design as design_mod
+
+    text = MULTI_TEXT.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
+    text = text.replace("k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]")
+    plant = parse_plant(tomllib.loads(text))
+    real = design_mod.error_matrices
+    broken: list[float] = []
+
+    def flaky(pl, gains, ps, pf):
+        k1 = float(gains["L1s"][0, 0])
+        if k1 > 1.1:
+            broken.append(k1)
+            raise np.linalg.LinAlgError("singular matrix (injected)")
+        return real(pl, gains, ps, pf)
+
+    monkeypatch.setattr(design_mod, "error_matrices", flaky)
+    point = design_mod.Designer(plant).run()
+    assert broken and point.params["k1"] <= 1.1
+    assert point.app.eps_star > 0.0
