@@ -33,7 +33,7 @@ namespace {
 
 const char *kUsage =
     "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S] [--drain arrival|record]\n"
-    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE] [--peer-timeout S]\n"
+    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE] [--duration S] [--seed N] [--peer-timeout S]\n"
     "       spo-harness check-log FILE\n"
     "       spo-harness replay FILE [--tolerance X] [--design FILE]\n"
     "       spo-harness info\n";
@@ -440,9 +440,31 @@ int cmd_info() {
 
 }  // namespace
 
+// Options and positional arguments each command takes; anything else is an
+// error rather than silently ignored (a misplaced --tolerance, a stray file).
+void check_usage(const Args &a) {
+    static const std::map<std::string, std::pair<std::vector<std::string>, size_t>> usage = {
+        {"run", {{"--scenario", "--case", "--out", "--design", "--seed", "--duration", "--drain"}, 0}},
+        {"live", {{"--role", "--scenario", "--case", "--url", "--speed", "--out", "--design", "--duration", "--seed", "--peer-timeout"}, 0}},
+        {"check-log", {{}, 1}},
+        {"replay", {{"--tolerance", "--design"}, 1}},
+        {"info", {{}, 0}},
+    };
+    auto it = usage.find(a.cmd);
+    if (it == usage.end()) return;  // main() reports the unknown command
+    const auto &[options, n_positional] = it->second;
+    for (const auto &kv : a.opts) {
+        if (std::find(options.begin(), options.end(), kv.first) == options.end()) {
+            throw HarnessError(a.cmd + " takes no option " + kv.first);
+        }
+    }
+    if (a.positional.size() > n_positional) throw HarnessError(a.cmd + ": unexpected argument '" + a.positional[n_positional] + "'");
+}
+
 int main(int argc, char **argv) {
     try {
         const Args a = parse_args(argc, argv);
+        check_usage(a);
         if (a.cmd == "run") return cmd_run(a);
         if (a.cmd == "live") return cmd_live(a);
         if (a.cmd == "check-log") return cmd_check_log(a);

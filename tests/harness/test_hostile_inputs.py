@@ -155,6 +155,8 @@ def test_the_shipped_scenarios_pass_the_same_checks(harness):
         (["--seed", "1e30"], "--seed must be an integer"),
         (["--seed", "x"], "--seed must be a number"),
         (["--drain", "sometimes"], "--drain must be arrival or record"),
+        (["--tolerance", "1"], "run takes no option --tolerance"),
+        (["stray.toml"], "run: unexpected argument 'stray.toml'"),
         (["--case", "nope"], "no case 'nope'"),
     ],
 )
@@ -309,8 +311,6 @@ def test_unparsable_design_json(harness, tmp_path, text, expect):
 
 def test_design_path_that_is_a_directory_or_missing(harness, tmp_path):
     for path, expect in [(tmp_path, "is a directory"), (tmp_path / "none.json", "cannot read")]:
-        proc = harness.cmd("info", "--design", str(path))
-        assert proc.returncode == 0  # info prints the compiled design, it reads no file
         proc = harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"),
                            "--design", str(path))  # fmt: skip
         assert expect in one_line_error(proc)
