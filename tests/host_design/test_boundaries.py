@@ -213,6 +213,15 @@ def test_design_json_is_deterministic_across_processes(tmp_path):
         assert r.returncode == 0 and r.stderr == "" and r.stdout == ""
         outs.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()})
     assert len(outs[0]) == 4 and outs[0] == outs[1]
+    # and the command line (numerical warnings are errors there) designs exactly what the
+    # library designs in this process
+    from host_design.design import Designer
+    from host_design.output import render_outputs
+
+    pl = parse_plant(tomllib.loads(text), default_name="plant")
+    dz = Designer(pl)
+    lib = render_outputs(pl, dz, dz.run())
+    assert lib["design.json"] == outs[0][Path("design.json")]
 
 
 def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
