@@ -72,6 +72,9 @@ def test_live_run_over_udp_multicast(harness, netns, tmp_path):
     tr = read_trace(folder / "trace.csv")
     expected_rows = int(duration / 0.02) + 1
     assert len(tr["t"]) >= 0.9 * expected_rows
+    meta = json.loads((folder / "monitor.json").read_text())
+    assert meta["completed"] is True and meta["records"] == len(tr["t"])
+    assert meta["records"] + meta["incomplete_records"] <= expected_rows
     assert np.all(np.isfinite(tr["xi_norm"])) and np.all(tr["xi_norm"] <= tr["diss_bound"])
     assert tr["xi_norm"][-1] < tr["xi_norm"][0]
     # The monitor logged what was on the wire, the three corrupt packets included.
