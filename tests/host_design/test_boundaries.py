@@ -260,3 +260,19 @@ def test_search_skips_a_candidate_on_which_the_numerics_break(monkeypatch):
     point = design_mod.Designer(plant).run()
     assert broken and point.params["k1"] <= 1.1
     assert point.app.eps_star > 0.0
+
+
+@pytest.mark.parametrize(
+    ("kind", "fragment"),
+    [("directory", "Is a directory"), ("bom", "not valid TOML"), ("binary", "not UTF-8")],
+)
+def test_unreadable_plant_file_is_one_line_exit_2(tmp_path, capsys, kind, fragment):
+    if kind == "directory":
+        plant = tmp_path
+    else:
+        plant = tmp_path / "plant.toml"
+        data = b"\xef\xbb\xbfepsilon = 0.1\n" if kind == "bom" else bytes(range(128, 256))
+        plant.write_bytes(data)
+    rc = main(["design", str(plant), "--out", str(tmp_path / "o"), "--quiet"])
+    _one_line_error(rc, capsys.readouterr().err, "plant file", fragment)
+    assert not (tmp_path / "o").exists()
