@@ -431,3 +431,17 @@ def test_truncated_or_foreign_run_folders(harness, tmp_path):
     (folder / "run.json").write_text('{"scenario": ')
     with pytest.raises(HarnessToolError, match=r"run\.json is not readable JSON"):
         load_run(folder)
+
+
+def test_bad_replay_and_check_log_arguments(harness, tmp_path, small_log):
+    path = tmp_path / "ok.lcmlog"
+    path.write_bytes(small_log)
+    assert harness.cmd("replay", str(path)).returncode == 0
+    for args, expect in [
+        (["replay", str(path), "--tolerance", "-1"], "--tolerance must be >= 0"),
+        (["replay", str(path), "--tolerance", "inf"], "--tolerance must be a number"),
+        (["replay"], "replay needs one FILE"),
+        (["check-log", str(path), str(path)], "check-log: unexpected argument"),
+        (["check-log", str(path), "--design", "x"], "check-log takes no option --design"),
+    ]:
+        assert expect in one_line_error(harness.cmd(*args)), args
