@@ -30,6 +30,23 @@ PAPER = {
     "tau_mati_f": "0.007", "gamma_v1": "8.4", "gamma_v2": "8.0", "gamma_udot": "10.0",
 }  # fmt: skip
 PAPER_P_S = np.array([[0.14, -0.55], [-0.55, 2.8]])
+# The example's matrices (Section 6; B1, B2 are our choice and not compared): the
+# comparison with the printed numbers is made for this plant only, not for any plant
+# file whose name happens to start with "paper".
+PAPER_MATS = {
+    "A11": [[0.001, 0.0], [0.0, -1.2]], "A12": [[0.37, 0.0], [0.0, 0.0]],
+    "A21": [[0.0, 0.0], [1.1, 0.0]], "A22": [[-0.37, 0.0], [-0.37, -4.9]],
+    "C1s": [[-0.03, 1.9]], "C2s": [[-1.0, 0.0]], "C2f": [[0.0, -1.0]],
+}  # fmt: skip
+
+
+def is_paper_plant(plant: Plant) -> bool:
+    """True for the paper's example plant (its matrices, one input, the paper's nodes)."""
+    same = all(
+        plant.mats[k].shape == np.shape(v) and np.array_equal(plant.mats[k], np.array(v))
+        for k, v in PAPER_MATS.items()
+    )
+    return same and plant.n_u == 1 and len(plant.nodes) == 3
 PAPER_P_F = np.array([[3.5, 0.15], [0.15, 2.7]])
 
 
@@ -264,7 +281,7 @@ def _synth_vs_initial(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
         return ["(no complete `gains.initial` point to compare with)"]
     try:
         ref = dz.evaluate(init, coarse=False)
-    except DesignError as exc:
+    except (DesignError, np.linalg.LinAlgError, ArithmeticError, RuntimeWarning) as exc:
         return [f"- initial point {init}: no certified design ({exc})"]
     rows = ["| | initial point (paper's gains) | synthesis |", "|---|---|---|"]
     rows.append(f"| parameters | {init} | {pt.params} |")
@@ -362,7 +379,7 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
         "|---|---|",
     ]
     lines += [f"| {k} | {_fmt(v)} |" for k, v in doc["appendix"].items()]
-    if plant.name.startswith("paper"):
+    if is_paper_plant(plant):
         lines += ["", "## Against the paper (Section 6)", ""]
         lines += _paper_table(plant, doc)
         lines += ["", "Checks:", ""]

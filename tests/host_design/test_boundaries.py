@@ -276,3 +276,29 @@ def test_unreadable_plant_file_is_one_line_exit_2(tmp_path, capsys, kind, fragme
     rc = main(["design", str(plant), "--out", str(tmp_path / "o"), "--quiet"])
     _one_line_error(rc, capsys.readouterr().err, "plant file", fragment)
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("variant", ["other_dims", "other_values"])
+def test_a_plant_named_paper_is_not_compared_with_the_paper(tmp_path, capsys, variant):
+    """The report's comparison with Section 6 is for the paper's plant only: another
+    plant whose name starts with "paper" used to crash the report (the paper's 2x1 gains
+    applied to its matrices) or print a meaningless table."""
+    if variant == "other_dims":
+        text = MULTI_TEXT.replace('name = "multinode"', 'name = "paper_like"')
+        text = text.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
+        text = text.replace(
+            "k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]"
+        )
+    else:
+        text = PAPER_TEXT.replace(
+            "A11 = [[0.001, 0.0], [0.0, -1.2]]", "A11 = [[-0.5, 0.0], [0.0, -1.2]]"
+        )
+        assert "A11 = [[-0.5" in text
+    rc, err, out = _run(tmp_path, text, capsys)
+    assert rc == 0, err
+    report = (out / "report.md").read_text()
+    assert "Against the paper" not in report and "## Appendix constants" in report
+
+
+def test_the_paper_plant_is_compared_with_the_paper(paper):
+    assert "## Against the paper (Section 6)" in (paper["out"] / "report.md").read_text()
