@@ -47,6 +47,8 @@ def is_paper_plant(plant: Plant) -> bool:
         for k, v in PAPER_MATS.items()
     )
     return same and plant.n_u == 1 and len(plant.nodes) == 3
+
+
 PAPER_P_F = np.array([[3.5, 0.15], [0.15, 2.7]])
 
 
