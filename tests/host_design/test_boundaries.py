@@ -302,3 +302,20 @@ def test_a_plant_named_paper_is_not_compared_with_the_paper(tmp_path, capsys, va
 
 def test_the_paper_plant_is_compared_with_the_paper(paper):
     assert "## Against the paper (Section 6)" in (paper["out"] / "report.md").read_text()
+
+
+def test_firmware_timing_limits():
+    from host_design.errors import DesignError
+    from host_design.output import firmware_timing
+
+    def doc(ts: float, tf: float, step: float) -> dict:
+        return {"timing": {"tau_mati_s": ts, "tau_mati_f": tf, "tau_mati_u": ts},
+                "euler": {"recommended_step_s": step, "max_stable_step_s": 10 * step}}  # fmt: skip
+
+    assert firmware_timing(doc(0.15, 0.0072366, 2.3e-4)) == (230, (150000, 7236, 150000))
+    assert firmware_timing(doc(0.15, 0.0072, 3.0))[0] == 1_000_000  # lowered to the limit
+    assert firmware_timing(doc(4294.967295, 1e-6, 1e-6))[1] == (4294967295, 1, 4294967295)
+    for bad, key in ((doc(0.15, 9.9e-7, 1e-6), "tau_mati_f"), (doc(4295.0, 0.01, 1e-3),
+                     "tau_mati_s"), (doc(0.15, 0.01, 9.9e-7), "recommended_step_s")):  # fmt: skip
+        with pytest.raises(DesignError, match=key):
+            firmware_timing(bad)
