@@ -171,6 +171,12 @@ def checks(m: Model, smp: dict[str, Any], eps: float) -> dict[str, Check]:
     gam = sig_s + d * delta
     scale = abs(du) + abs(m.dU_f(xi, full["dy"], full["ef"], sf, kf, 1.0 / eps)) * d + gam + u
     out["dU/dt <= -mu U + Gamma (eps = eps*)"] = (du + ap["mu"] * u, gam, scale)
+    # and for a smaller epsilon (the bound is claimed for all eps in (0, eps*])
+    e10 = eps / 10.0
+    f10 = m.flow(xi, e10)
+    du10 = m.dU_s(xi, f10, ts, ks) + d * m.dU_f(xi, f10["dy"], f10["ef"], sf, kf, 1.0 / e10)
+    scale10 = abs(du10) + abs(m.dU_f(xi, f10["dy"], f10["ef"], sf, kf, 1.0 / e10)) * d + gam + u
+    out["dU/dt <= -mu U + Gamma (eps = eps*/10)"] = (du10 + ap["mu"] * u, gam, scale10)
     nxi = _n(dx, es, dy, ef)
     out["U >= a_U |xi|_E^2"] = (ap["a_U"] * nxi**2, u, u)
     out["U <= abar_U |xi|_E^2"] = (u, ap["abar_U"] * nxi**2, u)
