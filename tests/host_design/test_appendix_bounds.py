@@ -274,3 +274,21 @@ if __name__ == "__main__":  # print the table of largest ratios
             r = table[n].get(k)
             cells.append("—" if r is None or r["ratio"] == -math.inf else f"{r['ratio']:.3g}")
         print(f"| {k} | " + " | ".join(cells) + " |")
+
+
+def test_larger_plant_with_coupling_constants(tmp_path):
+    """n_x = n_z = 4, nodes of two rows (round robin slow, try-once-discard fast), B2 and
+    L2s nonzero so that every constant is active."""
+    from hybrid import design_doc
+
+    from host_design.bench import random_plant
+
+    raw = random_plant(4, 7)
+    rng = np.random.default_rng(1)
+    raw["B2"] = [[float(v)] for v in 0.1 * rng.standard_normal(4)]
+    raw["gains"]["L2s"] = [[float(v) for v in r] for r in 0.01 * rng.standard_normal((4, 4))]
+    doc = design_doc(raw, tmp_path)
+    assert doc["appendix"]["lambda1"] > 0.0 and doc["protocol"]["slow"]["kind"] == "round_robin"
+    res = run_checks(doc, seed=6, samples=600)
+    _assert_all_hold(res)
+    assert res["eqn: Vf at slow jumps - Observer"]["ratio"] > 0.5
