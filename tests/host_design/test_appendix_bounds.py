@@ -227,7 +227,7 @@ def test_multinode_constants(multinode):
 @pytest.mark.parametrize("name", ["rand1c", "rand5", "rand0n"])
 def test_random_certified_plant_constants(random_designs, name):
     doc = random_designs[name]
-    assert doc["eps_certified"] or doc["eps_star"] > 0.0
+    assert doc["eps_certified"]  # the plant's epsilon = 1e-3 is below eps*
     _assert_all_hold(run_checks(doc, seed=3))
 
 
