@@ -32,6 +32,7 @@ from host_design.protocol import ProtocolConstants
 GAMMA_SLACK = 1e-2  # relative slack on gamma^2 granted to stage 2
 P_MIN = 1e-6  # P >= P_MIN I
 SOLVERS = ("CLARABEL", "SCS")  # tried in order; SCS is the fallback
+MARGINS = (1e-7, 1e-5, 1e-3)  # strictness margins tried in turn, relative to the LMI's scale
 VERIFY_RTOL = 1e-9  # re-verification: lambda_max(LMI) <= VERIFY_RTOL * max(1, |LMI|)
 
 
@@ -173,10 +174,36 @@ class Condition:
         self.stage2 = cp.Problem(second, [*base2, self.g <= self.gcap])
 
     def solve(self, A: np.ndarray, B: np.ndarray, AH: np.ndarray, a_rho: float) -> LMIResult:
+        """Solve and certify; retry with a wider strictness margin if needed.
+
+        An interior-point result (Clarabel) certifies at the smallest margin. A
+        first-order result (the SCS fallback) is accurate only to about 1e-4, and
+        how close it lands depends on the BLAS kernels of the machine; a wider
+        margin keeps the LMI strict enough for the re-verification in numpy to
+        pass. The re-verification stays the only judge: the last failure is raised.
+        """
         q = AH.T @ AH
+        scale = 1.0 + float(np.linalg.norm(q, 2)) + a_rho
+        for rel in MARGINS:
+            try:
+                return self._solve_at(A, B, AH, a_rho, q, rel * scale)
+            except CertificateError:
+                if rel == MARGINS[-1]:
+                    raise
+        raise AssertionError("unreachable")  # MARGINS is non-empty
+
+    def _solve_at(
+        self,
+        A: np.ndarray,
+        B: np.ndarray,
+        AH: np.ndarray,
+        a_rho: float,
+        q: np.ndarray,
+        margin: float,
+    ) -> LMIResult:
         self.A.value, self.B.value, self.Q.value = A, B, 0.5 * (q + q.T)
         self.a.value = a_rho
-        self.margin.value = 1e-7 * (1.0 + float(np.linalg.norm(q, 2)) + a_rho)
+        self.margin.value = margin
         _solve(self.stage1, self.name)
         g1 = float(self.g.value)
         self.gcap.value = g1 * (1.0 + GAMMA_SLACK) + 1e-12

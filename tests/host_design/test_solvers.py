@@ -12,7 +12,7 @@ import pytest
 import host_design.cli as cli
 import host_design.lmi as lmi
 from host_design.design import Designer
-from host_design.errors import SolverError
+from host_design.errors import CertificateError, SolverError
 from host_design.plant import parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,3 +55,37 @@ def test_uncorrected_unstable_slow_mode_makes_condition_2_infeasible(monkeypatch
     rc, err = _run_cli(doc, monkeypatch, tmp_path, capsys)
     assert rc == 2 and err.count("\n") == 1
     assert "Condition 2 (eqn: LMI reduced) infeasible" in err
+
+
+def _small_condition():
+    a = np.array([[-1.0, 0.3], [0.0, -2.0]])
+    b = np.array([[0.5], [0.2]])
+    ah = np.array([[0.0, 1.0]])
+    return lmi.Condition("test LMI", 2, 1, 1.0, 1.0, slow=False), a, b, ah
+
+
+def test_a_result_failing_certification_is_retried_with_a_wider_margin(monkeypatch):
+    margins = []
+    real = lmi.certify
+
+    def fails_first(name, P, *args, **kwargs):
+        margins.append(cond.margin.value)
+        if len(margins) == 1:
+            raise CertificateError(name, 1e-3, 0.0)
+        return real(name, P, *args, **kwargs)
+
+    cond, a, b, ah = _small_condition()
+    monkeypatch.setattr(lmi, "certify", fails_first)
+    res = cond.solve(a, b, ah, 0.5)
+    assert len(margins) == 2 and margins[1] == pytest.approx(margins[0] * 100)
+    assert res.lam_max <= 0
+
+
+def test_a_result_failing_every_margin_is_an_error_not_an_output(monkeypatch):
+    def always_fails(name, *args, **kwargs):
+        raise CertificateError(name, 1e-3, 0.0)
+
+    cond, a, b, ah = _small_condition()
+    monkeypatch.setattr(lmi, "certify", always_fails)
+    with pytest.raises(CertificateError):
+        cond.solve(a, b, ah, 0.5)
