@@ -65,7 +65,7 @@ $(EX_ELF): $(EX_SRCS) $(EX_LD) $(CROSS_DIR)/m4f-f32-Os/libspo.a
 	  -T$(EX_LD) -Wl,--gc-sections -Wl,-Map=$(@:.elf=.map) -o $@
 
 # The same example for the M0+ in fixed point; its objects are checked too.
-$(CROSS_DIR)/example-m0p-q.o: $(EX_SRCS)
+$(CROSS_DIR)/example-m0p-q.o: $(EX_SRCS) $(SPO_HDRS)
 	@mkdir -p $(@D)
 	$(ARM_CC) $(CPU_M0P) -Os -DSPO_FIXED=1 $(ARM_COMMON) -I$(SPO_INC) -r -nostdlib $(EX_SRCS) -o $@
 

@@ -7,15 +7,17 @@
  *  - C11 (SPO_USE_C11_ATOMICS=1): <stdatomic.h>, acquire loads and release
  *    stores of 32-bit indices and counters.
  *  - Port hook (SPO_USE_C11_ATOMICS=0, the path taken under -std=c99):
- *    volatile 32-bit words with SPO_PORT_BARRIER() between the payload and
- *    the index that publishes it. The application must then guarantee (see
- *    docs/firmware.md): aligned 32-bit loads and stores are single-copy
- *    atomic on the target (true on every Cortex-M), and SPO_PORT_BARRIER()
- *    orders all memory accesses before it against all after it, for the
- *    compiler and, on a multi-core or weakly ordered target, for the
- *    hardware. The default on GCC/Clang is __sync_synchronize() (a compiler
- *    barrier plus DMB on Arm, MFENCE on x86), valid everywhere; a single-core
- *    Cortex-M port may define it as a compiler-only barrier.
+ *    volatile fields with SPO_PORT_BARRIER() between the payload and the
+ *    index that publishes it, and as the fences of the counter snapshot. The
+ *    application must then guarantee (see docs/firmware.md) that
+ *    SPO_PORT_BARRIER() orders all memory accesses before it against all
+ *    after it, for the compiler and, on a multi-core or weakly ordered
+ *    target, for the hardware. The default on GCC/Clang is
+ *    __sync_synchronize() (a compiler barrier plus DMB on Arm, MFENCE on
+ *    x86), valid everywhere; a single-core Cortex-M port may define it as a
+ *    compiler-only barrier. No access width is assumed atomic beyond a byte:
+ *    the ring indices are bytes, and torn reads of the 32-bit receive
+ *    counters are caught by the version re-check in spo.c.
  */
 #ifndef SPO_SRC_SPO_PORT_H
 #define SPO_SRC_SPO_PORT_H

@@ -3,7 +3,9 @@
 # plainly and under -fsanitize=address,undefined -fno-sanitize-recover=all,
 # and run; test_spo (with its two-thread SPSC test) also under ThreadSanitizer
 # for the C11-atomics path (the port-hook path uses volatile, which TSan cannot
-# reason about). `make -C tests/firmware test` exits non-zero on any failure.
+# reason about). test_isr (deterministic interrupt interleavings, which
+# instruments SPO_PORT_BARRIER) runs on the port-hook variants only.
+# `make -C tests/firmware test` exits non-zero on any failure.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 HERE        := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
