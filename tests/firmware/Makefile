@@ -23,10 +23,14 @@ VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c
 TSAN_VARIANTS := f32-c11-tsan q-c11-tsan
 # test_isr instruments SPO_PORT_BARRIER(), so it exists only on the port-hook path
 PORT_VARIANTS := $(foreach v,$(VARIANTS),$(if $(findstring c99,$(v)),$(v),))
+# test_property also at the queue-length limits: 2 slots, and 128 (the most the
+# byte-wide ring indices allow)
+QLEN_VARIANTS := f32-c99-ql2 q-c99-ql2 f32-c11-ql128 q-c99-ql128
 
 num_flags   = $(if $(findstring q-,$(1)),-DSPO_FIXED=1,)
 std_lib     = $(if $(findstring c11,$(1)),-std=c11 -DSPO_USE_C11_ATOMICS=1,-std=c99 -DSPO_USE_C11_ATOMICS=0)
 std_test    = $(if $(findstring c11,$(1)),-std=gnu11 -DSPO_USE_C11_ATOMICS=1,-std=gnu11 -DSPO_USE_C11_ATOMICS=0)
+ql_flags    = $(if $(findstring -ql128,$(1)),-DSPO_QUEUE_LEN=128u,$(if $(findstring -ql2,$(1)),-DSPO_QUEUE_LEN=2u,))
 san_flags   = $(if $(findstring -tsan,$(1)),-fsanitize=thread,$(if $(findstring -san,$(1)),$(SAN),))
 
 .PHONY: test build clean
@@ -35,6 +39,10 @@ test: build
 	  echo "== $$t [$$v]"; \
 	  "$(OUT)/$$v/$$t" || { echo "FAILED: $$t [$$v]"; fail=1; }; \
 	done; done; \
+	for v in $(QLEN_VARIANTS); do \
+	  echo "== test_property [$$v]"; \
+	  "$(OUT)/$$v/test_property" || { echo "FAILED: test_property [$$v]"; fail=1; }; \
+	done; \
 	for v in $(PORT_VARIANTS); do \
 	  echo "== test_isr [$$v]"; \
 	  "$(OUT)/$$v/test_isr" || { echo "FAILED: test_isr [$$v]"; fail=1; }; \
@@ -44,22 +52,23 @@ test: build
 	  "$(OUT)/$$v/test_spo" || { echo "FAILED: test_spo [$$v]"; fail=1; }; \
 	done; \
 	if [ $$fail -ne 0 ]; then echo "firmware tests: FAILURES"; exit 1; fi; \
-	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants, test_isr x $(words $(PORT_VARIANTS)) port-hook variants and test_spo x $(words $(TSAN_VARIANTS)) TSan variants passed"
+	echo "firmware tests: all $(words $(TESTS)) binaries x $(words $(VARIANTS)) variants, test_property x $(words $(QLEN_VARIANTS)) queue lengths, test_isr x $(words $(PORT_VARIANTS)) port-hook variants and test_spo x $(words $(TSAN_VARIANTS)) TSan variants passed"
 
 build: $(foreach v,$(VARIANTS),$(foreach t,$(TESTS),$(OUT)/$(v)/$(t))) \
        $(foreach v,$(TSAN_VARIANTS),$(OUT)/$(v)/test_spo) \
-       $(foreach v,$(PORT_VARIANTS),$(OUT)/$(v)/test_isr)
+       $(foreach v,$(PORT_VARIANTS),$(OUT)/$(v)/test_isr) \
+       $(foreach v,$(QLEN_VARIANTS),$(OUT)/$(v)/test_property)
 
 define variant_rules
 $(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
-	  -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
+	  $(call ql_flags,$(1)) -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
 
 $(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(HERE)/isr_hook.h $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(CC) $(call std_test,$(1)) -Wall -Wextra -Wshadow -Werror -O1 -g $(call num_flags,$(1)) \
-	  $(call san_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
+	  $(call san_flags,$(1)) $(call ql_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
 	  -c $$< -o $$@
 
 $(OUT)/$(1)/layout_cxx.o: $(HERE)/layout_cxx.cpp $(SPO_HDRS)
@@ -90,7 +99,7 @@ $(OUT)/$(1)/spo_isr.o: $(SPO_SRCS) $(SPO_HDRS) $(HERE)/isr_hook.h
 $(OUT)/$(1)/test_isr: $(OUT)/$(1)/test_isr.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo_isr.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 endef
-$(foreach v,$(VARIANTS) $(TSAN_VARIANTS),$(eval $(call variant_rules,$(v))))
+$(foreach v,$(VARIANTS) $(TSAN_VARIANTS) $(QLEN_VARIANTS),$(eval $(call variant_rules,$(v))))
 
 clean:
 	rm -rf $(OUT)
