@@ -180,7 +180,7 @@ typedef struct {
     uint32_t rejected_stale;
     uint32_t saturations;
     spo_status_t last_error;  /* most recent non-OK status of the main context */
-    uint32_t rx_errors_seen;  /* rx.errors when last_error was recorded */
+    uint32_t rx_errors_seen;  /* receive error count (rx[].errors) when last_error was recorded */
     uint8_t has_error;        /* last_error is meaningful */
 } spo_main_counters_t;
 
