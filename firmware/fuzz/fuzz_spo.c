@@ -15,7 +15,9 @@
  * configuration that passed validation implies is an ASan report.
  *
  * Invariants checked (abort on violation, so libFuzzer reports them):
- *  - spo_init accepts exactly the configurations spo_config_problem accepts;
+ *  - spo_init accepts exactly the configurations spo_config_problem accepts,
+ *    and every accepted one passes an independent re-check of the bounds
+ *    the runtime's array accesses rely on (bounds_hold);
  *    a rejected spo_init leaves the instance byte-identical;
  *  - every status is a member of spo_status_t;
  *  - packets accepted by spo_receive are conserved: accepted + stale +
@@ -110,15 +112,17 @@ static int valid_status(spo_status_t s)
 static uint8_t rd_dim(rd_t *r, int raw, unsigned max)
 {
     const uint8_t b = rd_u8(r);
-    return raw ? b : (uint8_t)(b % (max + 2u)); /* mostly in range, sometimes one past */
+    return (uint8_t)(raw ? b : b % (max + 2u)); /* mostly in range, sometimes one past */
 }
 
-/* Valid partition of `rows` rows into nodes; returns the new node count. */
-static uint8_t partition(rd_t *r, spo_node_cfg_t *nodes, uint8_t n, uint8_t ch, uint8_t rows)
+/* Partition of `rows` rows into contiguous nodes of 1..max_len rows (valid
+ * when max_len <= SPO_MAX_NODE_LEN); returns the new node count. */
+static uint8_t partition(rd_t *r, spo_node_cfg_t *nodes, uint8_t n, uint8_t ch, uint8_t rows,
+                         unsigned max_len)
 {
     uint8_t first = 0u;
     while (first < rows && n < SPO_MAX_NODES) {
-        uint8_t cnt = (uint8_t)(1u + rd_u8(r) % SPO_MAX_NODE_LEN);
+        uint8_t cnt = (uint8_t)(1u + rd_u8(r) % max_len);
         if (cnt > rows - first) {
             cnt = (uint8_t)(rows - first);
         }
@@ -131,7 +135,62 @@ static uint8_t partition(rd_t *r, spo_node_cfg_t *nodes, uint8_t n, uint8_t ch, 
     return n;
 }
 
+/* Independent re-check of what the runtime's array accesses rely on, for a
+ * configuration that spo_init accepted: capacities, node blocks inside
+ * their channel and their packet, every row owned exactly once, no NULL
+ * matrix of non-zero size, a usable step and (fixed) Q formats. */
+static int bounds_hold(const spo_config_t *c)
+{
+    unsigned owned[SPO_N_CHANNELS][32];
+    const unsigned rows[SPO_N_CHANNELS] = {c->n_ys, c->n_yf, c->n_u};
+    const size_t nx = c->n_x, nz = c->n_z, nys = c->n_ys, nyf = c->n_yf, nu = c->n_u;
+    const void *m[13] = {c->A11, c->A12, c->A21_e, c->A22_e, c->B1,  c->B2_e, c->C1s,
+                         c->C2s, c->C2f, c->L1s,   c->L1f,   c->L2s_e, c->L2f_e};
+    const size_t sz[13] = {nx * nx, nx * nz, nz * nx, nz * nz, nx * nu, nz * nu, nys * nx,
+                           nyf * nx, nyf * nz, nx * nys, nx * nyf, nz * nys, nz * nyf};
+    unsigned j, k;
+    if (c->n_x < 1u || c->n_x > SPO_MAX_NX || c->n_z < 1u || c->n_z > SPO_MAX_NZ ||
+        c->n_ys > SPO_MAX_NY || c->n_yf > SPO_MAX_NY || c->n_u > SPO_MAX_NU ||
+        c->n_nodes < 1u || c->n_nodes > SPO_MAX_NODES || c->nodes == NULL ||
+        c->max_step_us < 1u || c->max_step_us > 1000000u) {
+        return 0;
+    }
+#if defined(SPO_FIXED) && SPO_FIXED
+    if (c->q_sig < 1u || c->q_sig > 30u || c->q_coef < 1u || c->q_coef > 30u) {
+        return 0;
+    }
+#endif
+    memset(owned, 0, sizeof owned);
+    for (j = 0; j < c->n_nodes; j++) {
+        const spo_node_cfg_t *nd = &c->nodes[j];
+        if (nd->channel >= SPO_N_CHANNELS || nd->count < 1u || nd->count > SPO_MAX_NODE_LEN ||
+            (unsigned)nd->first + nd->count > rows[nd->channel]) {
+            return 0;
+        }
+        for (k = nd->first; k < (unsigned)nd->first + nd->count; k++) {
+            owned[nd->channel][k]++;
+        }
+    }
+    for (j = 0; j < SPO_N_CHANNELS; j++) {
+        for (k = 0; k < rows[j]; k++) {
+            if (owned[j][k] != 1u) {
+                return 0;
+            }
+        }
+    }
+    for (j = 0; j < 13u; j++) {
+        if (sz[j] > 0u && m[j] == NULL) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+
+/* Inputs whose configuration spo_init accepted (read by the CMocka replay,
+ * tests/firmware/test_fuzz_replay.c, to show that the call sequences ran). */
+unsigned long spo_fuzz_inits_ok;
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
@@ -167,9 +226,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     } else {
         spo_node_cfg_t tmp[SPO_MAX_NODES];
         uint8_t n = 0u;
-        n = partition(&r, tmp, n, SPO_CH_SLOW, c.n_ys);
-        n = partition(&r, tmp, n, SPO_CH_FAST, c.n_yf);
-        n = partition(&r, tmp, n, SPO_CH_INPUT, c.n_u);
+        /* sometimes blocks longer than a packet can carry */
+        const unsigned max_len = (mode & 0x0Cu) == 0x04u ? SPO_MAX_NODE_LEN + 4u : SPO_MAX_NODE_LEN;
+        n = partition(&r, tmp, n, SPO_CH_SLOW, c.n_ys, max_len);
+        n = partition(&r, tmp, n, SPO_CH_FAST, c.n_yf, max_len);
+        n = partition(&r, tmp, n, SPO_CH_INPUT, c.n_u, max_len);
         c.n_nodes = n;
         nodes = (spo_node_cfg_t *)malloc(n == 0u ? 1u : n * sizeof *nodes);
         check(nodes != NULL);
@@ -229,6 +290,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         goto out;
     }
 
+    check(bounds_hold(&c));
+    spo_fuzz_inits_ok++;
     /* (2) the call sequence */
     for (ops = 0u; ops < FUZZ_MAX_OPS && r.n > 0u; ops++) {
         const uint8_t op = rd_u8(&r);
@@ -238,8 +301,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         case 1:
         case 2: { /* receive */
             const uint8_t nb = rd_u8(&r), cb = rd_u8(&r), tb = rd_u8(&r);
-            const uint8_t node = (nb & 0x80u) ? nb : (uint8_t)(nb % c.n_nodes);
-            const uint8_t count = (cb & 0x80u) || node >= c.n_nodes ? cb : c.nodes[node].count;
+            const uint8_t node = (uint8_t)((nb & 0x80u) ? nb : nb % c.n_nodes);
+            const uint8_t count = (uint8_t)(((cb & 0x80u) || node >= c.n_nodes) ? cb : c.nodes[node].count);
             uint32_t ts;
             spo_real_t *v = NULL;
             if ((cb & 0x40u) == 0u) {

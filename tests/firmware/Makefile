@@ -16,7 +16,7 @@ include $(ROOT)/firmware/spo.mk
 CC          ?= cc
 CXX         ?= c++
 OUT         := $(BUILD)/tests/firmware
-TESTS       := test_spo test_paper_run test_arith test_property
+TESTS       := test_spo test_paper_run test_arith test_property test_fuzz_replay
 SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 # numeric build, atomics path, sanitizers
 VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
@@ -87,6 +87,15 @@ $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 $(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+# the libFuzzer target's entry point, built by the test compiler
+$(OUT)/$(1)/fuzz_spo.o: $(SPO_DIR)/fuzz/fuzz_spo.c $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
+	  $(call ql_flags,$(1)) -I$(SPO_INC) -c $$< -o $$@
+
+$(OUT)/$(1)/test_fuzz_replay: $(OUT)/$(1)/test_fuzz_replay.o $(OUT)/$(1)/fuzz_spo.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 # the library with every port barrier and shared access calling the test's interrupt hook
