@@ -21,7 +21,7 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
-        bench lint live spy clean help
+        bench fuzz lint live spy clean help
 
 all: firmware
 
@@ -32,6 +32,7 @@ help:
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
+	@echo "make fuzz    libFuzzer run over the firmware API (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
 
 deps: deps-apt deps-venv
@@ -94,6 +95,20 @@ bench: deps designs
 	$(MAKE) -C firmware bench
 	$(PY) -m host_design.bench
 	$(MAKE) -C harness bench
+
+# Fuzzing needs clang's libFuzzer runtime; it is not part of `make test`.
+FUZZ_PACKAGES := clang libclang-rt-14-dev
+
+fuzz: deps
+	@missing=""; for p in $(FUZZ_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
+	  $$SUDO apt-get update -q; \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
+	fi
+	$(MAKE) -C firmware fuzz
 
 live: designs
 	$(MAKE) -C harness all
