@@ -76,16 +76,16 @@ lint: deps
 	$(VENV)/bin/ruff format --check host_design harness tests
 
 test: deps
-	$(MAKE) -C tests/firmware test
+	$(MAKE) -j$(JOBS) -C tests/firmware test
 	$(MAKE) -C firmware cross
 	$(MAKE) lint
 	$(PY) -m pytest -q tests/host_design
 	$(MAKE) designs
-	$(MAKE) -C harness all
+	$(MAKE) -j$(JOBS) -C harness all
 	$(PY) -m pytest -q tests/harness
 
 demo: designs
-	$(MAKE) -C harness all
+	$(MAKE) -j$(JOBS) -C harness all
 	$(MAKE) -C harness demo
 	@echo
 	@echo "demo: design reports  build/design/paper/report.md, build/design/multinode/report.md"
@@ -111,7 +111,7 @@ fuzz: deps
 	$(MAKE) -C firmware fuzz
 
 live: designs
-	$(MAKE) -C harness all
+	$(MAKE) -j$(JOBS) -C harness all
 	$(MAKE) -C harness live
 
 spy: designs
