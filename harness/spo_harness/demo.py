@@ -1,6 +1,12 @@
 """`make demo`: run the paper's two scenarios and write figures and a summary.
 
 python -m spo_harness.demo --bin-dir build/harness/bin --out build/demo SCENARIO.toml...
+
+Besides the scenarios named, the demo runs the cases of --diss SCENARIO
+(default: harness/scenarios/multinode.toml) that the theorem covers (a certified
+design, its protocols, no loss, duplication or delay) and plots their |xi|_E
+against the right-hand side of eqn: DISS (`<name>_diss.png`); `--diss none`
+leaves that out. Every figure and summary.md say whether the design is certified.
 """
 
 from __future__ import annotations
@@ -19,30 +25,46 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from .paths import BIN_DIR, ROOT, HarnessToolError, binary
+from .certified import Certificate, case_coverage, certificate_of_binary, check_diss
+from .paths import BIN_DIR, ROOT, SCENARIOS, HarnessToolError, binary
 from .trace import Run, load_run
 
 
-def run_scenario(scenario: Path, out: Path, bin_dir: Path, build: str = "f32") -> list[Run]:
-    """Run every case of a scenario with the harness binary of its design."""
+def read_scenario(scenario: Path) -> dict[str, object]:
     try:
         spec = tomllib.loads(scenario.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise HarnessToolError(f"cannot read scenario {scenario}: {e}") from e
-    design = spec.get("design")
-    if not isinstance(design, str):
+    if not isinstance(spec.get("design"), str):
         raise HarnessToolError(f"scenario {scenario}: 'design' must name the design (a string)")
-    exe = binary(design, build, bin_dir)
+    cases = spec.get("cases")
+    if not isinstance(cases, list) or not all(
+        isinstance(c, dict) and isinstance(c.get("slug"), str) for c in cases
+    ):
+        raise HarnessToolError(
+            f"scenario {scenario}: 'cases' must be [[cases]] tables, each with a slug"
+        )
+    return spec
+
+
+def run_scenario(
+    scenario: Path, out: Path, bin_dir: Path, build: str = "f32", cases: list[str] | None = None
+) -> list[Run]:
+    """Run the cases (default: every case) of a scenario with the harness binary of its design."""
+    spec = read_scenario(scenario)
+    exe = binary(str(spec["design"]), build, bin_dir)
     folder = out / str(spec["name"])
+    slugs = cases if cases is not None else [str(c["slug"]) for c in spec["cases"]]  # type: ignore[attr-defined]
+    select = [a for slug in cases for a in ("--case", slug)] if cases is not None else []
     proc = subprocess.run(
-        [str(exe), "run", "--scenario", str(scenario), "--out", str(folder)],
+        [str(exe), "run", "--scenario", str(scenario), "--out", str(folder), *select],
         capture_output=True,
         text=True,
         check=False,
     )
     if proc.returncode != 0:
         raise HarnessToolError(f"{exe.name} failed on {scenario}: {proc.stderr.strip()}")
-    return [load_run(folder / str(c["slug"])) for c in spec["cases"]]
+    return [load_run(folder / slug) for slug in slugs]
 
 
 PARTS = ("delta_x", "e_ys", "e_us", "delta_y", "e_f")
@@ -85,14 +107,48 @@ def plot(runs: list[Run], title: str, path: Path, baseline: str | None = None) -
     plt.close(fig)
 
 
+def plot_diss(runs: list[Run], cert: Certificate, title: str, path: Path) -> None:
+    """|xi|_E (solid) and the right-hand side of eqn: DISS (dashed) per run,
+    log scale; below, their ratio, which the theorem keeps at or below 1."""
+    fig, (ax, ax2) = plt.subplots(
+        2, 1, figsize=(8, 8), dpi=110, sharex=True, gridspec_kw={"height_ratios": [2, 1]}
+    )
+    for k, r in enumerate(runs):
+        color = f"C{k}"
+        ax.semilogy(r.t, r.xi, color=color, lw=1.0, label=f"{r.meta['case']}: {XI}")
+        ax.semilogy(
+            r.t, r.columns["diss_bound"], color=color, lw=1.4, ls="--",
+            label=f"{r.meta['case']}: bound of eqn: DISS",
+        )  # fmt: skip
+        ax2.semilogy(r.t, r.xi / r.columns["diss_bound"], color=color, lw=1.0, label=r.meta["case"])
+    ax.set_ylabel(XI + " and DISS bound")
+    ax.set_title(f"{title.replace('|xi|_E', XI)}\ndesign {cert.design}: {cert.verdict(greek=True)}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax2.axhline(1.0, color="k", lw=1.0, ls=":", label="ratio 1 (bound reached)")
+    ax2.set_xlabel("time t [s]")
+    ax2.set_ylabel(XI + " / DISS bound")
+    ax2.grid(True, which="both", alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def _shown(path: Path) -> str:
     """A run folder relative to the repository when it lies inside it."""
     p = path.resolve()
     return str(p.relative_to(ROOT.resolve())) if p.is_relative_to(ROOT.resolve()) else str(p)
 
 
-def summarize(runs: list[Run], baseline: str | None = None) -> list[dict[str, object]]:
+def summarize(
+    runs: list[Run], baseline: str | None = None, cert: Certificate | None = None,
+    spec: dict[str, object] | None = None,
+) -> list[dict[str, object]]:  # fmt: skip
+    """One row per run; with the design's certificate (and the scenario, to tell
+    which cases the theorem covers) also the check of eqn: DISS."""
     base = next((r for r in runs if r.folder.name == baseline), None)
+    cases = {str(c["slug"]): c for c in (spec or {}).get("cases", [])}  # type: ignore[attr-defined]
     rows = []
     for r in runs:
         row: dict[str, object] = {
@@ -103,27 +159,61 @@ def summarize(runs: list[Run], baseline: str | None = None) -> list[dict[str, ob
             "packets_sent": r.meta["sent"],
             "duration_s": r.meta["duration_s"],
             "build": r.meta["build"],
+            "design": r.meta["design"],
             "design_sha256": r.meta["design_sha256"],
         }
         if base is not None and r is not base:
             # Largest |xi - xi_baseline| over the last fifth of the run.
             last = r.t >= r.t[-1] - 0.2 * (r.t[-1] - r.t[0])
             row["ultimate_bound_vs_baseline"] = float(noise_driven(r, base)[last].max())
+        if cert is not None and spec is not None:
+            row["design_certified"] = cert.certified
+            row["eps"], row["eps_star"] = cert.eps, cert.eps_star
+            why = case_coverage(spec, cases[r.folder.name], cert)
+            row["diss_covered"] = not why
+            if why:
+                row["diss_not_covered_because"] = why
+            else:
+                # Over every recorded instant (trace.csv's xi_norm and diss_bound).
+                check = check_diss(r)
+                row["diss_ratio_max"] = check.ratio_max
+                row["diss_ratio_max_t_s"] = check.t_at_max
+                row["diss_bound_held"] = check.held
         rows.append(row)
     return rows
 
 
-def write_markdown(rows: list[dict[str, object]], figures: list[Path], path: Path) -> None:
+def write_markdown(
+    rows: list[dict[str, object]], figures: list[Path], certs: list[Certificate], path: Path
+) -> None:
     lines = [
         "# spo harness demo",
+        "",
+        "## Designs",
+        "",
+        "| design | ε | ε* (mati.eps_star) | certificate |",
+        "|---|---|---|---|",
+    ]
+    for c in certs:
+        what = (
+            f"**certified** (slow {c.protocols['slow']}, fast {c.protocols['fast']}): "
+            "the bound of eqn: DISS holds on every run the theorem covers"
+            if c.certified
+            else "**NOT certified**: ε > ε*, no bound is guaranteed for these runs"
+        )
+        lines.append(f"| {c.design} | {c.eps:.3g} | {c.eps_star:.3g} | {what} |")
+    lines += [
+        "",
+        "## Runs",
         "",
         "Ultimate bound = largest |xi|_E over the last fifth of each run "
         "(deterministic runs of the firmware observer, float32 build). "
         "'vs baseline': the same for |xi - xi_baseline|, the part of the error "
         "driven by what distinguishes the case from the scenario's baseline case.",
         "",
-        "| scenario | case | ultimate bound | vs baseline | slow / fast / input packets | folder |",
-        "|---|---|---|---|---|---|",
+        "| scenario | design | case | ultimate bound | vs baseline | "
+        "slow / fast / input packets | folder |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         s = r["packets_sent"]
@@ -131,11 +221,37 @@ def write_markdown(rows: list[dict[str, object]], figures: list[Path], path: Pat
         vs = r.get("ultimate_bound_vs_baseline")
         vs_text = f"{vs:.3g}" if isinstance(vs, float) else ""
         lines.append(
-            f"| {r['scenario']} | {r['case']} | {r['ultimate_bound']:.4g} | {vs_text} | "
-            f"{s['slow']} / {s['fast']} / {s['input']} | {r['run_folder']} |"
+            f"| {r['scenario']} | {r['design']} | {r['case']} | {r['ultimate_bound']:.4g} | "
+            f"{vs_text} | {s['slow']} / {s['fast']} / {s['input']} | {r['run_folder']} |"
         )
+    covered = [r for r in rows if r.get("diss_covered")]
+    if covered:
+        lines += [
+            "",
+            "## The bound of eqn: DISS on the certified design",
+            "",
+            "Largest |xi|_E / (k |xi(0)| e^(-rate t) + gamma_v1 |v1| + gamma_v2 |v2| + "
+            "gamma_udot |u_dot|) over every recorded instant (trace.csv `xi_norm`, "
+            "`diss_bound`; constants from design.json `diss`). The theorem says it is <= 1.",
+            "",
+            "| scenario | case | largest ratio | at t [s] | bound held | folder |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in covered:
+            ratio, t = r["diss_ratio_max"], r["diss_ratio_max_t_s"]
+            ratio_text = f"{ratio:.4g}" if isinstance(ratio, float) else "not finite"
+            t_text = f"{t:.3f}" if isinstance(t, float) else ""
+            held = "yes" if r["diss_bound_held"] else "**NO**"
+            lines.append(
+                f"| {r['scenario']} | {r['case']} | {ratio_text} | {t_text} | {held} | "
+                f"{r['run_folder']} |"
+            )
     lines += ["", "Figures:", ""] + [f"- {f.name}" for f in figures] + [""]
     path.write_text("\n".join(lines))
+
+
+def _certificate(spec: dict[str, object], bin_dir: Path) -> Certificate:
+    return certificate_of_binary(binary(str(spec["design"]), "f32", bin_dir))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,26 +261,68 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("scenarios", nargs="+", type=Path)
     ap.add_argument("--out", type=Path, default=Path("build/demo"))
     ap.add_argument("--bin-dir", type=Path, default=BIN_DIR)
+    ap.add_argument(
+        "--diss", default=str(SCENARIOS / "multinode.toml"),
+        help="scenario of a certified design whose covered cases are plotted against "
+        "the bound of eqn: DISS ('none': no such figure)",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         rows: list[dict[str, object]] = []
         figures: list[Path] = []
+        certs: dict[str, Certificate] = {}
         for sc in args.scenarios:
+            spec = read_scenario(sc)
+            cert = certs.setdefault(str(spec["design"]), _certificate(spec, args.bin_dir))
             runs = run_scenario(sc, args.out, args.bin_dir)
-            spec = tomllib.loads(sc.read_text())
             fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}.png"
             baseline = spec.get("baseline")
-            plot(
-                runs, str(spec.get("title", spec["name"])), fig, str(baseline) if baseline else None
+            title = f"{spec.get('title', spec['name'])}\ndesign {cert.design}: " + cert.verdict(
+                greek=True
             )
+            plot(runs, title, fig, str(baseline) if baseline else None)
             figures.append(fig)
-            rows += summarize(runs, str(baseline) if baseline else None)
+            rows += summarize(runs, str(baseline) if baseline else None, cert, spec)
+        if args.diss != "none":
+            sc = Path(args.diss)
+            spec = read_scenario(sc)
+            cert = certs.setdefault(str(spec["design"]), _certificate(spec, args.bin_dir))
+            if not cert.certified:
+                raise HarnessToolError(
+                    f"--diss {sc}: design {cert.design} is {cert.verdict()}; "
+                    "the DISS figure needs a certified design"
+                )
+            covered = [
+                str(c["slug"])
+                for c in spec["cases"]  # type: ignore[attr-defined]
+                if not case_coverage(spec, c, cert)
+            ]
+            if not covered:
+                raise HarnessToolError(
+                    f"--diss {sc}: no case keeps to the model design {cert.design} is "
+                    f"certified for (slow {cert.protocols['slow']}, fast "
+                    f"{cert.protocols['fast']}, no loss, duplication or delay)"
+                )
+            runs = run_scenario(sc, args.out, args.bin_dir, cases=covered)
+            fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}_diss.png"
+            plot_diss(runs, cert, f"{spec['name']}: |xi|_E against the bound of eqn: DISS", fig)
+            figures.append(fig)
+            rows += summarize(runs, None, cert, spec)
         (args.out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
-        write_markdown(rows, figures, args.out / "summary.md")
+        write_markdown(rows, figures, list(certs.values()), args.out / "summary.md")
     except HarnessToolError as e:
         print(f"spo_harness.demo: error: {e}", file=sys.stderr)
         return 2
+    for c in certs.values():
+        print(f"demo: design  {c.design} {c.verdict()}")
+    for r in rows:
+        if r.get("diss_covered"):
+            held = "held" if r["diss_bound_held"] else "VIOLATED"
+            print(
+                f"demo: DISS    {r['scenario']}/{r['case']}: largest |xi|/bound "
+                f"{r['diss_ratio_max']:.4g}, bound {held}"
+            )
     for f in figures:
         print(f"demo: figure  {f}")
     print(f"demo: summary {args.out / 'summary.json'}")

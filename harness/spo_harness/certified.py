@@ -1,0 +1,169 @@
+"""Which runs the theorem covers, and how close each came to the bound of `eqn: DISS`.
+
+A design's certificate (design.json `eps_certified`, `mati.eps_star`, `diss`)
+holds for the protocols it was computed for and the network of the paper's
+model (docs/design.md, "For simulators"). A run is *covered* when its design
+is certified and its case keeps to that model; only then must
+|xi|_E <= diss_bound hold. trace.csv records both sides at every recording
+instant (`xi_norm`, `diss_bound`, computed by the monitor from design.json's
+`diss` constants).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .paths import HarnessToolError
+from .trace import Run
+
+# Network options outside the paper's model: any nonzero value leaves the theorem.
+OUTSIDE_MODEL = ("loss", "duplicate", "delay_s", "jitter_s")
+# A MIATI below the design's widens the interval set the certificate is for.
+MIATI_KEYS = {"tau_miati_s": "tau_miati_s", "tau_miati_f": "tau_miati_f"}
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The part of design.json that says whether and for what the design is certified."""
+
+    design: str
+    path: Path
+    sha256: str
+    eps: float
+    eps_star: float
+    eps_certified: bool
+    diss_certified: bool
+    assumes_v2_zero: bool
+    protocols: dict[str, str]  # channel ("slow", "fast") -> protocol kind
+    timing: dict[str, float]
+
+    @property
+    def certified(self) -> bool:
+        return self.eps_certified and self.diss_certified
+
+    def verdict(self, greek: bool = False) -> str:
+        """One line: certified or not, with epsilon against epsilon* (ASCII or Greek)."""
+        e = "ε" if greek else "eps"
+        if self.certified:
+            return f"certified: {e} = {self.eps:.3g} <= {e}* = {self.eps_star:.3g}"
+        return f"NOT certified: {e} = {self.eps:.3g} > {e}* = {self.eps_star:.3g}"
+
+
+def _field(obj: object, path: str) -> object:
+    for key in path.split("."):
+        if not isinstance(obj, dict) or key not in obj:
+            raise HarnessToolError(f"design.json: missing key {path}")
+        obj = obj[key]
+    return obj
+
+
+def _number(raw: object, path: str) -> float:
+    v = _field(raw, path)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise HarnessToolError(f"design.json: {path} must be a finite number")
+    return float(v)
+
+
+def _flag(raw: object, path: str) -> bool:
+    v = _field(raw, path)
+    if not isinstance(v, bool):
+        raise HarnessToolError(f"design.json: {path} must be true or false")
+    return v
+
+
+def read_certificate(path: Path) -> Certificate:
+    """The certificate of one design.json."""
+    try:
+        data = path.read_bytes()
+        raw = json.loads(data)
+    except (OSError, ValueError) as e:
+        raise HarnessToolError(f"cannot read {path}: {e}") from e
+    protocols = {ch: str(_field(raw, f"protocol.{ch}.kind")) for ch in ("slow", "fast")}
+    return Certificate(
+        design=str(_field(raw, "name")),
+        path=path,
+        sha256=hashlib.sha256(data).hexdigest(),
+        eps=_number(raw, "plant.epsilon"),
+        eps_star=_number(raw, "mati.eps_star"),
+        eps_certified=_flag(raw, "eps_certified"),
+        diss_certified=_flag(raw, "diss.certified"),
+        assumes_v2_zero=_flag(raw, "diss.assumes_v2_zero"),
+        protocols=protocols,
+        timing={k: _number(raw, f"timing.{k}") for k in MIATI_KEYS.values()},
+    )
+
+
+def certificate_of_binary(exe: Path) -> Certificate:
+    """The certificate of the design.json a harness binary was built from (`info`)."""
+    proc = subprocess.run([str(exe), "info"], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise HarnessToolError(f"{exe.name} info failed: {proc.stderr.strip()}")
+    try:
+        info = json.loads(proc.stdout)
+        path, sha = Path(info["design_json"]), str(info["design_sha256"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise HarnessToolError(f"{exe.name} info: unexpected output: {e}") from e
+    cert = read_certificate(path)
+    if cert.sha256 != sha:
+        raise HarnessToolError(
+            f"{path} has changed since {exe.name} was built (SHA-256 differs); "
+            "rebuild with `make designs` then `make -C harness all`"
+        )
+    return cert
+
+
+def case_coverage(spec: dict[str, object], case: dict[str, object], cert: Certificate) -> str:
+    """Why the theorem does not cover this case of a scenario; "" when it does."""
+    if not cert.certified:
+        return f"design {cert.design} {cert.verdict()}"
+    net: dict[str, object] = {}
+    for part in (spec.get("network"), case.get("network")):
+        if isinstance(part, dict):
+            net.update(part)
+    for ch in ("slow", "fast"):
+        used = net.get(f"{ch}_protocol", cert.protocols[ch])
+        if used != cert.protocols[ch]:
+            return f"{ch} protocol {used}, certified for {cert.protocols[ch]}"
+    for key in OUTSIDE_MODEL:
+        v = net.get(key, 0)
+        if isinstance(v, int | float) and v != 0:
+            return f"network {key} = {v} is outside the paper's model"
+    for key, design_key in MIATI_KEYS.items():
+        v = net.get(key)
+        if isinstance(v, int | float) and v < cert.timing[design_key] - 1e-9:
+            return f"{key} = {v} below the design's {cert.timing[design_key]}"
+    if cert.assumes_v2_zero:
+        v2 = case.get("v2", (spec.get("defaults") or {}).get("v2"))  # type: ignore[union-attr]
+        if v2 not in (None, {"kind": "none"}):
+            return "the design's bound assumes v2 = 0"
+    return ""
+
+
+@dataclass(frozen=True)
+class DissCheck:
+    """|xi|_E against the right-hand side of eqn: DISS at every recorded instant."""
+
+    ratio_max: float | None  # None: a bound was not finite (e.g. no record at t = 0)
+    t_at_max: float | None
+    held: bool
+
+
+def check_diss(run: Run) -> DissCheck:
+    xi, bound = run.xi, run.columns["diss_bound"]
+    if len(xi) == 0:
+        raise HarnessToolError(f"{run.folder}/trace.csv has no rows")
+    if not np.all(np.isfinite(bound)) or np.any(bound < 0):
+        return DissCheck(None, None, False)
+    # 0 / 0 (a zero error with a zero bound) is no violation.
+    ratio = np.divide(xi, bound, out=np.where(xi > 0, np.inf, 0.0), where=bound > 0)
+    i = int(np.argmax(ratio))
+    if not math.isfinite(float(ratio[i])):
+        return DissCheck(None, float(run.t[i]), False)
+    return DissCheck(float(ratio[i]), float(run.t[i]), bool(np.all(xi <= bound)))
