@@ -89,7 +89,7 @@ demo: designs
 	$(MAKE) -C harness demo
 	@echo
 	@echo "demo: design reports  build/design/paper/report.md, build/design/multinode/report.md"
-	@echo "demo: harness results build/demo/ (paper_inputs.png, paper_noise.png, summary.md, summary.json)"
+	@echo "demo: harness results build/demo/ (paper_inputs.png, paper_noise.png, multinode_diss.png, summary.md, summary.json)"
 
 bench: deps designs
 	$(MAKE) -C firmware bench

@@ -119,6 +119,7 @@ $(SPO_LIB_F32) $(SPO_LIB_Q): firmware
 # --- demo, live, spy ------------------------------------------------------
 demo: all
 	$(PY) -m spo_harness.demo --bin-dir $(BIN) --out $(BUILD)/demo \
+	    --diss $(HARNESS_DIR)/scenarios/multinode.toml \
 	    $(HARNESS_DIR)/scenarios/paper_inputs.toml $(HARNESS_DIR)/scenarios/paper_noise.toml
 
 live: all
