@@ -48,8 +48,16 @@ deps-apt:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
 	fi
 
-# The venv is rebuilt only when requirements.txt changes.
-deps-venv: $(VENV)/.stamp
+# The venv is rebuilt only when requirements.txt changes. The project's own
+# Python packages (host_design, the harness's spo_harness and its generated LCM
+# types) are put on the venv's path by a .pth file, so `.venv/bin/python -m
+# host_design` works from any directory.
+deps-venv: $(VENV)/.stamp $(VENV)/.pth-stamp
+
+$(VENV)/.pth-stamp: $(VENV)/.stamp Makefile
+	@$(PY) -c 'import sys, sysconfig; open(sysconfig.get_paths()["purelib"] + "/spo.pth", "w").write("\n".join(sys.argv[1:]) + "\n")' \
+	  "$(ROOT)" "$(ROOT)/harness" "$(BUILD)/harness/lcmgen/python"
+	@touch $@
 
 $(VENV)/.stamp: requirements.txt
 	@echo "deps: creating project venv in $(VENV)"
