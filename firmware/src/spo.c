@@ -369,10 +369,9 @@ static void spo_update_forcing(spo_observer_t *obs, spo_num_t *num)
  *   x <- x + h (A11 x + A12 z + wx)
  *   z <- z + h (A21/eps x + A22/eps z + wz)
  * Both derivatives are evaluated at the old (x, z) before either moves. */
-static void spo_euler_step(spo_observer_t *obs, spo_num_t *num, uint32_t h_us)
+static void spo_euler_step(spo_observer_t *obs, spo_num_t *num, spo_step_t h)
 {
     const spo_config_t *c = obs->cfg;
-    const spo_step_t h = spo_s_step(h_us);
     spo_acc_t dx[SPO_MAX_NX];
     spo_acc_t dz[SPO_MAX_NZ];
     size_t i;
@@ -406,10 +405,17 @@ static void spo_flow(spo_observer_t *obs, spo_num_t *num, uint32_t dt_us)
     uint32_t left = dt_us;
     uint8_t j;
 
-    while (left > 0u) {
-        const uint32_t h_us = (left < max_step) ? left : max_step;
-        spo_euler_step(obs, num, h_us);
-        left -= h_us;
+    if (left >= max_step) {
+        /* The full step in seconds is the same for every full sub-step:
+         * convert it once, not on every step. */
+        const spo_step_t h_full = spo_s_step(max_step);
+        do {
+            spo_euler_step(obs, num, h_full);
+            left -= max_step;
+        } while (left >= max_step);
+    }
+    if (left > 0u) {
+        spo_euler_step(obs, num, spo_s_step(left));
     }
     for (j = 0; j < obs->cfg->n_nodes; j++) {
         obs->age_us[j] = spo_sat_add_u32(obs->age_us[j], dt_us);
