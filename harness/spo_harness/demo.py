@@ -250,8 +250,14 @@ def write_markdown(
     path.write_text("\n".join(lines))
 
 
-def _certificate(spec: dict[str, object], bin_dir: Path) -> Certificate:
-    return certificate_of_binary(binary(str(spec["design"]), "f32", bin_dir))
+def _certificate(
+    spec: dict[str, object], bin_dir: Path, certs: dict[str, Certificate]
+) -> Certificate:
+    """The certificate of the scenario's design, read once per design into `certs`."""
+    design = str(spec["design"])
+    if design not in certs:
+        certs[design] = certificate_of_binary(binary(design, "f32", bin_dir))
+    return certs[design]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         certs: dict[str, Certificate] = {}
         for sc in args.scenarios:
             spec = read_scenario(sc)
-            cert = certs.setdefault(str(spec["design"]), _certificate(spec, args.bin_dir))
+            cert = _certificate(spec, args.bin_dir, certs)
             runs = run_scenario(sc, args.out, args.bin_dir)
             fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}.png"
             baseline = spec.get("baseline")
@@ -287,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.diss != "none":
             sc = Path(args.diss)
             spec = read_scenario(sc)
-            cert = certs.setdefault(str(spec["design"]), _certificate(spec, args.bin_dir))
+            cert = _certificate(spec, args.bin_dir, certs)
             if not cert.certified:
                 raise HarnessToolError(
                     f"--diss {sc}: design {cert.design} is {cert.verdict()}; "
