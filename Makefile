@@ -37,6 +37,8 @@ help:
 
 deps: deps-apt deps-venv
 
+# Installs whichever of APT_PACKAGES is missing; other targets reuse it with
+# their own list (`$(MAKE) deps-apt APT_PACKAGES=...`).
 deps-apt:
 	@missing=""; for p in $(APT_PACKAGES); do \
 	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; \
@@ -108,14 +110,7 @@ bench: deps designs
 FUZZ_PACKAGES := clang libclang-rt-14-dev
 
 fuzz: deps
-	@missing=""; for p in $(FUZZ_PACKAGES); do \
-	  dpkg-query -W -f='$${Status}' "$$p" 2>/dev/null | grep -q "ok installed" || missing="$$missing $$p"; \
-	done; \
-	if [ -n "$$missing" ]; then \
-	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; \
-	  $$SUDO apt-get update -q; \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
-	fi
+	@$(MAKE) --no-print-directory deps-apt APT_PACKAGES="$(FUZZ_PACKAGES)"
 	$(MAKE) -C firmware fuzz
 
 live: designs
