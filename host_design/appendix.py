@@ -113,76 +113,125 @@ def _projections(plant: Plant) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return on_es, on_ys
 
 
-def appendix_constants(
+@dataclass(frozen=True)
+class SlowTerms:
+    """The part of the appendix fixed by Condition 2's solution (no lambda_s*, eta_s)."""
+
+    lmi: LMIResult
+    eta_11: float
+    eta_12: float
+    a_vs_v1: float
+    a_vs_v2: float
+    a_s: float
+    a_vs: float
+    abar_vs: float
+    norm_pe: float  # |P_s E|
+    norm_ce: float  # |C1s E|
+
+
+@dataclass(frozen=True)
+class FastTerms:
+    """The part of the appendix fixed by Condition 1's solution (no lambda_f*)."""
+
+    lmi: LMIResult
+    a_f: float
+    a_vf: float
+    abar_vf: float
+    # (|P_f K M|, |C2s M|) for M = S, E, A14r, A15r (b2, b3_0, beta_1, beta_2 of A4)
+    pairs: tuple[tuple[float, float], ...]
+    beta3: float
+    lam: tuple[float, float, float, float, float]  # lambda1..lambda5
+
+
+def slow_terms(
+    plant: Plant, em: ErrorMatrices, ps: ProtocolConstants, slow: LMIResult
+) -> SlowTerms:
+    """A1-A3 for one solution of Condition 2: computed once, shared by every lambda_s*."""
+    # A1. Split of eta_1 (eqn: completion of squares 1).
+    l14 = norm2(em.A14r) ** 2
+    l15 = norm2(em.A15r) ** 2
+    eta_11, eta_12 = _split(slow.eta_1, [math.sqrt(l14), math.sqrt(l15)])
+    # A2. Sandwich bounds of V_s.
+    ev_s = np.linalg.eigvalsh(slow.P)
+    return SlowTerms(
+        lmi=slow, eta_11=eta_11, eta_12=eta_12, a_vs_v1=l14 / eta_11, a_vs_v2=l15 / eta_12,
+        a_s=slow.a_rho * min(1.0, ps.a_w**2), a_vs=float(ev_s[0]), abar_vs=float(ev_s[-1]),
+        norm_pe=norm2(slow.P @ em.E), norm_ce=norm2(plant.mats["C1s"] @ em.E),
+    )  # fmt: skip
+
+
+def fast_terms(
     plant: Plant,
     em: ErrorMatrices,
     ps: ProtocolConstants,
     pf: ProtocolConstants,
-    slow: LMIResult,
     fast: LMIResult,
-    lam_s_star: float,
-    eta_s: float,
-    lam_f_star: float,
-    opts: Options,
-) -> Appendix:
-    """Compute the appendix chain (docs/theory.md, sections A1-A9)."""
-    m = plant.mats
-    c1s, c2s = m["C1s"], m["C2s"]
-    gs, gf = slow.gamma, fast.gamma
-    tau_m, tau_M = plant.tau_miati_s, plant.tau_mati_s
-
-    # A1. Splits of eta_s (Lemma phi_s) and eta_1 (eqn: completion of squares 1).
-    c_v1, c_v2, c_u = em.a_w_s_v1**2, em.a_w_s_v2**2, ps.m**2
-    if opts.eta_split_s is not None:
-        eta_s1, eta_s2, eta_s3 = _split(eta_s, list(opts.eta_split_s), floor=0.0)
-    else:
-        eta_s1, eta_s2, eta_s3 = _split(eta_s, [math.sqrt(c_v1), math.sqrt(c_v2), math.sqrt(c_u)])
-    l14 = norm2(em.A14r) ** 2
-    l15 = norm2(em.A15r) ** 2
-    eta_11, eta_12 = _split(slow.eta_1, [math.sqrt(l14), math.sqrt(l15)])
-    a_vs_v1, a_vs_v2 = l14 / eta_11, l15 / eta_12
-
-    # A2. Sandwich bounds of U_s and U_f.
-    a_s = slow.a_rho * min(1.0, ps.a_w**2)
-    a_f = fast.a_rho * min(1.0, pf.a_w**2)
-    ev_s = np.linalg.eigvalsh(slow.P)
+) -> FastTerms:
+    """A2, A4, A5 for one solution of Condition 1: computed once, shared by every lambda_f*."""
+    c2s = plant.mats["C2s"]
     ev_f = np.linalg.eigvalsh(fast.P)
-    a_vs, abar_vs = float(ev_s[0]), float(ev_s[-1])
-    a_vf, abar_vf = float(ev_f[0]), float(ev_f[-1])
-    a_us = min(a_vs, gs * lam_s_star * ps.a_w**2)
-    abar_us = max(abar_vs, gs * ps.abar_w**2 / lam_s_star)
-    a_uf = min(a_vf, gf * lam_f_star * pf.a_w**2)
-    abar_uf = max(abar_vf, gf * pf.abar_w**2 / lam_f_star)
-
-    # A3. b1: slow Lyapunov function against the fast coupling E (delta_y, e_f).
-    e = em.E
-    b1 = math.hypot(
-        2.0 * norm2(slow.P @ e), 2.0 * gs * ps.abar_w * ps.m * norm2(c1s @ e) / lam_s_star
-    )
-
     # A4. b2, b3, a_Delta: fast Lyapunov function against (1/eps)(F_xif(eps) - F_xif(0)).
-    kmat = em.Hx + em.Hys @ c1s
+    kmat = em.Hx + em.Hys @ plant.mats["C1s"]
     pk = fast.P @ kmat
-    c2 = 2.0 * gf * pf.abar_w * pf.m / lam_f_star
-
-    def pair(mat: np.ndarray) -> float:
-        return math.hypot(2.0 * norm2(pk @ mat), c2 * norm2(c2s @ mat))
-
-    b2 = pair(em.S)
-    b3_0 = pair(e)
-    betas = [pair(em.A14r), pair(em.A15r), 2.0 * norm2(fast.P @ em.Hus)]
-
+    mats = (em.S, em.E, em.A14r, em.A15r)
+    pairs = tuple((norm2(pk @ mat), norm2(c2s @ mat)) for mat in mats)
     # A5. lambda1..lambda5 (eqn: Vf at slow jumps - Observer).
     proj_es, proj_ys = _projections(plant)
     root = np.real(sqrtm(fast.P))
     hes = np.hstack([em.Hys, em.Hus])
     g_e = max(norm2(root @ hes @ p) for p in proj_es)
     g_v = max(norm2(root @ em.Hys @ q) for q in proj_ys)
-    lam1 = (g_e / ps.a_w) ** 2
-    lam2 = 2.0 * g_e / ps.a_w
-    lam3 = g_v**2
-    lam4 = 2.0 * g_v
-    lam5 = 2.0 * g_e * g_v / ps.a_w
+    lam = ((g_e / ps.a_w) ** 2, 2.0 * g_e / ps.a_w, g_v**2, 2.0 * g_v, 2.0 * g_e * g_v / ps.a_w)
+    return FastTerms(
+        lmi=fast, a_f=fast.a_rho * min(1.0, pf.a_w**2), a_vf=float(ev_f[0]),
+        abar_vf=float(ev_f[-1]), pairs=pairs, beta3=2.0 * norm2(fast.P @ em.Hus), lam=lam,
+    )  # fmt: skip
+
+
+def appendix_constants(
+    plant: Plant,
+    em: ErrorMatrices,
+    ps: ProtocolConstants,
+    pf: ProtocolConstants,
+    st: SlowTerms,
+    ft: FastTerms,
+    lam_s_star: float,
+    eta_s: float,
+    lam_f_star: float,
+    opts: Options,
+) -> Appendix:
+    """Compute the appendix chain (docs/theory.md, sections A1-A9)."""
+    gs, gf = st.lmi.gamma, ft.lmi.gamma
+    tau_m, tau_M = plant.tau_miati_s, plant.tau_mati_s
+
+    # A1. Splits of eta_s (Lemma phi_s); eta_1's is in slow_terms.
+    c_v1, c_v2, c_u = em.a_w_s_v1**2, em.a_w_s_v2**2, ps.m**2
+    if opts.eta_split_s is not None:
+        eta_s1, eta_s2, eta_s3 = _split(eta_s, list(opts.eta_split_s), floor=0.0)
+    else:
+        eta_s1, eta_s2, eta_s3 = _split(eta_s, [math.sqrt(c_v1), math.sqrt(c_v2), math.sqrt(c_u)])
+    eta_11, eta_12 = st.eta_11, st.eta_12
+    a_vs_v1, a_vs_v2 = st.a_vs_v1, st.a_vs_v2
+
+    # A2. Sandwich bounds of U_s and U_f.
+    a_s, a_f = st.a_s, ft.a_f
+    a_vs, abar_vs = st.a_vs, st.abar_vs
+    a_vf, abar_vf = ft.a_vf, ft.abar_vf
+    a_us = min(a_vs, gs * lam_s_star * ps.a_w**2)
+    abar_us = max(abar_vs, gs * ps.abar_w**2 / lam_s_star)
+    a_uf = min(a_vf, gf * lam_f_star * pf.a_w**2)
+    abar_uf = max(abar_vf, gf * pf.abar_w**2 / lam_f_star)
+
+    # A3. b1: slow Lyapunov function against the fast coupling E (delta_y, e_f).
+    b1 = math.hypot(2.0 * st.norm_pe, 2.0 * gs * ps.abar_w * ps.m * st.norm_ce / lam_s_star)
+
+    # A4. b2, b3, a_Delta: fast Lyapunov function against (1/eps)(F_xif(eps) - F_xif(0)).
+    c2 = 2.0 * gf * pf.abar_w * pf.m / lam_f_star
+    b2, b3_0, beta1, beta2 = (math.hypot(2.0 * npk, c2 * nc) for npk, nc in ft.pairs)
+    betas = [beta1, beta2, ft.beta3]
+
+    # A5. lambda1..lambda5 (eqn: Vf at slow jumps - Observer), in fast_terms.
+    lam1, lam2, lam3, lam4, lam5 = ft.lam
 
     # A6. mu, mu1, lambda-tilde, lambda, d (eqn: d - Observer), a_d (eqn: a_d - Observer).
     lam11 = a_s / abar_us

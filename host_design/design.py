@@ -27,7 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from host_design.appendix import Appendix, appendix_constants
+from host_design.appendix import (
+    Appendix,
+    FastTerms,
+    appendix_constants,
+    fast_terms,
+    slow_terms,
+)
 from host_design.errors import DesignError, InfeasibleError
 from host_design.lmi import Condition, Conditions, LMIResult
 from host_design.matrices import ErrorMatrices, error_matrices
@@ -116,6 +122,7 @@ class Designer:
         rho_s = (opts.a_rho_s,) if opts.a_rho_s is not None else grid
         fasts = self._solve_all(self.cond.fast, em.A11f, em.A12f, em.AHf, rho_f)
         slows = self._solve_all(self.cond.slow, em.A11s, em.A12s, em.AHs, rho_s)
+        fast_parts: list[FastTerms] = []  # filled when first needed, as before the hoisting
         tau = plant.tau_mati_s
         best: DesignPoint | None = None
         reasons: list[str] = []
@@ -138,13 +145,16 @@ class Designer:
                 top = lambda_max_for(em.L_s, rs.gamma, tau, self.ps.lam)
                 lam_s_list = [self.ps.lam + f * (top - self.ps.lam) for f in fracs]
                 lam_s_list = [x for x in lam_s_list if x > 0.0]
+            st = slow_terms(plant, em, self.ps, rs)
             for lam_s in lam_s_list:
                 try:
                     eta_s = lemma_eta(em.L_s, rs.gamma, lam_s, tau)
                 except InfeasibleError as exc:
                     reasons.append(str(exc))
                     continue
-                for rf in fasts:
+                if not fast_parts:
+                    fast_parts = [fast_terms(plant, em, self.ps, self.pf, rf) for rf in fasts]
+                for rf, ft in zip(fasts, fast_parts, strict=True):
                     if opts.lambda_f_star is not None:
                         if opts.lambda_f_star < self.pf.lam:
                             raise DesignError(
@@ -158,7 +168,7 @@ class Designer:
                     for lam_f in lam_f_list:
                         t_star = mati_T(em.L_f, rf.gamma, lam_f)
                         app = appendix_constants(
-                            plant, em, self.ps, self.pf, rs, rf, lam_s, eta_s, lam_f, opts
+                            plant, em, self.ps, self.pf, st, ft, lam_s, eta_s, lam_f, opts
                         )
                         score = self._score(app, rs.gamma, rf.gamma, t_s, t_star)
                         if best is None or score > best.score:
