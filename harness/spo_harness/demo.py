@@ -164,8 +164,7 @@ def summarize(
         }
         if base is not None and r is not base:
             # Largest |xi - xi_baseline| over the last fifth of the run.
-            last = r.t >= r.t[-1] - 0.2 * (r.t[-1] - r.t[0])
-            row["ultimate_bound_vs_baseline"] = float(noise_driven(r, base)[last].max())
+            row["ultimate_bound_vs_baseline"] = float(noise_driven(r, base)[r.last_fifth()].max())
         if cert is not None and spec is not None:
             row["design_certified"] = cert.certified
             row["eps"], row["eps_star"] = cert.eps, cert.eps_star

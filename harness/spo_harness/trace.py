@@ -38,10 +38,14 @@ class Run:
             raise HarnessToolError(f"{self.folder}/trace.csv has no column {name}_0")
         return np.stack(cols, axis=1)
 
+    def last_fifth(self) -> np.ndarray:
+        """Mask of the rows in the last fifth of the run (where ultimate bounds are read)."""
+        t = self.t
+        return t >= t[-1] - 0.2 * (t[-1] - t[0])
+
     def ultimate_bound(self) -> float:
         """Largest |xi|_E over the last fifth of the run."""
-        t = self.t
-        return float(self.xi[t >= t[-1] - 0.2 * (t[-1] - t[0])].max())
+        return float(self.xi[self.last_fifth()].max())
 
 
 def read_trace(path: Path) -> dict[str, np.ndarray]:
