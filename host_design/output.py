@@ -146,11 +146,11 @@ def build_json(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, Any]:
         "certificates": {
             "condition_1": {
                 "lambda_max": pt.fast.lam_max, "margin": pt.fast.margin,
-                "solver": pt.fast.solver, "P_min_eig": float(np.linalg.eigvalsh(pt.fast.P)[0]),
+                "solver": pt.fast.solver, "P_min_eig": app.a_Vf,
             },
             "condition_2": {
                 "lambda_max": pt.slow.lam_max, "margin": pt.slow.margin,
-                "solver": pt.slow.solver, "P_min_eig": float(np.linalg.eigvalsh(pt.slow.P)[0]),
+                "solver": pt.slow.solver, "P_min_eig": app.a_Vs,
             },
             "lemma_phi_s": {"fall_time": phi_end, "tau_mati_s": plant.tau_mati_s,
                             "residual": phi_end - plant.tau_mati_s},
