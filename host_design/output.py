@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from host_design import __version__
-from host_design.codegen import config_arrays, fixed_format, generate
+from host_design.codegen import FixedFormat, config_arrays, fixed_format, generate
 from host_design.design import Designer, DesignPoint
 from host_design.errors import DesignError
 from host_design.lmi import block_matrix
@@ -90,14 +90,12 @@ def euler_steps(plant: Plant, tau_miati_f: float) -> tuple[float, float]:
     return h_max, rec
 
 
-def build_json(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, Any]:
+def build_json(plant: Plant, dz: Designer, pt: DesignPoint, fmt: FixedFormat) -> dict[str, Any]:
     em, app = pt.em, pt.app
     eps = plant.epsilon
     tau_mati_f = eps * pt.T_star
     tau_miati_f = plant.a_fast * tau_mati_f
     h_max, h_rec = euler_steps(plant, tau_miati_f)
-    arrays = config_arrays(plant, pt.gains)
-    fmt = fixed_format(plant, arrays)
     phi_end = fall_time(em.L_s, pt.slow.gamma, pt.lambda_s_star, pt.eta_s)
     l2f_zero = bool(np.all(pt.gains["L2f"] == 0.0))
     eps_ok = bool(eps <= app.eps_star)
@@ -440,13 +438,14 @@ def firmware_timing(doc: dict[str, Any]) -> tuple[int, tuple[int, int, int]]:
 def render_outputs(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, bytes]:
     """Every output file (relative path -> bytes), computed before anything is written,
     so that an error in any of them leaves the output directory untouched."""
-    doc = build_json(plant, dz, pt)
+    arrays = config_arrays(plant, pt.gains)
+    fmt = fixed_format(plant, arrays)
+    doc = build_json(plant, dz, pt, fmt)
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     data = text.encode("utf-8")
     sha = hashlib.sha256(data).hexdigest()
     step_us, mati_us = firmware_timing(doc)
-    arrays = config_arrays(plant, pt.gains)
-    header, source = generate(plant, pt.gains, fixed_format(plant, arrays), step_us, mati_us, sha)
+    header, source = generate(plant, arrays, fmt, step_us, mati_us, sha)
     return {
         "design.json": data,
         "firmware/spo_design.h": header.encode("utf-8"),
