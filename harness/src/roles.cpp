@@ -56,9 +56,10 @@ PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, cons
       schedule_(d, c.network, info.seed),
       proto_s_(c.network.slow_protocol.value_or(d.protocol_slow), d.nodes_of(kSlow), "slow"),
       proto_f_(c.network.fast_protocol.value_or(d.protocol_fast), d.nodes_of(kFast), "fast"),
+      input_nodes_(d.nodes_of(kInput)),
       net_rng_(Rng::derive(info.seed, 0x2e7)),
       watch_(bus, peer_timeout_s) {
-    if (d.nodes_of(kInput).empty()) throw HarnessError("design: no input node carries u_s");
+    if (input_nodes_.empty()) throw HarnessError("design: no input node carries u_s");
     noise_[kSlow] = expand(c.v1, d.n_ys(), "v1");
     noise_[kFast] = expand(c.v2, d.n_yf(), "v2");
     const int rows[2] = {d.n_ys(), d.n_yf()};
@@ -202,7 +203,7 @@ void PlantRole::transmit(int64_t t_us, Channel ch) {
     send_node(proto.pick(err), t_us, false);
     if (ch == kSlow) {
         // The input node transmits at the slow instants (docs/harness.md).
-        for (int node : d_.nodes_of(kInput)) send_node(node, t_us, false);
+        for (int node : input_nodes_) send_node(node, t_us, false);
     }
 }
 

@@ -88,6 +88,7 @@ class PlantRole {
     Plant plant_;
     OutputSchedule schedule_;
     Protocol proto_s_, proto_f_;
+    std::vector<int> input_nodes_;  // nodes of u_s, which transmit at every slow instant
     std::vector<NoiseModel> noise_[2];
     std::vector<Rng> noise_rng_[2];
     Rng net_rng_;
