@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import warnings
@@ -14,7 +13,7 @@ from scipy.integrate import IntegrationWarning
 
 from host_design.design import Designer
 from host_design.errors import DesignError
-from host_design.output import render_outputs
+from host_design.output import render_outputs, write_files
 from host_design.plant import load_plant
 
 
@@ -60,10 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         if out.exists() and not out.is_dir():
             raise DesignError(f"--out {out}: exists and is not a directory")
         # everything is computed: only now touch the output directory
-        (out / "firmware").mkdir(parents=True, exist_ok=True)
-        for rel, data in files.items():
-            (out / rel).write_bytes(data)
-        doc = json.loads(files["design.json"])
+        doc = write_files(files, out)
     except DesignError as exc:
         msg = " ".join(str(exc).split())  # one line, whatever a solver put in its message
         sys.stderr.write(f"host_design: error: {msg}\n")

@@ -454,11 +454,15 @@ def render_outputs(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, byt
     }
 
 
-def write_outputs(plant: Plant, dz: Designer, pt: DesignPoint, out: Path) -> dict[str, Any]:
-    """Write design.json, report.md, firmware/spo_design.{h,c}; return the JSON document."""
-    files = render_outputs(plant, dz, pt)
+def write_files(files: dict[str, bytes], out: Path) -> dict[str, Any]:
+    """Write the files of :func:`render_outputs` under ``out``; return the JSON document."""
     (out / "firmware").mkdir(parents=True, exist_ok=True)
     for rel, data in files.items():
         (out / rel).write_bytes(data)
     doc: dict[str, Any] = json.loads(files["design.json"])
     return doc
+
+
+def write_outputs(plant: Plant, dz: Designer, pt: DesignPoint, out: Path) -> dict[str, Any]:
+    """Write design.json, report.md, firmware/spo_design.{h,c}; return the JSON document."""
+    return write_files(render_outputs(plant, dz, pt), out)
