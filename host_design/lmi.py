@@ -74,6 +74,13 @@ def _solve(prob: cp.Problem, condition: str) -> str:
     raise SolverError(f"{condition}: no solver returned a solution ({last})")
 
 
+def _top_left(
+    P: np.ndarray, A: np.ndarray, AH: np.ndarray, a_rho: float, eta_1: float
+) -> np.ndarray:
+    """Top-left block X = P A + A^T P + eta_1 P^T P + a_rho I + A_H^T A_H of the block LMI."""
+    return P @ A + A.T @ P + eta_1 * P.T @ P + a_rho * np.eye(A.shape[0]) + AH.T @ AH
+
+
 def block_matrix(
     P: np.ndarray,
     A: np.ndarray,
@@ -86,8 +93,8 @@ def block_matrix(
     abar_w: float,
 ) -> np.ndarray:
     """The paper's block matrix of `eqn: LMI BL` (eta_1 = 0) / `eqn: LMI reduced`."""
-    n, k = A.shape[0], B.shape[1]
-    x = P @ A + A.T @ P + eta_1 * P.T @ P + a_rho * np.eye(n) + AH.T @ AH
+    k = B.shape[1]
+    x = _top_left(P, A, AH, a_rho, eta_1)
     top = np.hstack([x, P @ B])
     bottom = np.hstack([B.T @ P, (a_rho * abar_w**2 - gamma**2 * a_w**2) * np.eye(k)])
     m = np.vstack([top, bottom])
@@ -115,8 +122,7 @@ def certify(
     lam_p = float(np.linalg.eigvalsh(P)[0])
     if not lam_p > 0.0:
         raise CertificateError(f"{name}: P > 0", -lam_p, 0.0)
-    n = A.shape[0]
-    x = P @ A + A.T @ P + eta_1 * P.T @ P + a_rho * np.eye(n) + AH.T @ AH
+    x = _top_left(P, A, AH, a_rho, eta_1)
     x = 0.5 * (x + x.T)
     lam_x = float(np.linalg.eigvalsh(x)[-1])
     if not lam_x < 0.0:
