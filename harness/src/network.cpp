@@ -56,16 +56,10 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
     next_s_ = draw_slow();
 }
 
-int64_t OutputSchedule::draw_slow() {
-    if (mode_ == "periodic") return last_s_ + period_s_;
-    if (mode_ == "worst_case") return last_s_ + mati_s_;
-    return last_s_ + miati_s_ + static_cast<int64_t>(rng_.uniform() * static_cast<double>(mati_s_ - miati_s_ + 1));
-}
-
-int64_t OutputSchedule::draw_fast() {
-    if (mode_ == "periodic") return last_f_ + period_f_;
-    if (mode_ == "worst_case") return last_f_ + mati_f_;
-    return last_f_ + miati_f_ + static_cast<int64_t>(rng_.uniform() * static_cast<double>(mati_f_ - miati_f_ + 1));
+int64_t OutputSchedule::draw(int64_t last, int64_t period, int64_t miati, int64_t mati) {
+    if (mode_ == "periodic") return last + period;
+    if (mode_ == "worst_case") return last + mati;
+    return last + miati + static_cast<int64_t>(rng_.uniform() * static_cast<double>(mati - miati + 1));
 }
 
 void OutputSchedule::emit(int64_t t, Channel ch) {

@@ -36,8 +36,10 @@ class OutputSchedule {
     int64_t mati_f_us() const { return mati_f_; }
 
   private:
-    int64_t draw_slow();
-    int64_t draw_fast();
+    // The instant after `last` in the timing mode: `period`, the MATI, or uniform in [MIATI, MATI].
+    int64_t draw(int64_t last, int64_t period, int64_t miati, int64_t mati);
+    int64_t draw_slow() { return draw(last_s_, period_s_, miati_s_, mati_s_); }
+    int64_t draw_fast() { return draw(last_f_, period_f_, miati_f_, mati_f_); }
     void iterate();
     void emit(int64_t t, Channel ch);
 
