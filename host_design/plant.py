@@ -162,6 +162,13 @@ def _matrix(raw: Any, fieldname: str, shape: tuple[int | None, int | None]) -> n
     return mat
 
 
+def _square(doc: dict[str, Any], key: str) -> np.ndarray:
+    mat = _matrix(doc[key], key, (None, None))
+    if mat.shape[1] != mat.shape[0]:
+        raise PlantFileError(key, f"must be square, has shape {mat.shape[0]}x{mat.shape[1]}")
+    return mat
+
+
 def _number(
     table: dict[str, Any],
     key: str,
@@ -349,14 +356,8 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     for m in MATRICES:
         if m not in doc:
             raise PlantFileError(m, "missing")
-    a11 = _matrix(doc["A11"], "A11", (None, None))
-    nx = a11.shape[0]
-    if a11.shape[1] != nx:
-        raise PlantFileError("A11", f"must be square, has shape {a11.shape[0]}x{a11.shape[1]}")
-    a22 = _matrix(doc["A22"], "A22", (None, None))
-    nz = a22.shape[0]
-    if a22.shape[1] != nz:
-        raise PlantFileError("A22", f"must be square, has shape {a22.shape[0]}x{a22.shape[1]}")
+    a11, a22 = _square(doc, "A11"), _square(doc, "A22")
+    nx, nz = a11.shape[0], a22.shape[0]
     b1 = _matrix(doc["B1"], "B1", (nx, None))
     nu = b1.shape[1]
     c1s = _matrix(doc["C1s"], "C1s", (None, nx))
