@@ -64,6 +64,11 @@ def _frac_bits(magnitude: float, what: str) -> int:
     return min(q, 30)
 
 
+def _fix(v: np.ndarray | float, frac: int) -> np.ndarray | np.floating:
+    """v * 2^frac rounded half away from zero, as SPO_FIX in spo_scalar.h does."""
+    return np.sign(v) * np.floor(np.abs(v) * 2.0**frac + 0.5)
+
+
 def fixed_format(plant: Plant, arrays: dict[str, np.ndarray]) -> FixedFormat:
     sig = max(plant.ranges.values())
     coef = max(float(np.max(np.abs(a))) for a in arrays.values())
@@ -71,14 +76,13 @@ def fixed_format(plant: Plant, arrays: dict[str, np.ndarray]) -> FixedFormat:
     q_coef = _frac_bits(coef, "largest configuration coefficient")
     err = 0.0
     for a in arrays.values():
-        q = np.sign(a) * np.floor(np.abs(a) * 2.0**q_coef + 0.5) / 2.0**q_coef
+        q = _fix(a, q_coef) / 2.0**q_coef
         err = max(err, float(np.max(np.abs(q - a))))
     return FixedFormat(q_sig, q_coef, sig, coef, err / max(coef, 1e-300))
 
 
 def _q(v: float, frac: int) -> int:
-    # Round half away from zero, as SPO_FIX in spo_scalar.h does.
-    i = int(math.copysign(math.floor(abs(v) * 2.0**frac + 0.5), v))
+    i = int(_fix(v, frac))
     if not -(2**31) <= i < 2**31:
         raise DesignError(f"value {v:g} overflows int32 at {frac} fractional bits")
     return int(i)
