@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <limits>
+#include <tuple>
+#include <utility>
 
 extern "C" {
 #include "spo/spo.h"
@@ -50,10 +52,12 @@ std::vector<double> from_real(const std::vector<spo_real_t> &v, size_t n) {
     return out;
 }
 
-std::vector<double> held(const spo_observer_t *o, uint8_t ch, size_t n, bool observer_side) {
+// The held values of one channel and, for an output channel, the observer's
+// outputs held with them (y_hat, yo_hat of spo_get_held), from one call.
+std::pair<std::vector<double>, std::vector<double>> held(const spo_observer_t *o, uint8_t ch, size_t n) {
     std::vector<spo_real_t> y(n + 1), yo(n + 1);
     if (spo_get_held(o, ch, y.data(), yo.data(), n) != SPO_OK) throw HarnessError("firmware: spo_get_held failed");
-    return from_real(observer_side ? yo : y, n);
+    return {from_real(y, n), from_real(yo, n)};
 }
 }  // namespace
 
@@ -107,13 +111,11 @@ void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     e.n_z = static_cast<int16_t>(c.n_z);
     e.z_o = from_real(z, c.n_z);
     e.n_ys = static_cast<int16_t>(c.n_ys);
-    e.ys_held = held(o, SPO_CH_SLOW, c.n_ys, false);
-    e.yos_held = held(o, SPO_CH_SLOW, c.n_ys, true);
+    std::tie(e.ys_held, e.yos_held) = held(o, SPO_CH_SLOW, c.n_ys);
     e.n_yf = static_cast<int16_t>(c.n_yf);
-    e.yf_held = held(o, SPO_CH_FAST, c.n_yf, false);
-    e.yof_held = held(o, SPO_CH_FAST, c.n_yf, true);
+    std::tie(e.yf_held, e.yof_held) = held(o, SPO_CH_FAST, c.n_yf);
     e.n_u = static_cast<int16_t>(c.n_u);
-    e.u_held = held(o, SPO_CH_INPUT, c.n_u, false);
+    e.u_held = held(o, SPO_CH_INPUT, c.n_u).first;
     spo_diag_t d;
     if (spo_get_diag(o, &d) != SPO_OK) throw HarnessError("firmware: spo_get_diag failed");
     e.fw_t_us = d.t_us;
