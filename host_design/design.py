@@ -110,6 +110,18 @@ class Designer:
             raise first
         return out
 
+    def _lambda_f_list(self, fracs: tuple[float, ...]) -> list[float]:
+        """Candidates for lambda_f*: the plant file's value, or fractions of [lambda_f, 1)."""
+        lam_f_star = self.plant.options.lambda_f_star
+        if lam_f_star is not None:
+            if lam_f_star < self.pf.lam:
+                raise DesignError(
+                    f"design.lambda_f_star = {lam_f_star} must be >= lambda_f = {self.pf.lam:.4g}"
+                )
+            return [lam_f_star]
+        lo = max(self.pf.lam, 0.05)
+        return [lo + f * (0.95 - lo) for f in fracs]
+
     def evaluate(self, values: dict[str, float], coarse: bool = False) -> DesignPoint:
         """Best certified design point for gain parameters ``values``."""
         self.evaluations += 1
@@ -123,6 +135,7 @@ class Designer:
         fasts = self._solve_all(self.cond.fast, em.A11f, em.A12f, em.AHf, rho_f)
         slows = self._solve_all(self.cond.slow, em.A11s, em.A12s, em.AHs, rho_s)
         fast_parts: list[FastTerms] = []  # filled when first needed, as before the hoisting
+        lam_f_list: list[float] = []
         tau = plant.tau_mati_s
         best: DesignPoint | None = None
         reasons: list[str] = []
@@ -152,19 +165,10 @@ class Designer:
                 except InfeasibleError as exc:
                     reasons.append(str(exc))
                     continue
-                if not fast_parts:
+                if not fast_parts:  # the same for every slow candidate: built once
+                    lam_f_list = self._lambda_f_list(fracs)
                     fast_parts = [fast_terms(plant, em, self.ps, self.pf, rf) for rf in fasts]
                 for rf, ft in zip(fasts, fast_parts, strict=True):
-                    if opts.lambda_f_star is not None:
-                        if opts.lambda_f_star < self.pf.lam:
-                            raise DesignError(
-                                f"design.lambda_f_star = {opts.lambda_f_star} must be >= "
-                                f"lambda_f = {self.pf.lam:.4g}"
-                            )
-                        lam_f_list = [opts.lambda_f_star]
-                    else:
-                        lo = max(self.pf.lam, 0.05)
-                        lam_f_list = [lo + f * (0.95 - lo) for f in fracs]
                     for lam_f in lam_f_list:
                         t_star = mati_T(em.L_f, rf.gamma, lam_f)
                         app = appendix_constants(
