@@ -259,6 +259,11 @@ def _certificate(
     return certs[design]
 
 
+def _figure_path(out: Path, spec: dict[str, object], suffix: str = "") -> Path:
+    """out/<scenario name, as a safe file name><suffix>.png"""
+    return out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}{suffix}.png"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -281,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             spec = read_scenario(sc)
             cert = _certificate(spec, args.bin_dir, certs)
             runs = run_scenario(sc, args.out, args.bin_dir)
-            fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}.png"
+            fig = _figure_path(args.out, spec)
             baseline = spec.get("baseline")
             title = f"{spec.get('title', spec['name'])}\ndesign {cert.design}: " + cert.verdict(
                 greek=True
@@ -310,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"{cert.protocols['fast']}, no loss, duplication or delay)"
                 )
             runs = run_scenario(sc, args.out, args.bin_dir, cases=covered)
-            fig = args.out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}_diss.png"
+            fig = _figure_path(args.out, spec, "_diss")
             plot_diss(runs, cert, f"{spec['name']}: |xi|_E against the bound of eqn: DISS", fig)
             figures.append(fig)
             rows += summarize(runs, None, cert, spec)
