@@ -43,27 +43,18 @@ def run_live(
     if duration is not None:
         common += ["--duration", str(duration)]
     folder = out / case
-    procs = {
-        "monitor": subprocess.Popen(
-            [str(exe), "live", "--role", "monitor", *common, "--out", str(folder)],
+
+    def start(role: str, *extra: str) -> subprocess.Popen[str]:
+        return subprocess.Popen(
+            [str(exe), "live", "--role", role, *common, *extra],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-        ),
-        "observer": subprocess.Popen(
-            [str(exe), "live", "--role", "observer", *common],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        ),
-    }
+        )
+
+    procs = {"monitor": start("monitor", "--out", str(folder)), "observer": start("observer")}
     time.sleep(settle_s)
-    procs["plant"] = subprocess.Popen(
-        [str(exe), "live", "--role", "plant", *common],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    procs["plant"] = start("plant")
     length_s = (duration if duration is not None else _scenario_duration(scenario)) / speed
     deadline = time.monotonic() + length_s + grace_s
     results = {}
