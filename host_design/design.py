@@ -83,6 +83,23 @@ class Designer:
             plant.n_x, plant.n_ys + plant.n_u, plant.n_z, plant.n_yf, self.ps, self.pf
         )
         self.evaluations = 0
+        self._check_lambda_stars()
+
+    def _check_lambda_stars(self) -> None:
+        """lambda_s* > lambda_s and lambda_f* >= lambda_f (Lemma phi_s, Theorem H) depend
+        only on the plant file and the protocols: check them once, before any search,
+        so a bad value is named instead of failing every candidate."""
+        opts = self.plant.options
+        if opts.lambda_s_star is not None and not opts.lambda_s_star > self.ps.lam:
+            raise DesignError(
+                f"design.lambda_s_star = {opts.lambda_s_star} must exceed "
+                f"lambda_s = {self.ps.lam:.4g}"
+            )
+        if opts.lambda_f_star is not None and opts.lambda_f_star < self.pf.lam:
+            raise DesignError(
+                f"design.lambda_f_star = {opts.lambda_f_star} must be >= "
+                f"lambda_f = {self.pf.lam:.4g}"
+            )
 
     def _score(self, app: Appendix, gs: float, gf: float, t_s: float, t_star: float) -> float:
         obj = self.plant.options.objective
@@ -114,10 +131,6 @@ class Designer:
         """Candidates for lambda_f*: the plant file's value, or fractions of [lambda_f, 1)."""
         lam_f_star = self.plant.options.lambda_f_star
         if lam_f_star is not None:
-            if lam_f_star < self.pf.lam:
-                raise DesignError(
-                    f"design.lambda_f_star = {lam_f_star} must be >= lambda_f = {self.pf.lam:.4g}"
-                )
             return [lam_f_star]
         lo = max(self.pf.lam, 0.05)
         return [lo + f * (0.95 - lo) for f in fracs]
@@ -148,11 +161,6 @@ class Designer:
                 )
                 continue
             if opts.lambda_s_star is not None:
-                if not opts.lambda_s_star > self.ps.lam:
-                    raise DesignError(
-                        f"design.lambda_s_star = {opts.lambda_s_star} must exceed "
-                        f"lambda_s = {self.ps.lam:.4g}"
-                    )
                 lam_s_list = [opts.lambda_s_star]
             else:
                 top = lambda_max_for(em.L_s, rs.gamma, tau, self.ps.lam)

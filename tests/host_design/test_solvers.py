@@ -89,3 +89,24 @@ def test_a_result_failing_every_margin_is_an_error_not_an_output(monkeypatch):
     monkeypatch.setattr(lmi, "certify", always_fails)
     with pytest.raises(CertificateError):
         cond.solve(a, b, ah, 0.5)
+
+
+MULTINODE = tomllib.loads((ROOT / "host_design/examples/multinode.toml").read_text())
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("lambda_f_star", 0.5, "design.lambda_f_star = 0.5 must be >= lambda_f = 0.7071"),
+        ("lambda_s_star", 0.1, "design.lambda_s_star = 0.1 must exceed lambda_s = "),
+    ],
+)
+def test_lambda_star_below_the_protocols_lambda_is_named_before_any_search(
+    key, value, message, monkeypatch, tmp_path, capsys
+):
+    doc = copy.deepcopy(MULTINODE)
+    doc.setdefault("design", {})[key] = value
+    rc, err = _run_cli(doc, monkeypatch, tmp_path, capsys)
+    assert rc == 2 and err.count("\n") == 1
+    assert message in err
+    assert "no grid point" not in err
