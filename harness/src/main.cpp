@@ -181,9 +181,7 @@ void validate_cases(const Scenario &s, const std::vector<const CaseSpec *> &case
             Bus probe("memq://");
             PlantRole plant(d, s, *c, info, probe, false, 0.0);
         } catch (const HarnessError &e) {
-            std::string why = e.what();
-            if (why.rfind("scenario: ", 0) == 0) why = why.substr(10);
-            throw HarnessError("scenario " + s.path + ": case '" + c->slug + "': " + why);
+            throw HarnessError("scenario " + s.path + ": case '" + c->slug + "': " + e.what());
         }
     }
 }

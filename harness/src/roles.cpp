@@ -14,7 +14,7 @@ namespace {
 Vec init_state(const std::vector<double> &v, int n, const std::string &what) {
     if (v.empty()) return Vec::Zero(n);
     if (static_cast<int>(v.size()) != n) {
-        throw HarnessError("scenario: initial." + what + " has " + std::to_string(v.size()) + " entries, the design has " + std::to_string(n) + " states");
+        throw HarnessError("initial." + what + " has " + std::to_string(v.size()) + " entries, the design has " + std::to_string(n) + " states");
     }
     return to_vec(v);
 }

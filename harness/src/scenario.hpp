@@ -54,7 +54,7 @@ template <class T>
 std::vector<T> expand(const std::vector<T> &v, int n, const std::string &what) {
     if (static_cast<int>(v.size()) == n) return v;
     if (v.size() == 1) return std::vector<T>(static_cast<size_t>(n), v[0]);
-    throw HarnessError("scenario: " + what + " has " + std::to_string(v.size()) +
+    throw HarnessError(what + " has " + std::to_string(v.size()) +
                        " entries, the design has " + std::to_string(n));
 }
 
