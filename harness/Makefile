@@ -131,9 +131,8 @@ bench: all
 
 jar: $(JAR)
 $(JAR): $(STAMP)
-	@command -v javac >/dev/null || { echo "spy: installing default-jdk-headless (javac)"; \
-	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; $$SUDO apt-get update -q; \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends default-jdk-headless; }
+	@command -v javac >/dev/null || $(MAKE) --no-print-directory -C $(ROOT) deps-apt \
+	  APT_PACKAGES=default-jdk-headless
 	@rm -rf $(HB)/java/classes && mkdir -p $(HB)/java/classes
 	javac --release 8 -nowarn -cp $(LCM_JAR) -d $(HB)/java/classes $(GEN)/java/spo_lcm/*.java
 	jar cf $@ -C $(HB)/java/classes .
@@ -143,9 +142,7 @@ $(JAR): $(STAMP)
 spy: $(JAR)
 	@jhome="$$(dirname "$$(dirname "$$(readlink -f "$$(command -v java)")")")"; \
 	if ! ls "$$jhome"/lib/libawt_xawt.so >/dev/null 2>&1; then \
-	  echo "spy: installing default-jre (X11 toolkit for lcm-spy)"; \
-	  SUDO=""; [ "$$(id -u)" = 0 ] || SUDO=sudo; $$SUDO apt-get update -q; \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends default-jre; fi
+	  $(MAKE) --no-print-directory -C $(ROOT) deps-apt APT_PACKAGES=default-jre; fi
 	@echo "spy: lcm-spy on $(URL) with $(JAR)"
 	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
