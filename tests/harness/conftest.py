@@ -4,18 +4,15 @@ session-wide cache of deterministic runs (each scenario is run once)."""
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from spo_harness import paths
+from spo_harness.design import Design, load_design
+from spo_harness.lcmlog import read_log
+from spo_harness.trace import Run, load_run
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "harness"))
-
-from spo_harness import paths  # noqa: E402
-from spo_harness.design import Design, load_design  # noqa: E402
-from spo_harness.lcmlog import read_log  # noqa: E402
-from spo_harness.trace import Run, load_run  # noqa: E402
 
 SCENARIOS = ROOT / "harness" / "scenarios"
 DESIGNS = ROOT / "build" / "design"

@@ -13,9 +13,9 @@ import time
 import lcm
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIOS
+from conftest import SCENARIOS
 from spo_harness.lcmlog import CHANNEL_TYPES, decode_checked
-from spo_harness.paths import GEN_PY, HarnessToolError, import_types
+from spo_harness.paths import HarnessToolError, import_types
 from spo_harness.trace import read_trace
 
 URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -45,13 +45,12 @@ def netns():
 
 def test_live_run_over_udp_multicast(harness, netns, tmp_path):
     exe = harness.exe("paper")
-    env = dict(os.environ, PYTHONPATH=f"{GEN_PY}:{ROOT / 'harness'}")
     duration, speed = 5.0, 10.0
     live = subprocess.Popen(
         ["ip", "netns", "exec", netns, sys.executable, "-m", "spo_harness.live", "--bin", str(exe),
          "--scenario", str(SCENARIOS / "live.toml"), "--case", "u_ramp", "--url", URL,
          "--speed", str(speed), "--duration", str(duration), "--out", str(tmp_path)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     # While it runs, a foreign process publishes corrupt packets on the bus.
     inject = (

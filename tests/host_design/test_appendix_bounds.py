@@ -17,15 +17,11 @@ dominates; tau_s, sigma_f and the protocol counters are random too.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from hybrid import Model
 
 SAMPLES = 1500

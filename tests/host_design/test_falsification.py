@@ -25,17 +25,12 @@ with T recomputed by quadrature of its ODE, and the realised intervals.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from hybrid import Model, Scenario, design_doc, diss_rhs, random_plant_doc, simulate
+from scipy.integrate import quad
 
 
 def T_quad(L: float, gamma: float, lam: float) -> float:
