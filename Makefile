@@ -50,21 +50,22 @@ deps-apt:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing; \
 	fi
 
-# The venv is rebuilt only when requirements.txt changes. The project's own
-# Python packages (host_design, the harness's spo_harness and its generated LCM
-# types) are put on the venv's path by a .pth file, so `.venv/bin/python -m
-# host_design` works from any directory.
-deps-venv: $(VENV)/.stamp $(VENV)/.pth-stamp
+# The venv is rebuilt only when requirements.txt or pyproject.toml changes: the
+# pinned requirements first, then the project itself in editable mode (the
+# packages host_design and spo_harness, the console scripts spo-design,
+# spo-harness-demo and spo-harness-live). The build backend (setuptools, wheel)
+# is among the pinned requirements, so the project install downloads nothing.
+# A venv made before the project was installable holds an spo.pth that put the
+# source tree on sys.path; it is removed so that only the installed packages count.
+deps-venv: $(VENV)/.stamp
 
-$(VENV)/.pth-stamp: $(VENV)/.stamp Makefile
-	@$(PY) -c 'import sys, sysconfig; open(sysconfig.get_paths()["purelib"] + "/spo.pth", "w").write("\n".join(sys.argv[1:]) + "\n")' \
-	  "$(ROOT)" "$(ROOT)/harness" "$(BUILD)/harness/lcmgen/python"
-	@touch $@
-
-$(VENV)/.stamp: requirements.txt
-	@echo "deps: creating project venv in $(VENV)"
+$(VENV)/.stamp: requirements.txt pyproject.toml
+	@echo "deps: installing the project venv in $(VENV)"
 	@test -x $(PY) || python3 -m venv $(VENV)
 	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
+	  --no-index -e .
+	@rm -f "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/spo.pth"
 	@touch $@
 
 firmware: deps

@@ -52,8 +52,6 @@ SPEED       ?= 1
 LIVE_SCENARIO ?= $(HARNESS_DIR)/scenarios/live.toml
 LIVE_CASE   ?= u_ramp
 
-export PYTHONPATH := $(GEN)/python:$(HARNESS_DIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
-
 .PHONY: all lcmtypes firmware bins demo live spy jar bench clean
 all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 from pathlib import Path
+from types import ModuleType
 
 ROOT = Path(os.environ.get("ROOT", Path(__file__).resolve().parents[2]))
 BUILD = Path(os.environ.get("BUILD", ROOT / "build"))
@@ -27,9 +29,41 @@ def binary(design: str, build: str = "f32", bin_dir: Path | None = None) -> Path
     return path
 
 
-def import_types() -> None:
-    """Make the lcm-gen generated package `spo_lcm` importable."""
-    if not (GEN_PY / "spo_lcm").is_dir():
-        raise HarnessToolError(f"{GEN_PY / 'spo_lcm'} is missing; run `make -C harness lcmtypes`")
-    if str(GEN_PY) not in sys.path:
-        sys.path.insert(0, str(GEN_PY))
+def import_types() -> ModuleType:
+    """The lcm-gen generated package ``spo_lcm``, loaded from the build tree.
+
+    The LCM types are generated code (``make -C harness lcmtypes`` writes them to
+    ``build/harness/lcmgen/python/spo_lcm``), so they are not part of the installed
+    project. This is the one place that finds them: it loads the package from that
+    folder and registers it under its own name, after which ``import spo_lcm`` and
+    ``from spo_lcm import spo_packet_t`` work as for any installed package. The
+    import path (``sys.path``) is left as it is.
+
+    Returns
+    -------
+    types.ModuleType
+        The ``spo_lcm`` package.
+
+    Raises
+    ------
+    HarnessToolError
+        If the generated package is missing.
+    """
+    loaded = sys.modules.get("spo_lcm")
+    if loaded is not None:
+        return loaded
+    init = GEN_PY / "spo_lcm" / "__init__.py"
+    if not init.is_file():
+        raise HarnessToolError(f"{init.parent} is missing; run `make -C harness lcmtypes`")
+    spec = importlib.util.spec_from_file_location(
+        "spo_lcm", init, submodule_search_locations=[str(init.parent)]
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["spo_lcm"] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules["spo_lcm"]
+        raise
+    return module

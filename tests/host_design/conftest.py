@@ -39,9 +39,6 @@ def multinode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 def random_designs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
     """Designs of three seeded random plants (tests/host_design/hybrid.py): one with
     slow-jump coupling (B2, L2s != 0), one plain, one with 2 + 2 nodes (RR / TOD)."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from hybrid import design_doc, random_plant_doc
 
     out = {}
