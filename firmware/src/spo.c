@@ -19,8 +19,6 @@
 
 #define SPO_MAGIC UINT32_C(0x53504F31) /* "SPO1" */
 #define SPO_QUEUE_MASK (SPO_QUEUE_LEN - 1u)
-/* Largest Euler step: the fixed build represents h in Q31 seconds. */
-#define SPO_MAX_STEP_LIMIT_US UINT32_C(1000000)
 
 /* C99 compile-time checks (negative array size on failure). */
 typedef char spo_check_queue_pow2[((SPO_QUEUE_LEN & SPO_QUEUE_MASK) == 0u && SPO_QUEUE_LEN > 0u)

@@ -47,6 +47,10 @@ extern "C" {
 #define SPO_QUEUE_LEN 16u /* ISR -> main packet queue; power of two, at most 128 */
 #endif
 
+/* Largest max_step_us spo_init accepts (not a capacity: the fixed build
+ * represents the step h in Q31 seconds, so h < 1 s). */
+#define SPO_MAX_STEP_LIMIT_US UINT32_C(1000000)
+
 typedef enum {
     SPO_OK = 0,
     SPO_ERR_NULL,       /* a required pointer argument is NULL */
