@@ -44,3 +44,25 @@ class CertificateError(DesignError):
             f"certificate {name} failed re-verification: largest eigenvalue "
             f"{lam_max:.3e} > tolerance {tol:.1e}"
         )
+
+
+class NumericalError(DesignError):
+    """A computation on valid input overflowed, lost its meaning or did not converge.
+
+    ``field`` names the input the failing computation depends on (a plant-file
+    key such as ``epsilon``), or the stage of the design when no single input
+    is the cause.
+    """
+
+    def __init__(self, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"numerical failure: {field}: {problem}")
+
+
+class OutputError(DesignError):
+    """The output directory cannot be written (or would not be written safely)."""
+
+
+class DesignJsonError(DesignError):
+    """A design.json does not follow the schema (host_design.schema)."""

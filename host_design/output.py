@@ -1,55 +1,25 @@
-"""design.json, report.md and the firmware configuration in the output directory."""
+"""Serialisation of a :class:`~host_design.result.Design`: design.json, report.md and the
+firmware configuration's text.
+
+Pure formatting: every number printed here is a field of the Design (computed
+when the design was assembled); nothing is computed or re-run here.
+"""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from host_design import __version__
-from host_design.codegen import FixedFormat, config_arrays, fixed_format, generate
-from host_design.design import Designer, DesignPoint
-from host_design.errors import DesignError
-from host_design.lmi import block_matrix
-from host_design.matrices import error_matrices
-from host_design.plant import MATRICES, Plant
-from host_design.timing import fall_time, mati_T
+from host_design.codegen import generate
+from host_design.plant import MATRICES
 
-# Numbers printed in Section 6 of the paper, as printed (the printed precision
-# decides agreement: the computed value rounded to as many decimals agrees).
-PAPER = {
-    "L_s": "1.85", "L_f": "0", "gamma_s": "3.4", "a_rho_s": "0.14", "gamma_f": "1.6",
-    "a_rho_f": "2.5", "T_star": "0.45", "lambda_s_star": "0.33", "eta_s": "0.7",
-    "lambda_f_star": "0.456", "lambda1": "0.0025", "lambda2": "0.11", "lambda3": "0.01",
-    "lambda4": "0.23", "lambda5": "0.01", "b1": "14", "b2": "0.21", "b3_0": "2.8", "b3": "2.8",
-    "a_Delta1": "0.036", "a_Delta2": "0", "a_Delta3": "0.056", "eps_star": "0.016",
-    "tau_mati_f": "0.007", "gamma_v1": "8.4", "gamma_v2": "8.0", "gamma_udot": "10.0",
-}  # fmt: skip
-PAPER_P_S = np.array([[0.14, -0.55], [-0.55, 2.8]])
-# The example's matrices (Section 6; B1, B2 are our choice and not compared): the
-# comparison with the printed numbers is made for this plant only, not for any plant
-# file whose name happens to start with "paper".
-PAPER_MATS = {
-    "A11": [[0.001, 0.0], [0.0, -1.2]], "A12": [[0.37, 0.0], [0.0, 0.0]],
-    "A21": [[0.0, 0.0], [1.1, 0.0]], "A22": [[-0.37, 0.0], [-0.37, -4.9]],
-    "C1s": [[-0.03, 1.9]], "C2s": [[-1.0, 0.0]], "C2f": [[0.0, -1.0]],
-}  # fmt: skip
-
-
-def is_paper_plant(plant: Plant) -> bool:
-    """True for the paper's example plant (its matrices, one input, the paper's nodes)."""
-    same = all(
-        plant.mats[k].shape == np.shape(v) and np.array_equal(plant.mats[k], np.array(v))
-        for k, v in PAPER_MATS.items()
-    )
-    return same and plant.n_u == 1 and len(plant.nodes) == 3
-
-
-PAPER_P_F = np.array([[3.5, 0.15], [0.15, 2.7]])
+if TYPE_CHECKING:
+    from host_design.paper import PaperComparison
+    from host_design.result import Design, InitialComparison
 
 
 def _rows(m: np.ndarray) -> list[list[float]]:
@@ -72,69 +42,45 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
-def euler_steps(plant: Plant, tau_miati_f: float) -> tuple[float, float]:
-    """Largest stable Euler step of the flow matrix and the recommended step.
-
-    M = [[A11, A12], [A21/eps, A22/eps]]; for a mode mu with Re mu < 0,
-    |1 + h mu| <= 1 iff h <= -2 Re(mu)/|mu|^2. Modes with Re mu >= 0 are not
-    made stable by any step and are left out. Recommended: min(h_max/10,
-    tau_miati_f/2).
-    """
-    m, e = plant.mats, plant.epsilon
-    flow = np.block([[m["A11"], m["A12"]], [m["A21"] / e, m["A22"] / e]])
-    eig = np.linalg.eigvals(flow)
-    stable = [mu for mu in eig if mu.real < 0.0]
-    # -2 Re(mu) / |mu| / |mu|: |mu|^2 would overflow for a tiny epsilon
-    h_max = min((-2.0 * mu.real / abs(mu) / abs(mu) for mu in stable), default=math.inf)
-    rec = min(h_max / 10.0, tau_miati_f / 2.0)
-    return h_max, rec
-
-
-def build_json(plant: Plant, dz: Designer, pt: DesignPoint, fmt: FixedFormat) -> dict[str, Any]:
-    em, app = pt.em, pt.app
-    eps = plant.epsilon
-    tau_mati_f = eps * pt.T_star
-    tau_miati_f = plant.a_fast * tau_mati_f
-    h_max, h_rec = euler_steps(plant, tau_miati_f)
-    phi_end = fall_time(em.L_s, pt.slow.gamma, pt.lambda_s_star, pt.eta_s)
-    l2f_zero = bool(np.all(pt.gains["L2f"] == 0.0))
-    eps_ok = bool(eps <= app.eps_star)
+def design_document(d: Design) -> dict[str, Any]:
+    """design.json as a dict (keys documented in docs/design.md, read by host_design.schema)."""
+    plant, em, app, cert, tm = d.plant, d.matrices, d.appendix, d.certificate, d.timing
     doc: dict[str, Any] = {
         "name": plant.name,
         "tool": {"name": "host_design", "version": __version__},
         "note": plant.note,
-        "plant": {"epsilon": eps, **{k: plant.mats[k] for k in MATRICES}},
+        "plant": {"epsilon": plant.epsilon, **{k: plant.mats[k] for k in MATRICES}},
         "nodes": [
             {"name": n.name, "channel": n.channel, "first": n.first, "count": n.count}
             for n in plant.nodes
         ],
-        "protocol": {"slow": dz.ps.as_dict(), "fast": dz.pf.as_dict()},
-        "gains": {**pt.gains, "params": pt.params, "mode": plant.gains.mode},
+        "protocol": {"slow": d.slow_protocol.as_dict(), "fast": d.fast_protocol.as_dict()},
+        "gains": {**d.gains, "params": dict(d.params), "mode": plant.gains.mode},
         "lmi": {
-            "P_s": pt.slow.P, "P_f": pt.fast.P, "gamma_s": pt.slow.gamma,
-            "gamma_f": pt.fast.gamma, "a_rho_s": pt.slow.a_rho, "a_rho_f": pt.fast.a_rho,
-            "eta_1": pt.slow.eta_1,
+            "P_s": d.slow.P, "P_f": d.fast.P, "gamma_s": d.slow.gamma,
+            "gamma_f": d.fast.gamma, "a_rho_s": d.slow.a_rho, "a_rho_f": d.fast.a_rho,
+            "eta_1": d.slow.eta_1,
         },
         "mati": {
-            "L_s": em.L_s, "L_f": em.L_f, "T_s": pt.T_s, "tau_mati_s": plant.tau_mati_s,
-            "lambda_s_star": pt.lambda_s_star, "eta_s": pt.eta_s, "T_star": pt.T_star,
-            "lambda_f_star": pt.lambda_f_star, "eps_star": app.eps_star,
-            "tau_mati_f": tau_mati_f, "eps_star_T_star": app.eps_star * pt.T_star,
+            "L_s": em.L_s, "L_f": em.L_f, "T_s": d.T_s, "tau_mati_s": plant.tau_mati_s,
+            "lambda_s_star": d.lambda_s_star, "eta_s": d.eta_s, "T_star": d.T_star,
+            "lambda_f_star": d.lambda_f_star, "eps_star": cert.eps_star,
+            "tau_mati_f": tm.tau_mati_f, "eps_star_T_star": cert.eps_star * d.T_star,
         },
         "timing": {
-            "tau_mati_s": plant.tau_mati_s, "tau_miati_s": plant.tau_miati_s,
-            "tau_mati_f": tau_mati_f, "tau_miati_f": tau_miati_f,
-            "tau_mati_u": plant.tau_mati_s, "a": plant.a_fast,
-            "input_with_slow": True,
+            "tau_mati_s": tm.tau_mati_s, "tau_miati_s": tm.tau_miati_s,
+            "tau_mati_f": tm.tau_mati_f, "tau_miati_f": tm.tau_miati_f,
+            "tau_mati_u": tm.tau_mati_u, "a": tm.a, "input_with_slow": tm.input_with_slow,
         },
-        "eps_star": app.eps_star,
-        "eps_certified": eps_ok,
+        "eps_star": cert.eps_star,
+        "eps_certified": cert.certified,
         "diss": {
-            "gamma_v1": app.gamma_v1, "gamma_v2": app.gamma_v2, "gamma_udot": app.gamma_udot,
-            "k": app.k, "rate": app.rate, "k_sharp": app.k_sharp, "rate_sharp": app.rate_sharp,
-            "certified": eps_ok, "assumes_v2_zero": not l2f_zero,
+            "gamma_v1": cert.gamma_v1, "gamma_v2": cert.gamma_v2,
+            "gamma_udot": cert.gamma_udot, "k": cert.k, "rate": cert.rate,
+            "k_sharp": cert.k_sharp, "rate_sharp": cert.rate_sharp,
+            "certified": cert.certified, "assumes_v2_zero": cert.assumes_v2_zero,
         },
-        "appendix": app.as_dict(),
+        "appendix": dict(cert.constants),
         "coords": {"Hx": em.Hx, "Hys": em.Hys, "Hus": em.Hus, "Hv2": em.Hv2},
         "matrices": {
             "A11f": em.A11f, "D": em.D, "A11r": em.A11r, "A12r": em.A12r, "A13r": em.A13r,
@@ -143,28 +89,44 @@ def build_json(plant: Plant, dz: Designer, pt: DesignPoint, fmt: FixedFormat) ->
         },
         "certificates": {
             "condition_1": {
-                "lambda_max": pt.fast.lam_max, "margin": pt.fast.margin,
-                "solver": pt.fast.solver, "P_min_eig": app.a_Vf,
+                "lambda_max": d.fast.lam_max, "margin": d.fast.margin,
+                "solver": d.fast.solver, "P_min_eig": app.a_Vf,
             },
             "condition_2": {
-                "lambda_max": pt.slow.lam_max, "margin": pt.slow.margin,
-                "solver": pt.slow.solver, "P_min_eig": app.a_Vs,
+                "lambda_max": d.slow.lam_max, "margin": d.slow.margin,
+                "solver": d.slow.solver, "P_min_eig": app.a_Vs,
             },
-            "lemma_phi_s": {"fall_time": phi_end, "tau_mati_s": plant.tau_mati_s,
-                            "residual": phi_end - plant.tau_mati_s},
-            "tau_mati_s_below_T_s": bool(plant.tau_mati_s < pt.T_s),
-            "A11f_max_real_eig": float(np.max(np.linalg.eigvals(em.A11f).real)),
+            "lemma_phi_s": {"fall_time": d.fall_time, "tau_mati_s": plant.tau_mati_s,
+                            "residual": d.fall_time - plant.tau_mati_s},
+            "tau_mati_s_below_T_s": bool(plant.tau_mati_s < d.T_s),
+            "A11f_max_real_eig": d.a11f_max_real_eig,
         },
-        "euler": {"max_stable_step_s": h_max, "recommended_step_s": h_rec},
+        "euler": {"max_stable_step_s": d.euler.max_stable_step_s,
+                  "recommended_step_s": d.euler.recommended_step_s},
         "fixed": {
-            "q_sig": fmt.q_sig, "q_coef": fmt.q_coef, "sig_range": fmt.sig_range,
-            "coef_max": fmt.coef_max, "max_rel_quant_error": fmt.max_rel_quant_error,
+            "q_sig": d.fixed.q_sig, "q_coef": d.fixed.q_coef, "sig_range": d.fixed.sig_range,
+            "coef_max": d.fixed.coef_max, "max_rel_quant_error": d.fixed.max_rel_quant_error,
         },
-        "ranges": plant.ranges,
-        "search": {"evaluations": pt.evaluations, "objective": plant.options.objective,
-                   "score": pt.score},
+        "ranges": dict(plant.ranges),
+        "search": {"evaluations": d.search.evaluations, "objective": d.search.objective,
+                   "score": d.search.score},
     }  # fmt: skip
-    return _clean(doc)
+    cleaned: dict[str, Any] = _clean(doc)
+    return cleaned
+
+
+def design_json(d: Design) -> str:
+    """The text of design.json."""
+    return json.dumps(design_document(d), indent=2, allow_nan=False) + "\n"
+
+
+def firmware_sources(d: Design) -> dict[str, str]:
+    """spo_design.h and spo_design.c (host_design.codegen) of a design."""
+    fw = d.firmware
+    header, source = generate(
+        d.plant, dict(d.config), d.fixed, fw.max_step_us, fw.mati_us, d.json_sha256()
+    )
+    return {"spo_design.h": header, "spo_design.c": source}
 
 
 def _fmt(v: Any) -> str:
@@ -175,125 +137,63 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _agrees(printed: str, value: float) -> bool:
-    decimals = len(printed.split(".")[1]) if "." in printed else 0
-    return round(value, decimals) == round(float(printed), decimals)
-
-
-def _paper_table(plant: Plant, doc: dict[str, Any]) -> list[str]:
-    ours = {**doc["mati"], **doc["lmi"], **doc["appendix"], **doc["diss"]}
-    ours["tau_mati_f"] = doc["mati"]["eps_star_T_star"]
-    ap = doc["appendix"]
-    synth = plant.gains.mode == "search"
-    params = ", ".join(f"{k} = {v:.4g}" for k, v in doc["gains"]["params"].items())
-    derived = "'it can be shown' in the paper; ours is the bound derived in docs/theory.md"
-    why = {
-        "L_s": "B1 = (0,1)^T is our choice (not printed); L_s = |A22^s| includes |C1s B1| = 1.9",
-        "gamma_s": "minimum feasible gamma_s of Condition 2 at a_rho_s = 0.14; the printed "
-        "P_s is not feasible at gamma_s = 3.4 (see below)",
-        "eta_s": "solved so that phi_s falls from 1/0.33 to 0.33 in exactly 0.15 s with our "
-        "L_s and gamma_s; the paper's (1.85, 3.4, 0.7) gives 0.153 s",
-        "eps_star": "sound bounds (docs/theory.md A9) give a far smaller eps*: the slow error "
-        "mode -0.0022 makes Lambda11 = a_s/abar_Us tiny and the slow jumps of delta_y force "
-        "a tiny d",
-        "tau_mati_f": "eps*·T* with our eps*",
-        "lambda2": "lambda2 = 2 sqrt(lambda1) by the derivation (0.100 also from the paper's "
-        "own lambda1)",
-        "lambda3": f"the paper folds |nu| <= 2|v1hat| into lambda3..5: in its convention "
-        f"4·lambda3 = {4 * ap['lambda3']:.4f}",
-        "lambda4": f"in the paper's convention 2·lambda4 = {2 * ap['lambda4']:.4f}",
-        "lambda5": f"in the paper's convention 2·lambda5 = {2 * ap['lambda5']:.4f}",
-        "b3": "b3 includes the completion-of-squares budget theta of the noise terms "
-        "(theory.md A7); b3_0 is without it",
-        "b3_0": derived,
-        "a_Delta3": "B2 = 0 (our choice) gives H_us = 0: udot does not enter the fast error",
-        "a_Delta1": "tiny because the noise budget theta is proportional to the huge X of A9",
-        "gamma_v1": "follows our eps*/d chain (tiny d, Lambda11) and the sound comparison "
-        "argument of theory.md A10; the paper's constants do not follow from its matrices",
-        "gamma_v2": "as gamma_v1",
-        "gamma_udot": "as gamma_v1",
-    }
-    rows = [
-        "| quantity | paper | computed | agrees | why not |",
-        "|---|---|---|---|---|",
-    ]
-    for key, printed in PAPER.items():
-        cv = ours.get(key)
-        if cv is None:
-            continue
-        ok = _agrees(printed, cv)
-        reason = "" if ok else why.get(key, derived)
-        choices = ("a_rho_s", "a_rho_f", "lambda_s_star", "lambda_f_star")
-        if key in choices and ok:
-            reason = "input (the paper's value, stated in the plant file)"
-        if synth and not ok:
-            if key in choices:
-                reason = "chosen by the tool's grid"
-            elif key != "L_s":
-                reason = f"a different design point: synthesised gains ({params})"
-        rows.append(f"| {key} | {printed} | {_fmt(cv)} | {'yes' if ok else 'no'} | {reason} |")
-    return rows
-
-
-def _paper_checks(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
-    # The printed P_s and P_f belong to the paper's gains, whatever this design's are.
-    paper_gains = {
-        "L1s": np.array([[0.02], [0.0]]),
-        "L2s": np.array([[-0.01], [-0.01]]),
-        "L1f": np.array([[0.0], [0.18]]),
-        "L2f": np.array([[0.0], [0.0]]),
-    }
-    em = error_matrices(plant, paper_gains, dz.ps, dz.pf)
-    out = []
-    m = block_matrix(PAPER_P_S, em.A11s, em.A12s, em.AHs, 0.14, 3.4, 0.0, dz.ps.a_w, dz.ps.abar_w)
-    top = m[: plant.n_x, : plant.n_x]
-    out.append(
-        f"- Printed P_s = {PAPER_P_S.tolist()} in Condition 2 with the paper's gains, "
+def _paper_lines(cmp: PaperComparison, d: Design) -> list[str]:
+    rows = ["| quantity | paper | computed | agrees | why not |", "|---|---|---|---|---|"]
+    for r in cmp.rows:
+        rows.append(
+            f"| {r.key} | {r.printed} | {_fmt(r.computed)} | {'yes' if r.agrees else 'no'} "
+            f"| {r.reason} |"
+        )
+    c = cmp.checks
+    checks = [
+        f"- Printed P_s = {c.P_s.tolist()} in Condition 2 with the paper's gains, "
         f"a_rho_s = 0.14, gamma_s = 3.4, eta_1 = 0: largest eigenvalue of the top-left block "
-        f"{np.linalg.eigvalsh(top)[-1]:+.4f}, of the whole matrix "
-        f"{np.linalg.eigvalsh(m)[-1]:+.4f} (must be <= 0): **fails**."
-    )
-    mf = block_matrix(PAPER_P_F, em.A11f, em.A12f, em.AHf, 2.5, 1.6, 0.0, dz.pf.a_w, dz.pf.abar_w)
-    out.append(
-        f"- Printed P_f = {PAPER_P_F.tolist()} in Condition 1 with a_rho_f = 2.5, gamma_f = 1.6: "
-        f"largest eigenvalue {np.linalg.eigvalsh(mf)[-1]:+.4f} (the printed entries are "
-        f"rounded); this design's P_f is {np.round(pt.fast.P, 4).tolist()} "
-        "(with L2f = 0 and a_rho_f = 2.5 it is the Lyapunov solution)."
-    )
-    out.append(
-        f"- T(0, 1.6, 0.456) = {mati_T(0.0, 1.6, 0.456):.4f} (paper T* = 0.45); "
-        f"T(1.85, 3.4, 0) = {mati_T(1.85, 3.4, 0.0):.4f} > 0.15 s; "
+        f"{c.P_s_top_left_max_eig:+.4f}, of the whole matrix "
+        f"{c.P_s_max_eig:+.4f} (must be <= 0): **fails**.",
+        f"- Printed P_f = {c.P_f.tolist()} in Condition 1 with a_rho_f = 2.5, gamma_f = 1.6: "
+        f"largest eigenvalue {c.P_f_max_eig:+.4f} (the printed entries are "
+        f"rounded); this design's P_f is {np.round(c.design_P_f, 4).tolist()} "
+        "(with L2f = 0 and a_rho_f = 2.5 it is the Lyapunov solution).",
+        f"- T(0, 1.6, 0.456) = {c.T_fast:.4f} (paper T* = 0.45); "
+        f"T(1.85, 3.4, 0) = {c.T_slow:.4f} > 0.15 s; "
         "fall time of phi_s with (1.85, 3.4, 0.33, 0.7) = "
-        f"{fall_time(1.85, 3.4, 0.33, 0.7):.4f} s; "
-        f"0.016 · 0.45 = {0.016 * 0.45 * 1e3:.2f} ms."
-    )
-    out.append(
+        f"{c.fall:.4f} s; "
+        f"0.016 · 0.45 = {0.016 * 0.45 * 1e3:.2f} ms.",
         f"- Slow error modes (eigenvalues of A11^r) with the paper's gains: "
-        f"{np.round(np.linalg.eigvals(em.A11r).real, 5).tolist()}; with this design's gains: "
-        f"{np.round(np.linalg.eigvals(pt.em.A11r).real, 5).tolist()}."
-    )
-    return out
+        f"{np.round(np.array(c.slow_modes_paper), 5).tolist()}; with this design's gains: "
+        f"{np.round(np.array(c.slow_modes_design), 5).tolist()}.",
+    ]
+    lines = ["", "## Against the paper (Section 6)", "", *rows, "", "Checks:", "", *checks]
+    if d.initial is not None:
+        lines += ["", "## Synthesis against the paper's gains", "", *_initial_lines(d.initial, d)]
+    else:
+        lines += [
+            "",
+            "The synthesis with the paper's parametrisation (objective max eps*·T*) is "
+            "`host_design/examples/paper_synth.toml`; its report carries the same table.",
+        ]
+    return lines
 
 
-def _synth_vs_initial(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
-    init = plant.gains.initial
-    if set(init) != set(plant.gains.params):
+def _initial_lines(cmp: InitialComparison, d: Design) -> list[str]:
+    init = dict(cmp.initial)
+    if not cmp.complete:
         return ["(no complete `gains.initial` point to compare with)"]
-    try:
-        ref = dz.evaluate(init, coarse=False)
-    except (DesignError, np.linalg.LinAlgError, ArithmeticError, RuntimeWarning) as exc:
-        return [f"- initial point {init}: no certified design ({exc})"]
+    ref = cmp.point
+    if ref is None:
+        return [f"- initial point {init}: no certified design ({cmp.error})"]
+    eps_star = d.certificate.eps_star
     rows = ["| | initial point (paper's gains) | synthesis |", "|---|---|---|"]
-    rows.append(f"| parameters | {init} | {pt.params} |")
+    rows.append(f"| parameters | {init} | {dict(d.params)} |")
     for label, a, b in (
-        ("eps*·T* (s)", ref.app.eps_star * ref.T_star, pt.app.eps_star * pt.T_star),
-        ("eps*", ref.app.eps_star, pt.app.eps_star),
-        ("T*", ref.T_star, pt.T_star),
-        ("gamma_s", ref.slow.gamma, pt.slow.gamma),
-        ("gamma_f", ref.fast.gamma, pt.fast.gamma),
-        ("T(L_s, gamma_s, lambda_s) (s)", ref.T_s, pt.T_s),
+        ("eps*·T* (s)", ref.app.eps_star * ref.T_star, eps_star * d.T_star),
+        ("eps*", ref.app.eps_star, eps_star),
+        ("T*", ref.T_star, d.T_star),
+        ("gamma_s", ref.slow.gamma, d.slow.gamma),
+        ("gamma_f", ref.fast.gamma, d.fast.gamma),
+        ("T(L_s, gamma_s, lambda_s) (s)", ref.T_s, d.T_s),
         ("a_rho_s / a_rho_f", f"{ref.slow.a_rho:g} / {ref.fast.a_rho:g}",
-         f"{pt.slow.a_rho:g} / {pt.fast.a_rho:g}"),
+         f"{d.slow.a_rho:g} / {d.fast.a_rho:g}"),
     ):  # fmt: skip
         rows.append(f"| {label} | {_fmt(a)} | {_fmt(b)} |")
     return [
@@ -304,7 +204,10 @@ def _synth_vs_initial(plant: Plant, dz: Designer, pt: DesignPoint) -> list[str]:
     ]
 
 
-def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) -> str:
+def report_md(d: Design) -> str:
+    """The text of report.md."""
+    plant = d.plant
+    doc = d.json_document()
     mt, lm, ds, tm = doc["mati"], doc["lmi"], doc["diss"], doc["timing"]
     cert = doc["certificates"]
     lines = [f"# Design report: {plant.name}", ""]
@@ -325,20 +228,20 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
     lines += [
         "## Gains",
         "",
-        f"mode: {plant.gains.mode}; parameters: {pt.params or '—'}",
+        f"mode: {plant.gains.mode}; parameters: {dict(d.params) or '—'}",
         "",
     ]
     for g in ("L1s", "L1f", "L2s", "L2f"):
-        lines.append(f"- {g} = {np.round(pt.gains[g], 6).tolist()}")
+        lines.append(f"- {g} = {np.round(d.gains[g], 6).tolist()}")
     lines += [
         "",
         "## Conditions (re-verified in numpy)",
         "",
         f"- Condition 1: gamma_f = {lm['gamma_f']:.6g}, a_rho_f = {lm['a_rho_f']:.6g}, "
-        f"P_f = {np.round(pt.fast.P, 5).tolist()}; largest eigenvalue "
+        f"P_f = {np.round(d.fast.P, 5).tolist()}; largest eigenvalue "
         f"{cert['condition_1']['lambda_max']:.3e} ({cert['condition_1']['solver']})",
         f"- Condition 2: gamma_s = {lm['gamma_s']:.6g}, a_rho_s = {lm['a_rho_s']:.6g}, "
-        f"eta_1 = {lm['eta_1']:.4g}, P_s = {np.round(pt.slow.P, 5).tolist()}; largest "
+        f"eta_1 = {lm['eta_1']:.4g}, P_s = {np.round(d.slow.P, 5).tolist()}; largest "
         f"eigenvalue {cert['condition_2']['lambda_max']:.3e} ({cert['condition_2']['solver']})",
         "",
         "## MATI",
@@ -379,90 +282,6 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
         "|---|---|",
     ]
     lines += [f"| {k} | {_fmt(v)} |" for k, v in doc["appendix"].items()]
-    if is_paper_plant(plant):
-        lines += ["", "## Against the paper (Section 6)", ""]
-        lines += _paper_table(plant, doc)
-        lines += ["", "Checks:", ""]
-        lines += _paper_checks(plant, dz, pt)
-        if plant.gains.mode == "search":
-            lines += ["", "## Synthesis against the paper's gains", ""]
-            lines += _synth_vs_initial(plant, dz, pt)
-        else:
-            lines += [
-                "",
-                "The synthesis with the paper's parametrisation (objective max eps*·T*) is "
-                "`host_design/examples/paper_synth.toml`; its report carries the same table.",
-            ]
+    if d.paper is not None:
+        lines += _paper_lines(d.paper, d)
     return "\n".join(lines) + "\n"
-
-
-UINT32_MAX = 2**32 - 1
-MAX_STEP_US = 1_000_000  # firmware/src/spo.c SPO_MAX_STEP_LIMIT_US
-
-
-def firmware_timing(doc: dict[str, Any]) -> tuple[int, tuple[int, int, int]]:
-    """max_step_us and mati_us of spo_config_t, checked against what the firmware accepts.
-
-    The firmware counts microseconds in uint32 and rejects max_step_us outside
-    1..1e6 and a zero MATI (firmware/src/spo.c). A recommended step above 1 s is
-    lowered to 1 s (a smaller Euler step stays stable); a step or a MATI below
-    1 us cannot be represented and is an error rather than a silently rounded
-    (unstable, or rejected) configuration.
-    """
-    tm, eu = doc["timing"], doc["euler"]
-    mati: list[int] = []
-    for key in ("tau_mati_s", "tau_mati_f", "tau_mati_u"):
-        us = math.floor(tm[key] * 1e6)
-        if us < 1:
-            raise DesignError(
-                f"timing.{key} = {tm[key]:.3g} s is below the firmware's 1 us timer "
-                "resolution (raise epsilon or the MATI)"
-            )
-        if us > UINT32_MAX:
-            raise DesignError(
-                f"timing.{key} = {tm[key]:.6g} s exceeds the firmware's uint32 microsecond "
-                f"counter ({UINT32_MAX} us)"
-            )
-        mati.append(us)
-    step = eu["recommended_step_s"]
-    step_us = math.floor(step * 1e6) if math.isfinite(step) else MAX_STEP_US
-    if step_us < 1:
-        raise DesignError(
-            f"euler.recommended_step_s = {step:.3g} s is below the firmware's 1 us step "
-            f"(largest stable Euler step {eu['max_stable_step_s']:.3g} s): the plant is too "
-            "stiff or tau_miati_f too short for the firmware's Euler flow"
-        )
-    return min(step_us, MAX_STEP_US), (mati[0], mati[1], mati[2])
-
-
-def render_outputs(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, bytes]:
-    """Every output file (relative path -> bytes), computed before anything is written,
-    so that an error in any of them leaves the output directory untouched."""
-    arrays = config_arrays(plant, pt.gains)
-    fmt = fixed_format(plant, arrays)
-    doc = build_json(plant, dz, pt, fmt)
-    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
-    data = text.encode("utf-8")
-    sha = hashlib.sha256(data).hexdigest()
-    step_us, mati_us = firmware_timing(doc)
-    header, source = generate(plant, arrays, fmt, step_us, mati_us, sha)
-    return {
-        "design.json": data,
-        "firmware/spo_design.h": header.encode("utf-8"),
-        "firmware/spo_design.c": source.encode("utf-8"),
-        "report.md": report_md(plant, dz, pt, doc).encode("utf-8"),
-    }
-
-
-def write_files(files: dict[str, bytes], out: Path) -> dict[str, Any]:
-    """Write the files of :func:`render_outputs` under ``out``; return the JSON document."""
-    (out / "firmware").mkdir(parents=True, exist_ok=True)
-    for rel, data in files.items():
-        (out / rel).write_bytes(data)
-    doc: dict[str, Any] = json.loads(files["design.json"])
-    return doc
-
-
-def write_outputs(plant: Plant, dz: Designer, pt: DesignPoint, out: Path) -> dict[str, Any]:
-    """Write design.json, report.md, firmware/spo_design.{h,c}; return the JSON document."""
-    return write_files(render_outputs(plant, dz, pt), out)

@@ -1,33 +1,48 @@
-"""Plant file (TOML) reading and validation.
+"""The plant: matrices of `eqn: plant`, network, timing request, gains, options, ranges.
 
-The plant file states the matrices of `eqn: plant` under the paper's names,
-the network nodes and protocols, the timing request, the observer gains (given,
-or a parametrisation to search over), design options and signal ranges. Every
-field is validated here; each problem raises :class:`PlantFileError` naming the
-field, so the command line can print one line and exit with code 2.
+A :class:`Plant` is made in one of three ways, all of which end in the one
+validating constructor :func:`parse_plant` (= :meth:`Plant.from_dict`):
+
+* :meth:`Plant.from_toml` reads a plant file (TOML, docs/design.md) within the
+  limits of :func:`read_plant_text` (regular files only, size, nesting depth);
+* :meth:`Plant.from_matrices` takes numpy arrays and keyword arguments, for use
+  from Python;
+* :meth:`Plant.from_dict` takes a parsed TOML document (a dict).
+
+Every field is validated; each problem raises :class:`PlantFileError` naming
+the field, so the command line can print one line and exit with code 2.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import re
-import tomllib
-from dataclasses import dataclass, field
+import unicodedata
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from host_design.errors import PlantFileError
+from host_design.limits import read_limits
+from host_design.numerics import named, strict
+from host_design.plant_file import read_plant_file
 
 MATRICES = ("A11", "A12", "A21", "A22", "B1", "B2", "C1s", "C2s", "C2f")
 GAINS = ("L1s", "L1f", "L2s", "L2f")
 CHANNELS = ("slow", "fast", "input")
+# The protocols of `Assumption UGES protocol` the design supports (docs/theory.md A1);
+# the one list of their names in Python.
 PROTOCOLS = ("single", "round_robin", "tod")
 OBJECTIVES = ("eps_T", "gamma", "tau_mati_s")
 
-# Capacities of firmware/include/spo/spo.h (defaults of its SPO_MAX_* macros).
-MAX_NX, MAX_NZ, MAX_NY, MAX_NU, MAX_NODES, MAX_NODE_LEN = 10, 10, 10, 4, 16, 8
+# Capacities of the firmware, read from firmware/include/spo/spo.h (host_design.limits).
+FIRMWARE = read_limits()
+MAX_NX, MAX_NZ, MAX_NY = FIRMWARE.max_nx, FIRMWARE.max_nz, FIRMWARE.max_ny
+MAX_NU, MAX_NODES, MAX_NODE_LEN = FIRMWARE.max_nu, FIRMWARE.max_nodes, FIRMWARE.max_node_len
 # Largest magnitude of a matrix or gain entry: beyond it the products formed by the
 # design (A_H^T A_H, P A, ...) lose every significant digit or overflow; scale the model.
 MAX_ENTRY = 1e9
@@ -35,11 +50,86 @@ MAX_ENTRY = 1e9
 _TOP_KEYS = {"name", "epsilon", *MATRICES, "node", "protocol", "timing", "gains", "design"}
 _TOP_KEYS |= {"ranges", "x0", "z0", "note"}
 _PARAM_RE = re.compile(r"^\s*([+-]?)\s*(?:([0-9.eE+-]+)\s*\*\s*)?([A-Za-z_][A-Za-z0-9_]*)\s*$")
+_PLAIN_KEY = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
+def _key(k: object) -> str:
+    """A key of the document as it appears in a message: plain keys as they are,
+    anything else (spaces, control characters, very long) as a Python literal."""
+    s = str(k)
+    return s if _PLAIN_KEY.fullmatch(s) else repr(s[:64] + ("..." if len(s) > 64 else ""))
+
+
+def _show(v: object) -> str:
+    """A value in a message: repr, except integers too long to print usefully."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**20:
+        return f"an integer of {len(str(abs(v))) if abs(v) < 10**4000 else 'over 4000'} digits"
+    r = repr(v)
+    return r if len(r) <= 80 else r[:77] + "..."
+
+
+def _real(v: object, fieldname: str) -> float:
+    """A finite number (int or float, not bool) as a float, or PlantFileError."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise PlantFileError(fieldname, f"must be a finite number, got {_show(v)}")
+    try:
+        f = float(v)
+    except OverflowError:
+        raise PlantFileError(
+            fieldname, f"must be a finite number, got {_show(v)} (beyond the float range)"
+        ) from None
+    if not math.isfinite(f):
+        raise PlantFileError(fieldname, f"must be a finite number, got {_show(v)}")
+    return f
+
+
+def _bounded(
+    v: object,
+    fieldname: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = True,
+    hi_open: bool = False,
+) -> float:
+    """:func:`_real` within [lo, hi] (each end open or closed)."""
+    f = _real(v, fieldname)
+    if lo is not None and (f < lo or (lo_open and f == lo)):
+        raise PlantFileError(fieldname, f"must be {'>' if lo_open else '>='} {lo}, got {f}")
+    if hi is not None and (f > hi or (hi_open and f == hi)):
+        raise PlantFileError(fieldname, f"must be {'<' if hi_open else '<='} {hi}, got {f}")
+    return f
+
+
+def _free_text(v: object, fieldname: str) -> str:
+    """A string without control or format characters (tab and newline allowed): it is
+    copied into design.json and report.md, where such bytes would act on a terminal
+    or hide text."""
+    if not isinstance(v, str):
+        raise PlantFileError(fieldname, "must be a string")
+    for i, ch in enumerate(v):
+        if ch not in "\t\n" and unicodedata.category(ch) in ("Cc", "Cf", "Cs"):
+            raise PlantFileError(
+                fieldname,
+                f"contains the control character U+{ord(ch):04X} at position {i} "
+                "(only tab and newline are allowed)",
+            )
+    return v
 
 
 @dataclass(frozen=True)
 class Node:
-    """One network node: rows [first, first + count) of its channel's vector."""
+    """One network node: rows [first, first + count) of its channel's vector.
+
+    Attributes
+    ----------
+    name : str
+        Node name, ``[A-Za-z0-9_.-]{1,32}``.
+    channel : str
+        ``"slow"``, ``"fast"`` or ``"input"``.
+    first, count : int
+        The node's rows of its channel's vector (y_s, y_f or u).
+    """
 
     name: str
     channel: str
@@ -56,16 +146,28 @@ class GainEntry:
     coef: float = 0.0
 
 
-@dataclass
+@dataclass(frozen=True)
 class GainSpec:
-    """Observer gains: given matrices, or affine parametrisation with a search box."""
+    """Observer gains: given matrices, or an affine parametrisation with a search box.
 
-    mode: str  # "given" | "search"
-    entries: dict[str, list[list[GainEntry]]]
-    params: dict[str, tuple[float, float]] = field(default_factory=dict)
-    initial: dict[str, float] = field(default_factory=dict)
+    Attributes
+    ----------
+    mode : str
+        ``"given"`` (analysis of the gains as they are) or ``"search"``.
+    entries : Mapping[str, list[list[GainEntry]]]
+        L1s, L1f, L2s, L2f entry by entry.
+    params : Mapping[str, tuple[float, float]]
+        Search box of each parameter (search mode).
+    initial : Mapping[str, float]
+        Optional initial point of the search.
+    """
 
-    def evaluate(self, values: dict[str, float]) -> dict[str, np.ndarray]:
+    mode: str
+    entries: Mapping[str, list[list[GainEntry]]]
+    params: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    initial: Mapping[str, float] = field(default_factory=dict)
+
+    def evaluate(self, values: Mapping[str, float]) -> dict[str, np.ndarray]:
         """The four gain matrices for parameter values ``values``."""
         out: dict[str, np.ndarray] = {}
         for gname, rows in self.entries.items():
@@ -77,9 +179,37 @@ class GainSpec:
         return out
 
 
-@dataclass
+def _fraction(v: object, fieldname: str) -> float:
+    return _bounded(v, fieldname, lo=1e-6, lo_open=False, hi=1.0, hi_open=True)
+
+
+@dataclass(frozen=True)
 class Options:
-    """Design options (`[design]` table); None means "chosen by the tool"."""
+    """Design options (the ``[design]`` table); None means "chosen by the tool".
+
+    Every value is validated on construction (:class:`PlantFileError` naming
+    ``design.<option>``), whether it comes from a plant file or from Python.
+
+    Attributes
+    ----------
+    objective : str
+        ``"eps_T"`` (max eps*·T*, the paper's), ``"gamma"`` (min gamma_s + gamma_f) or
+        ``"tau_mati_s"`` (max T(L_s, gamma_s, lambda_s)).
+    a_rho_s, a_rho_f : float or None
+        Fixed a_rho of Condition 2 / Condition 1, in [1e-9, 1e9]; None: a grid.
+    lambda_s_star, lambda_f_star : float or None
+        Fixed lambda_s*, lambda_f* in (0, 1); None: a grid.
+    eta_split_s : tuple of three floats or None
+        Weights of eta_s1 : eta_s2 : eta_s3.
+    mu_frac, mu1_frac : float
+        mu and mu1 as fractions of Lambda11, 1e-6 <= mu1_frac < mu_frac < 1.
+    theta_frac : float
+        Noise budget theta (theory.md A7), in [1e-6, 10].
+    grid : int
+        Points per gain parameter of the search grid, 2..50.
+    refine : int
+        Rounds of compass search after the grid, 0..200.
+    """
 
     objective: str = "eps_T"
     a_rho_s: float | None = None
@@ -93,48 +223,317 @@ class Options:
     grid: int = 5
     refine: int = 12
 
+    def __post_init__(self) -> None:
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)
 
-@dataclass
+        if self.objective not in OBJECTIVES:
+            raise PlantFileError(
+                "design.objective",
+                f"must be one of {list(OBJECTIVES)}, got {_show(self.objective)}",
+            )
+        # a_rho far outside the grid 1e-3..1e2 makes Lambda11 or the LMI scaling degenerate
+        for k in ("a_rho_s", "a_rho_f"):
+            v = getattr(self, k)
+            if v is not None:
+                put(k, _bounded(v, f"design.{k}", lo=1e-9, lo_open=False, hi=1e9))
+        for k in ("lambda_s_star", "lambda_f_star"):
+            v = getattr(self, k)
+            if v is not None:
+                put(k, _bounded(v, f"design.{k}", lo=0.0, hi=1.0, hi_open=True))
+        sp = self.eta_split_s
+        if sp is not None:
+            ok = isinstance(sp, list | tuple) and len(sp) == 3
+            ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in sp)
+            weights = [_real(v, "design.eta_split_s") for v in sp] if ok else []  # type: ignore[union-attr]
+            if not ok or not all(w > 0 for w in weights):
+                raise PlantFileError("design.eta_split_s", "must be three positive weights")
+            put("eta_split_s", (weights[0], weights[1], weights[2]))
+        mu = _fraction(self.mu_frac, "design.mu_frac")
+        mu1 = _fraction(self.mu1_frac, "design.mu1_frac")
+        if mu1 >= mu:
+            raise PlantFileError("design.mu1_frac", f"must be < mu_frac = {mu}, got {mu1}")
+        put("mu_frac", mu)
+        put("mu1_frac", mu1)
+        th = _bounded(self.theta_frac, "design.theta_frac", lo=1e-6, lo_open=False, hi=10.0)
+        put("theta_frac", th)
+        for k, lo, hi in (("grid", 2, 50), ("refine", 0, 200)):
+            v = getattr(self, k)
+            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+                raise PlantFileError(f"design.{k}", f"must be an integer in {lo}..{hi}")
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> Options:
+        """Options from a ``[design]`` table; unknown keys are errors."""
+        if not isinstance(table, Mapping):
+            raise PlantFileError("design", "must be a table")
+        allowed = [f.name for f in fields(cls)]
+        unknown = sorted(set(map(str, table)) - set(allowed))
+        if unknown:
+            raise PlantFileError(f"design.{_key(unknown[0])}", f"unknown key (allowed: {allowed})")
+        return cls(**dict(table))
+
+
+@dataclass(frozen=True)
 class Plant:
-    """A validated plant file."""
+    """A validated plant.
+
+    Made by :meth:`from_toml`, :meth:`from_matrices` or :meth:`from_dict`, never
+    directly: all three validate every field. Matrices are read-only arrays.
+
+    Attributes
+    ----------
+    name : str
+        Design name, ``[A-Za-z0-9_.-]{1,64}``.
+    epsilon : float
+        The time-scale separation eps of `eqn: plant`, in (0, 1).
+    mats : Mapping[str, numpy.ndarray]
+        A11, A12, A21, A22, B1, B2, C1s, C2s, C2f.
+    nodes : tuple of Node
+        In the firmware's order: all slow, then fast, then input nodes.
+    protocol : Mapping[str, str]
+        Protocol of the ``"slow"`` and ``"fast"`` channels (one of :data:`PROTOCOLS`).
+    tau_mati_s, tau_miati_s : float
+        Requested slow MATI and MIATI, seconds.
+    a_fast : float
+        tau_miati_f / tau_mati_f, in (0, 1/2].
+    gains : GainSpec
+        Given gains or their parametrisation.
+    options : Options
+        Design options.
+    ranges : Mapping[str, float]
+        Largest magnitudes of x, z, y_s, y_f, u (fixed-point scaling).
+    x0, z0 : numpy.ndarray or None
+        Initial estimates (None: zero).
+    note : str
+        Free text copied to design.json and report.md.
+    """
 
     name: str
     epsilon: float
-    mats: dict[str, np.ndarray]
-    nodes: list[Node]
-    protocol: dict[str, str]
+    mats: Mapping[str, np.ndarray]
+    nodes: tuple[Node, ...]
+    protocol: Mapping[str, str]
     tau_mati_s: float
     tau_miati_s: float
     a_fast: float
     gains: GainSpec
     options: Options
-    ranges: dict[str, float]
+    ranges: Mapping[str, float]
     x0: np.ndarray | None
     z0: np.ndarray | None
     note: str = ""
 
     @property
     def n_x(self) -> int:
+        """Number of slow states."""
         return int(self.mats["A11"].shape[0])
 
     @property
     def n_z(self) -> int:
+        """Number of fast states."""
         return int(self.mats["A22"].shape[0])
 
     @property
     def n_ys(self) -> int:
+        """Number of slow outputs."""
         return int(self.mats["C1s"].shape[0])
 
     @property
     def n_yf(self) -> int:
+        """Number of fast outputs."""
         return int(self.mats["C2f"].shape[0])
 
     @property
     def n_u(self) -> int:
+        """Number of inputs."""
         return int(self.mats["B1"].shape[1])
 
     def channel_nodes(self, channel: str) -> list[Node]:
+        """The nodes of one channel, in order."""
         return [n for n in self.nodes if n.channel == channel]
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any], default_name: str = "plant") -> Plant:
+        """Validate a parsed plant file (a dict as ``tomllib`` returns it).
+
+        Parameters
+        ----------
+        doc : Mapping
+            The document, keys as in docs/design.md.
+        default_name : str
+            Name used when ``doc`` has no ``name``.
+
+        Returns
+        -------
+        Plant
+
+        Raises
+        ------
+        PlantFileError
+            Naming the first field that is missing, malformed or inconsistent.
+        """
+        return parse_plant(doc, default_name)
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike[str]) -> Plant:
+        """Read and validate a plant file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A regular file of at most :data:`MAX_FILE_BYTES` bytes of UTF-8 TOML.
+
+        Returns
+        -------
+        Plant
+            Named after the file's stem unless the file sets ``name``.
+
+        Raises
+        ------
+        PlantFileError
+            If the file cannot be read, is not a regular file, is too large or too
+            deeply nested, is not TOML, or a field is invalid.
+        """
+        return load_plant(path)
+
+    @classmethod
+    def from_matrices(
+        cls,
+        *,
+        epsilon: float,
+        A11: Any,
+        A12: Any,
+        A21: Any,
+        A22: Any,
+        B1: Any,
+        B2: Any,
+        C1s: Any,
+        C2s: Any,
+        C2f: Any,
+        gains: Mapping[str, Any],
+        tau_mati_s: float,
+        tau_miati_s: float | None = None,
+        a: float | None = None,
+        name: str = "plant",
+        note: str = "",
+        nodes: Sequence[Node | Mapping[str, Any]] | None = None,
+        protocol: Mapping[str, str] | None = None,
+        options: Options | Mapping[str, Any] | None = None,
+        ranges: Mapping[str, float] | None = None,
+        x0: Any = None,
+        z0: Any = None,
+    ) -> Plant:
+        """A plant from matrices (numpy arrays or lists of rows) and keyword arguments.
+
+        The arguments are those of the plant file (docs/design.md) under the same
+        names; they are validated exactly as a plant file is.
+
+        Parameters
+        ----------
+        epsilon : float
+            eps of `eqn: plant`, in (0, 1).
+        A11, A12, A21, A22, B1, B2, C1s, C2s, C2f : array_like
+            The matrices of `eqn: plant` (2-D).
+        gains : Mapping
+            ``{"L1s": ..., "L1f": ..., "L2s": ..., "L2f": ...}`` (given gains), or a
+            whole ``[gains]`` table with ``mode = "search"``, ``params`` and entries
+            that name parameters.
+        tau_mati_s : float
+            Requested slow MATI, seconds.
+        tau_miati_s : float, optional
+            Slow MIATI (default: ``tau_mati_s``).
+        a : float, optional
+            tau_miati_f / tau_mati_f in (0, 1/2] (default 1/2).
+        name, note : str
+            Design name and free text.
+        nodes : sequence of Node or mappings, optional
+            Default: one node per channel.
+        protocol : Mapping, optional
+            ``{"slow": ..., "fast": ...}``, default ``"single"``.
+        options : Options or Mapping, optional
+            Design options (an :class:`Options` or a ``[design]`` table).
+        ranges : Mapping, optional
+            Largest magnitudes of ``x z y_s y_f u`` (default 10 each).
+        x0, z0 : array_like, optional
+            Initial estimates.
+
+        Returns
+        -------
+        Plant
+
+        Raises
+        ------
+        PlantFileError
+            Naming the first invalid argument (by its plant-file name).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from host_design import Plant
+        >>> p = Plant.from_matrices(
+        ...     epsilon=0.01, A11=[[-1.0]], A12=[[0.5]], A21=[[0.2]], A22=[[-2.0]],
+        ...     B1=[[1.0]], B2=[[0.0]], C1s=[[1.0]], C2s=[[0.0]], C2f=[[1.0]],
+        ...     gains={"L1s": [[1.0]], "L1f": [[0.0]], "L2s": [[0.0]], "L2f": [[0.0]]},
+        ...     tau_mati_s=0.05)
+        >>> p.n_x, p.n_z, [n.channel for n in p.nodes]
+        (1, 1, ['slow', 'fast', 'input'])
+        """
+        mats = {"A11": A11, "A12": A12, "A21": A21, "A22": A22, "B1": B1, "B2": B2}
+        mats |= {"C1s": C1s, "C2s": C2s, "C2f": C2f}
+        doc: dict[str, Any] = {"name": name, "note": note, "epsilon": epsilon}
+        doc |= {k: _rows_of(v) for k, v in mats.items()}
+        g = dict(gains) if isinstance(gains, Mapping) else gains
+        if isinstance(g, dict):
+            g = {k: (_rows_of(v) if k in GAINS else v) for k, v in g.items()}
+        doc["gains"] = g
+        timing: dict[str, Any] = {"tau_mati_s": tau_mati_s}
+        if tau_miati_s is not None:
+            timing["tau_miati_s"] = tau_miati_s
+        if a is not None:
+            timing["a"] = a
+        doc["timing"] = timing
+        if nodes is not None:
+            doc["node"] = [
+                {f.name: getattr(n, f.name) for f in fields(Node)} if isinstance(n, Node) else n
+                for n in nodes
+            ]
+        if protocol is not None:
+            doc["protocol"] = protocol
+        if isinstance(options, Options):
+            doc["design"] = {
+                f.name: getattr(options, f.name)
+                for f in fields(Options)
+                if getattr(options, f.name) is not None
+            }
+        elif options is not None:
+            doc["design"] = options
+        if ranges is not None:
+            doc["ranges"] = ranges
+        for k, v in (("x0", x0), ("z0", z0)):
+            if v is not None:
+                doc[k] = np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
+        return parse_plant(doc)
+
+
+def _rows_of(v: Any) -> Any:
+    """Arrays (and numpy scalars inside lists) as plain lists; anything else as it is,
+    for the validator to judge."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, list | tuple):
+        try:
+            arr = np.asarray(v)
+        except ValueError:  # ragged: the validator says which rows differ
+            return v
+        if arr.dtype.kind in "biuf":
+            return arr.tolist()
+    return v
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _matrix(raw: Any, fieldname: str, shape: tuple[int | None, int | None]) -> np.ndarray:
@@ -144,11 +543,20 @@ def _matrix(raw: Any, fieldname: str, shape: tuple[int | None, int | None]) -> n
     widths = {len(r) for r in raw}
     if len(widths) != 1 or 0 in widths:
         raise PlantFileError(fieldname, f"rows have different or zero lengths {sorted(widths)}")
+    values: list[list[float]] = []
     for r in raw:
+        row = []
         for v in r:
             if isinstance(v, bool) or not isinstance(v, int | float):
-                raise PlantFileError(fieldname, f"entry {v!r} is not a number")
-    mat = np.array(raw, dtype=float)
+                raise PlantFileError(fieldname, f"entry {_show(v)} is not a number")
+            try:
+                row.append(float(v))
+            except OverflowError:
+                raise PlantFileError(
+                    fieldname, f"entry {_show(v)} exceeds {MAX_ENTRY:g} in magnitude"
+                ) from None
+        values.append(row)
+    mat = np.array(values, dtype=float)
     if not np.all(np.isfinite(mat)):
         raise PlantFileError(fieldname, "contains a non-finite value (nan or inf)")
     if np.any(np.abs(mat) > MAX_ENTRY):
@@ -159,10 +567,10 @@ def _matrix(raw: Any, fieldname: str, shape: tuple[int | None, int | None]) -> n
     if (rows is not None and mat.shape[0] != rows) or (cols is not None and mat.shape[1] != cols):
         want = f"{rows if rows is not None else '?'}x{cols if cols is not None else '?'}"
         raise PlantFileError(fieldname, f"has shape {mat.shape[0]}x{mat.shape[1]}, expected {want}")
-    return mat
+    return _readonly(mat)
 
 
-def _square(doc: dict[str, Any], key: str) -> np.ndarray:
+def _square(doc: Mapping[str, Any], key: str) -> np.ndarray:
     mat = _matrix(doc[key], key, (None, None))
     if mat.shape[1] != mat.shape[0]:
         raise PlantFileError(key, f"must be square, has shape {mat.shape[0]}x{mat.shape[1]}")
@@ -170,7 +578,7 @@ def _square(doc: dict[str, Any], key: str) -> np.ndarray:
 
 
 def _number(
-    table: dict[str, Any],
+    table: Mapping[str, Any],
     key: str,
     fieldname: str,
     *,
@@ -182,24 +590,18 @@ def _number(
 ) -> float | None:
     if key not in table:
         return default
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise PlantFileError(fieldname, f"must be a finite number, got {v!r}")
-    v = float(v)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise PlantFileError(fieldname, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
-    if hi is not None and (v > hi or (hi_open and v == hi)):
-        raise PlantFileError(fieldname, f"must be {'<' if hi_open else '<='} {hi}, got {v}")
-    return v
+    return _bounded(table[key], fieldname, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
 
 
-def _table(doc: dict[str, Any], key: str, allowed: set[str]) -> dict[str, Any]:
+def _table(doc: Mapping[str, Any], key: str, allowed: set[str]) -> Mapping[str, Any]:
     t = doc.get(key, {})
-    if not isinstance(t, dict):
+    if not isinstance(t, Mapping):
         raise PlantFileError(key, "must be a table")
-    unknown = sorted(set(t) - allowed)
+    unknown = sorted(set(map(str, t)) - allowed)
     if unknown:
-        raise PlantFileError(f"{key}.{unknown[0]}", f"unknown key (allowed: {sorted(allowed)})")
+        raise PlantFileError(
+            f"{key}.{_key(unknown[0])}", f"unknown key (allowed: {sorted(allowed)})"
+        )
     return t
 
 
@@ -214,19 +616,23 @@ def observable(a: np.ndarray, c: np.ndarray) -> bool:
     return bool(s.size >= n and s[n - 1] > 1e-9 * max(1.0, s[0]))
 
 
-def _gain_entry(v: Any, fieldname: str, params: dict[str, tuple[float, float]]) -> GainEntry:
+def _gain_entry(v: Any, fieldname: str, params: Mapping[str, tuple[float, float]]) -> GainEntry:
     if isinstance(v, bool):
         raise PlantFileError(fieldname, f"entry {v!r} is not a number or parameter name")
     if isinstance(v, int | float):
-        if not math.isfinite(v):
+        try:
+            f = float(v)
+        except OverflowError:
+            f = math.inf
+        if not math.isfinite(f) and isinstance(v, float):
             raise PlantFileError(fieldname, "contains a non-finite value")
-        if abs(v) > MAX_ENTRY:
-            raise PlantFileError(fieldname, f"entry {v:g} exceeds {MAX_ENTRY:g} in magnitude")
-        return GainEntry(const=float(v))
+        if not abs(f) <= MAX_ENTRY:
+            raise PlantFileError(fieldname, f"entry {_show(v)} exceeds {MAX_ENTRY:g} in magnitude")
+        return GainEntry(const=f)
     if isinstance(v, str):
         m = _PARAM_RE.match(v)
         if not m:
-            raise PlantFileError(fieldname, f"entry {v!r} is not of the form [-][coef*]name")
+            raise PlantFileError(fieldname, f"entry {_show(v)} is not of the form [-][coef*]name")
         sign, coef, name = m.groups()
         if name not in params:
             raise PlantFileError(fieldname, f"parameter {name!r} is not declared in gains.params")
@@ -237,37 +643,40 @@ def _gain_entry(v: Any, fieldname: str, params: dict[str, tuple[float, float]]) 
         if not (math.isfinite(c) and abs(c) <= MAX_ENTRY):
             raise PlantFileError(fieldname, f"entry {v!r}: coefficient must be finite, <= 1e9")
         return GainEntry(const=0.0, name=name, coef=-c if sign == "-" else c)
-    raise PlantFileError(fieldname, f"entry {v!r} is not a number or parameter name")
+    raise PlantFileError(fieldname, f"entry {_show(v)} is not a number or parameter name")
 
 
-def _gains(doc: dict[str, Any], dims: dict[str, tuple[int, int]]) -> GainSpec:
+def _gains(doc: Mapping[str, Any], dims: dict[str, tuple[int, int]]) -> GainSpec:
     t = _table(doc, "gains", {"mode", "params", "initial", *GAINS})
     mode = t.get("mode", "given")
     if mode not in ("given", "search"):
-        raise PlantFileError("gains.mode", f"must be 'given' or 'search', got {mode!r}")
+        raise PlantFileError("gains.mode", f"must be 'given' or 'search', got {_show(mode)}")
     params: dict[str, tuple[float, float]] = {}
     initial: dict[str, float] = {}
     if mode == "search":
         raw = t.get("params")
-        if not isinstance(raw, dict) or not raw:
+        if not isinstance(raw, Mapping) or not raw:
             raise PlantFileError("gains.params", "search mode needs a table name = [lo, hi]")
         for name, box in raw.items():
+            fname = f"gains.params.{_key(name)}"
             ok = isinstance(box, list) and len(box) == 2
             ok = ok and all(isinstance(b, int | float) and not isinstance(b, bool) for b in box)
-            if not ok or not all(math.isfinite(b) for b in box) or not box[0] < box[1]:
-                raise PlantFileError(f"gains.params.{name}", "must be [lo, hi] with lo < hi")
-            if max(abs(box[0]), abs(box[1])) > MAX_ENTRY:
-                raise PlantFileError(f"gains.params.{name}", f"bounds exceed {MAX_ENTRY:g}")
-            params[name] = (float(box[0]), float(box[1]))
+            lo_hi = [_real(b, fname) for b in box] if ok else []
+            if not ok or not lo_hi[0] < lo_hi[1]:
+                raise PlantFileError(fname, "must be [lo, hi] with lo < hi")
+            if max(abs(lo_hi[0]), abs(lo_hi[1])) > MAX_ENTRY:
+                raise PlantFileError(fname, f"bounds exceed {MAX_ENTRY:g}")
+            params[name] = (lo_hi[0], lo_hi[1])
         raw_init = t.get("initial", {})
-        if not isinstance(raw_init, dict):
+        if not isinstance(raw_init, Mapping):
             raise PlantFileError("gains.initial", "must be a table name = value")
         for name, v in raw_init.items():
+            fname = f"gains.initial.{_key(name)}"
             if name not in params:
-                raise PlantFileError(f"gains.initial.{name}", "is not a declared parameter")
+                raise PlantFileError(fname, "is not a declared parameter")
             lo, hi = params[name]
             if not isinstance(v, int | float) or isinstance(v, bool) or not lo <= v <= hi:
-                raise PlantFileError(f"gains.initial.{name}", f"must be a number in [{lo}, {hi}]")
+                raise PlantFileError(fname, f"must be a number in [{lo}, {hi}]")
             initial[name] = float(v)
     elif "params" in t or "initial" in t:
         raise PlantFileError("gains.params", "only allowed with mode = 'search'")
@@ -291,37 +700,39 @@ def _gains(doc: dict[str, Any], dims: dict[str, tuple[int, int]]) -> GainSpec:
     return GainSpec(mode=mode, entries=entries, params=params, initial=initial)
 
 
-def _nodes(doc: dict[str, Any], sizes: dict[str, int]) -> list[Node]:
+def _nodes(doc: Mapping[str, Any], sizes: dict[str, int]) -> tuple[Node, ...]:
     raw = doc.get("node")
     if raw is None:
-        return [Node(name=ch, channel=ch, first=0, count=sizes[ch]) for ch in CHANNELS]
-    if not isinstance(raw, list) or not all(isinstance(n, dict) for n in raw):
+        return tuple(Node(name=ch, channel=ch, first=0, count=sizes[ch]) for ch in CHANNELS)
+    if not isinstance(raw, list) or not all(isinstance(n, Mapping) for n in raw):
         raise PlantFileError("node", "must be an array of tables [[node]]")
     nodes: list[Node] = []
     names: set[str] = set()
     for i, n in enumerate(raw):
         f = f"node[{i}]"
-        unknown = sorted(set(n) - {"name", "channel", "first", "count"})
+        unknown = sorted(set(map(str, n)) - {"name", "channel", "first", "count"})
         if unknown:
-            raise PlantFileError(f"{f}.{unknown[0]}", "unknown key")
+            raise PlantFileError(f"{f}.{_key(unknown[0])}", "unknown key")
         name = n.get("name", f"node{i}")
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]{1,32}", name):
             raise PlantFileError(
-                f"{f}.name", f"must be 1..32 characters of [A-Za-z0-9_.-], got {name!r}"
+                f"{f}.name", f"must be 1..32 characters of [A-Za-z0-9_.-], got {_show(name)}"
             )
         if name in names:
             raise PlantFileError(f"{f}.name", f"must be unique, {name!r} is used twice")
         names.add(name)
         ch = n.get("channel")
         if ch not in CHANNELS:
-            raise PlantFileError(f"{f}.channel", f"must be one of {list(CHANNELS)}, got {ch!r}")
+            raise PlantFileError(
+                f"{f}.channel", f"must be one of {list(CHANNELS)}, got {_show(ch)}"
+            )
         first, count = n.get("first"), n.get("count")
         for k, v in (("first", first), ("count", count)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise PlantFileError(f"{f}.{k}", f"must be a non-negative integer, got {v!r}")
+                raise PlantFileError(f"{f}.{k}", f"must be a non-negative integer, got {_show(v)}")
         assert isinstance(first, int) and isinstance(count, int)
         if count < 1 or count > MAX_NODE_LEN:
-            raise PlantFileError(f"{f}.count", f"must be in 1..{MAX_NODE_LEN}, got {count}")
+            raise PlantFileError(f"{f}.count", f"must be in 1..{MAX_NODE_LEN}, got {_show(count)}")
         nodes.append(Node(name=name, channel=ch, first=first, count=count))
     for ch in CHANNELS:
         mine = sorted((n for n in nodes if n.channel == ch), key=lambda n: n.first)
@@ -338,21 +749,22 @@ def _nodes(doc: dict[str, Any], sizes: dict[str, int]) -> list[Node]:
     if len(nodes) > MAX_NODES:
         raise PlantFileError("node", f"{len(nodes)} nodes exceed the firmware's {MAX_NODES}")
     order = {ch: i for i, ch in enumerate(CHANNELS)}
-    return sorted(nodes, key=lambda n: (order[n.channel], n.first))
+    return tuple(sorted(nodes, key=lambda n: (order[n.channel], n.first)))
 
 
-def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
-    """Validate a parsed TOML document and return the :class:`Plant`."""
-    unknown = sorted(set(doc) - _TOP_KEYS)
+def parse_plant(doc: Mapping[str, Any], default_name: str = "plant") -> Plant:
+    """Validate a parsed plant file and return the :class:`Plant` (see :meth:`Plant.from_dict`)."""
+    if not isinstance(doc, Mapping):
+        raise PlantFileError("plant file", "must be a table of keys (a TOML document)")
+    unknown = sorted(set(map(str, doc)) - _TOP_KEYS)
     if unknown:
-        raise PlantFileError(unknown[0], f"unknown key (allowed: {sorted(_TOP_KEYS)})")
+        raise PlantFileError(_key(unknown[0]), f"unknown key (allowed: {sorted(_TOP_KEYS)})")
     name = doc.get("name", default_name)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", name):
         raise PlantFileError("name", "must be 1..64 characters of [A-Za-z0-9_.-]")
     if "epsilon" not in doc:
         raise PlantFileError("epsilon", "missing")
-    eps = _number(doc, "epsilon", "epsilon", lo=0.0, hi=1.0, hi_open=True)
-    assert eps is not None
+    eps = _bounded(doc["epsilon"], "epsilon", lo=0.0, hi=1.0, hi_open=True)
     for m in MATRICES:
         if m not in doc:
             raise PlantFileError(m, "missing")
@@ -380,13 +792,16 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     for what, n in (("C1s", nys), ("C2f", nyf)):
         if n > MAX_NY:
             raise PlantFileError(what, f"{n} outputs exceed the firmware capacity {MAX_NY}")
-    s = np.linalg.svd(a22, compute_uv=False)
+    with strict(), named("A22"):
+        s = np.linalg.svd(a22, compute_uv=False)
     if s[-1] <= 1e-10 * max(1.0, s[0]):
         raise PlantFileError("A22", f"must be invertible (smallest singular value {s[-1]:.3g})")
-    if not observable(a11, c1s):
-        raise PlantFileError("C1s", "the pair (A11, C1s) is not observable")
-    if not observable(a22, c2f):
-        raise PlantFileError("C2f", "the pair (A22, C2f) is not observable")
+    with strict(), named("C1s"):
+        if not observable(a11, c1s):
+            raise PlantFileError("C1s", "the pair (A11, C1s) is not observable")
+    with strict(), named("C2f"):
+        if not observable(a22, c2f):
+            raise PlantFileError("C2f", "the pair (A22, C2f) is not observable")
 
     nodes = _nodes(doc, {"slow": nys, "fast": nyf, "input": nu})
     pt = _table(doc, "protocol", {"slow", "fast"})
@@ -394,7 +809,9 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     for ch in ("slow", "fast"):
         p = pt.get(ch, "single")
         if p not in PROTOCOLS:
-            raise PlantFileError(f"protocol.{ch}", f"must be one of {list(PROTOCOLS)}, got {p!r}")
+            raise PlantFileError(
+                f"protocol.{ch}", f"must be one of {list(PROTOCOLS)}, got {_show(p)}"
+            )
         count = sum(1 for n in nodes if n.channel == ch)
         if p == "single" and count != 1:
             raise PlantFileError(
@@ -406,8 +823,7 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     if "tau_mati_s" not in tt:
         raise PlantFileError("timing.tau_mati_s", "missing (requested slow MATI, seconds)")
     # microseconds, uint32 in the firmware: 1 us .. 4000 s
-    tau_s = _number(tt, "tau_mati_s", "timing.tau_mati_s", lo=1e-6, lo_open=False, hi=4000.0)
-    assert tau_s is not None
+    tau_s = _bounded(tt["tau_mati_s"], "timing.tau_mati_s", lo=1e-6, lo_open=False, hi=4000.0)
     tau_mi = _number(tt, "tau_miati_s", "timing.tau_miati_s", default=tau_s, lo=1e-6, lo_open=False)
     assert tau_mi is not None
     if tau_mi > tau_s:
@@ -416,7 +832,8 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     assert a_fast is not None
 
     gains = _gains(doc, {"L1s": (nx, nys), "L1f": (nx, nyf), "L2s": (nz, nys), "L2f": (nz, nyf)})
-    options = _options(doc)
+    design_table = doc.get("design", {})
+    options = Options.from_table(design_table)
 
     rt = _table(doc, "ranges", {"x", "z", "y_s", "y_f", "u"})
     ranges: dict[str, float] = {}
@@ -425,11 +842,9 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
         assert v is not None
         ranges[k] = v
 
-    x0 = None if "x0" not in doc else _matrix([doc["x0"]], "x0", (1, nx))[0]
-    z0 = None if "z0" not in doc else _matrix([doc["z0"]], "z0", (1, nz))[0]
-    note = doc.get("note", "")
-    if not isinstance(note, str):
-        raise PlantFileError("note", "must be a string")
+    x0 = None if "x0" not in doc else _readonly(_matrix([doc["x0"]], "x0", (1, nx))[0].copy())
+    z0 = None if "z0" not in doc else _readonly(_matrix([doc["z0"]], "z0", (1, nz))[0].copy())
+    note = _free_text(doc.get("note", ""), "note")
     return Plant(
         name=name,
         epsilon=eps,
@@ -448,61 +863,6 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     )
 
 
-def _options(doc: dict[str, Any]) -> Options:
-    keys = {"objective", "a_rho_s", "a_rho_f", "lambda_s_star", "lambda_f_star", "eta_split_s"}
-    keys |= {"mu_frac", "mu1_frac", "theta_frac", "grid", "refine"}
-    t = _table(doc, "design", keys)
-    o = Options()
-    obj = t.get("objective", "eps_T")
-    if obj not in OBJECTIVES:
-        raise PlantFileError("design.objective", f"must be one of {list(OBJECTIVES)}, got {obj!r}")
-    o.objective = obj
-    # a_rho far outside the grid 1e-3..1e2 makes Lambda11 or the LMI scaling degenerate
-    o.a_rho_s = _number(t, "a_rho_s", "design.a_rho_s", lo=1e-9, lo_open=False, hi=1e9)
-    o.a_rho_f = _number(t, "a_rho_f", "design.a_rho_f", lo=1e-9, lo_open=False, hi=1e9)
-    o.lambda_s_star = _number(
-        t, "lambda_s_star", "design.lambda_s_star", lo=0.0, hi=1.0, hi_open=True
-    )
-    o.lambda_f_star = _number(
-        t, "lambda_f_star", "design.lambda_f_star", lo=0.0, hi=1.0, hi_open=True
-    )
-    if "eta_split_s" in t:
-        sp = t["eta_split_s"]
-        ok = isinstance(sp, list) and len(sp) == 3
-        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in sp)
-        if not ok or not all(math.isfinite(v) and v > 0 for v in sp):
-            raise PlantFileError("design.eta_split_s", "must be three positive weights")
-        o.eta_split_s = (float(sp[0]), float(sp[1]), float(sp[2]))
-    frac = {"lo": 1e-6, "lo_open": False, "hi": 1.0, "hi_open": True}
-    mu = _number(t, "mu_frac", "design.mu_frac", default=0.6, **frac)  # type: ignore[arg-type]
-    mu1 = _number(t, "mu1_frac", "design.mu1_frac", default=0.4, **frac)  # type: ignore[arg-type]
-    assert mu is not None and mu1 is not None
-    if mu1 >= mu:
-        raise PlantFileError("design.mu1_frac", f"must be < mu_frac = {mu}, got {mu1}")
-    o.mu_frac, o.mu1_frac = mu, mu1
-    th = _number(t, "theta_frac", "design.theta_frac", default=0.1, lo=1e-6, lo_open=False, hi=10.0)
-    assert th is not None
-    o.theta_frac = th
-    for k, lo, hi in (("grid", 2, 50), ("refine", 0, 200)):
-        if k in t:
-            v = t[k]
-            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
-                raise PlantFileError(f"design.{k}", f"must be an integer in {lo}..{hi}")
-            setattr(o, k, v)
-    return o
-
-
-def load_plant(path: str | Path) -> Plant:
-    """Read and validate a plant file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PlantFileError(str(p), f"cannot read file ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise PlantFileError(str(p), "is not UTF-8 text") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise PlantFileError(str(p), f"is not valid TOML ({exc})") from None
-    return parse_plant(doc, default_name=p.stem)
+def load_plant(path: str | os.PathLike[str]) -> Plant:
+    """Read and validate a plant file (see :meth:`Plant.from_toml`)."""
+    return parse_plant(read_plant_file(path), default_name=Path(path).stem)

@@ -8,31 +8,41 @@ from typing import Any
 
 import pytest
 
+from host_design import Plant, design
 from host_design.design import Designer
-from host_design.output import write_outputs
-from host_design.plant import load_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "host_design" / "examples"
 
 
-def _design(name: str, out: Path) -> dict[str, Any]:
-    plant = load_plant(EXAMPLES / f"{name}.toml")
-    dz = Designer(plant)
-    point = dz.run()
-    write_outputs(plant, dz, point, out)
-    return {"plant": plant, "designer": dz, "point": point, "out": out,
-            "doc": json.loads((out / "design.json").read_text())}  # fmt: skip
+class _Case(dict):
+    """One example's design (public API) and its files; "designer" and "point" (the
+    search module's own objects, for the tests of that module) are made on first use."""
+
+    def __missing__(self, key: str) -> Any:
+        if key not in ("designer", "point"):
+            raise KeyError(key)
+        dz = Designer(self["plant"])
+        self["designer"], self["point"] = dz, dz.run()
+        return self[key]
+
+
+def _design(name: str, out: Path) -> _Case:
+    plant = Plant.from_toml(EXAMPLES / f"{name}.toml")
+    result = design(plant)
+    result.write(out)
+    return _Case(plant=plant, design=result, out=out,
+                 doc=json.loads((out / "design.json").read_text()))  # fmt: skip
 
 
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _design("paper", tmp_path_factory.mktemp("paper"))
+    return _design("paper", tmp_path_factory.mktemp("paper") / "out")
 
 
 @pytest.fixture(scope="session")
 def multinode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _design("multinode", tmp_path_factory.mktemp("multinode"))
+    return _design("multinode", tmp_path_factory.mktemp("multinode") / "out")
 
 
 @pytest.fixture(scope="session")
@@ -44,5 +54,5 @@ def random_designs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[s
     out = {}
     for seed, couple, split in ((1, True, False), (5, False, False), (0, False, True)):
         raw = random_plant_doc(seed, couple, split)
-        out[raw["name"]] = design_doc(raw, tmp_path_factory.mktemp(raw["name"]))
+        out[raw["name"]] = design_doc(raw, tmp_path_factory.mktemp(raw["name"]) / "out")
     return out

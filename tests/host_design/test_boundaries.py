@@ -166,7 +166,7 @@ def test_existing_out_is_untouched_by_a_failing_run(tmp_path, capsys):
     ok.write_text(PAPER_TEXT)
     assert main(["design", str(ok), "--out", str(out), "--quiet"]) == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    assert len(before) == 4
+    assert len(before) == 5
     bad = tmp_path / "bad.toml"
     bad.write_text(PAPER_TEXT.replace("epsilon = 0.016", "epsilon = 1e-6"))  # fails in codegen
     assert main(["design", str(bad), "--out", str(out), "--quiet"]) == 2
@@ -212,16 +212,13 @@ def test_design_json_is_deterministic_across_processes(tmp_path):
         )  # fmt: skip
         assert r.returncode == 0 and r.stderr == "" and r.stdout == ""
         outs.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()})
-    assert len(outs[0]) == 4 and outs[0] == outs[1]
-    # and the command line (numerical warnings are errors there) designs exactly what the
-    # library designs in this process
-    from host_design.design import Designer
-    from host_design.output import render_outputs
+    assert len(outs[0]) == 5 and outs[0] == outs[1]
+    # and the command line designs exactly what the library designs in this process
+    # (the numerical policy, warnings are errors, is the library's, the same for both)
+    from host_design import design
 
-    pl = parse_plant(tomllib.loads(text), default_name="plant")
-    dz = Designer(pl)
-    lib = render_outputs(pl, dz, dz.run())
-    assert lib["design.json"] == outs[0][Path("design.json")]
+    lib = design(parse_plant(tomllib.loads(text), default_name="plant")).files()
+    assert {Path(k): v for k, v in lib.items()} == outs[0]
 
 
 def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
@@ -239,9 +236,12 @@ def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
 def test_search_skips_a_candidate_on_which_the_numerics_break(monkeypatch):
     """A LinAlgError or overflow at one grid point is a failed candidate, not a failed
     search: the best of the others wins (it used to abort the whole search)."""
+    import importlib
+
     import numpy as np
 
-    import host_design.design as design_mod
+    # the search module (host_design.design, the attribute, is the public function)
+    design_mod = importlib.import_module("host_design.design")
 
     text = MULTI_TEXT.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
     text = text.replace("k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]")
@@ -306,16 +306,20 @@ def test_the_paper_plant_is_compared_with_the_paper(paper):
 
 def test_firmware_timing_limits():
     from host_design.errors import DesignError
-    from host_design.output import firmware_timing
+    from host_design.result import EulerStep, Timing, firmware_timing
 
-    def doc(ts: float, tf: float, step: float) -> dict:
-        return {"timing": {"tau_mati_s": ts, "tau_mati_f": tf, "tau_mati_u": ts},
-                "euler": {"recommended_step_s": step, "max_stable_step_s": 10 * step}}  # fmt: skip
+    def args(ts: float, tf: float, step: float) -> tuple[Timing, EulerStep]:
+        return (Timing(tau_mati_s=ts, tau_miati_s=ts, tau_mati_f=tf, tau_miati_f=tf / 2,
+                       tau_mati_u=ts, a=0.5), EulerStep(10 * step, step))  # fmt: skip
 
-    assert firmware_timing(doc(0.15, 0.0072366, 2.3e-4)) == (230, (150000, 7236, 150000))
-    assert firmware_timing(doc(0.15, 0.0072, 3.0))[0] == 1_000_000  # lowered to the limit
-    assert firmware_timing(doc(4294.967295, 1e-6, 1e-6))[1] == (4294967295, 1, 4294967295)
-    for bad, key in ((doc(0.15, 9.9e-7, 1e-6), "tau_mati_f"), (doc(4295.0, 0.01, 1e-3),
-                     "tau_mati_s"), (doc(0.15, 0.01, 9.9e-7), "recommended_step_s")):  # fmt: skip
+    def timing(ts: float, tf: float, step: float) -> tuple[int, tuple[int, int, int]]:
+        fw = firmware_timing(*args(ts, tf, step))
+        return fw.max_step_us, fw.mati_us
+
+    assert timing(0.15, 0.0072366, 2.3e-4) == (230, (150000, 7236, 150000))
+    assert timing(0.15, 0.0072, 3.0)[0] == 1_000_000  # lowered to the limit
+    assert timing(4294.967295, 1e-6, 1e-6)[1] == (4294967295, 1, 4294967295)
+    for bad, key in ((args(0.15, 9.9e-7, 1e-6), "tau_mati_f"), (args(4295.0, 0.01, 1e-3),
+                     "tau_mati_s"), (args(0.15, 0.01, 9.9e-7), "recommended_step_s")):  # fmt: skip
         with pytest.raises(DesignError, match=key):
-            firmware_timing(bad)
+            firmware_timing(*bad)

@@ -13,7 +13,7 @@ from host_design.timing import mati_T
 
 
 def test_L_s_includes_the_input_term(paper):
-    em = paper["point"].em
+    em = paper["design"].matrices
     c1s = np.array([[-0.03, 1.9]])
     l1s = np.array([[0.02], [0.0]])
     # A22^s = [[C1s A12r, C1s B1]; 0]; A12r = L1s - D L2s, D = (A12 - L1f C2f) A22^{-1}
@@ -40,7 +40,7 @@ def test_paper_timing_numbers(paper):
 
 
 def test_slow_error_modes_as_in_notes(paper):
-    ev = sorted(np.linalg.eigvals(paper["point"].em.A11r).real)
+    ev = sorted(np.linalg.eigvals(paper["design"].matrices.A11r).real)
     assert ev[0] == pytest.approx(-1.20, abs=0.01)
     assert ev[1] == pytest.approx(-0.0022, abs=2e-4)
 

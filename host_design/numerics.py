@@ -1,0 +1,53 @@
+"""The numerical policy of the design tool, the same for the library and the command line.
+
+A warning of numpy or scipy (overflow, invalid value, a quadrature that does
+not converge) means a number of the design cannot be trusted, so it is an
+error, and every numerical failure becomes a :class:`NumericalError` that
+names what it depends on. No number of a design that produced one is used.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import numpy as np
+from scipy.integrate import IntegrationWarning
+
+from host_design.errors import DesignError, NumericalError
+
+# What numpy, scipy and the standard library raise when a computation on finite
+# input breaks down (with warnings turned into errors by strict()).
+FAILURES: tuple[type[BaseException], ...] = (
+    np.linalg.LinAlgError,
+    ArithmeticError,
+    ValueError,
+    RuntimeWarning,
+    IntegrationWarning,
+)
+
+
+@contextmanager
+def strict() -> Iterator[None]:
+    """Turn numpy's and scipy's numerical warnings into exceptions inside the block."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        warnings.simplefilter("error", IntegrationWarning)
+        yield
+
+
+@contextmanager
+def named(field: str) -> Iterator[None]:
+    """Report a numerical failure inside the block as :class:`NumericalError` naming ``field``.
+
+    Errors the tool raises on purpose (:class:`DesignError`, which already name their
+    field) pass through unchanged.
+    """
+    try:
+        yield
+    except DesignError:
+        raise
+    except FAILURES as exc:
+        msg = " ".join(str(exc).split()) or "no message"
+        raise NumericalError(field, f"{type(exc).__name__}: {msg}") from None

@@ -1,0 +1,124 @@
+"""Reading a plant file: a regular UTF-8 TOML file within the limits of a plant file.
+
+A plant of the firmware's largest size is a few kB and no value of the format
+nests deeper than a matrix inside a table (three levels of [ ] / { }), so the
+limits below refuse anything else before it is parsed: FIFOs, devices and
+sockets without reading from them (nothing blocks, nothing endless is read),
+files beyond :data:`MAX_FILE_BYTES`, and nesting beyond :data:`MAX_NESTING`
+(the standard library's TOML parser recurses once per level).
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from host_design.errors import PlantFileError
+from host_design.reading import ReadRefused, read_limited
+
+MAX_FILE_BYTES = 1 << 20
+MAX_NESTING = 8
+
+
+def nesting_depth(text: str) -> int:
+    """Deepest nesting of [ ] and { } in TOML text, outside strings and comments.
+
+    The TOML parser of the standard library recurses once per level, so a file
+    nested thousands of levels deep would exhaust the stack: it is measured here,
+    in one pass without recursion, before parsing.
+    """
+    depth = best = 0
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j + 1
+        elif c in "\"'":
+            i = _string_end(text, i)
+        else:
+            if c in "[{":
+                depth += 1
+                best = max(best, depth)
+            elif c in "]}":
+                depth = max(0, depth - 1)
+            i += 1
+    return best
+
+
+def _string_end(text: str, i: int) -> int:
+    """Index just after the TOML string that starts at i (basic or literal, one-line
+    or multi-line; an unterminated string runs to the end of its line or the text)."""
+    q, n = text[i], len(text)
+    multi = text.startswith(q * 3, i)
+    j = i + (3 if multi else 1)
+    while j < n:
+        if q == '"' and text[j] == "\\":
+            j += 2
+        elif multi and text.startswith(q * 3, j):
+            j += 3
+            while j < n and text[j] == q:  # up to two more quotes belong to the content
+                j += 1
+            return j
+        elif not multi and (text[j] == q or text[j] == "\n"):
+            return j + 1
+        else:
+            j += 1
+    return n
+
+
+def read_plant_text(path: str | os.PathLike[str]) -> str:
+    """The text of a plant file: a regular UTF-8 file of at most :data:`MAX_FILE_BYTES`.
+
+    Raises
+    ------
+    PlantFileError
+        Naming the path and the problem (host_design.reading.read_limited).
+    """
+    try:
+        data = read_limited(path, MAX_FILE_BYTES, "a plant file")
+    except ReadRefused as exc:
+        raise PlantFileError(str(path), str(exc)) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise PlantFileError(str(path), "is not UTF-8 text") from None
+
+
+def read_plant_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a plant file and parse it as TOML.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The plant file.
+
+    Returns
+    -------
+    dict
+        The TOML document (validated by :func:`host_design.plant.parse_plant`).
+
+    Raises
+    ------
+    PlantFileError
+        Naming the path: unreadable, not a regular file, too large, not UTF-8,
+        nested too deeply, or not TOML.
+    """
+    p = Path(path)
+    text = read_plant_text(p)
+    depth = nesting_depth(text)
+    if depth > MAX_NESTING:
+        raise PlantFileError(
+            str(p),
+            f"nests [ ] or {{ }} {depth} levels deep, more than a plant file's {MAX_NESTING}",
+        )
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PlantFileError(str(p), f"is not valid TOML ({exc})") from None
+    except ValueError as exc:  # an integer literal beyond Python's conversion limit
+        raise PlantFileError(str(p), f"is not valid TOML ({str(exc).split(';')[0]})") from None
+    except RecursionError:
+        raise PlantFileError(str(p), "is nested too deeply to parse") from None

@@ -1,0 +1,481 @@
+"""The result of a design: one frozen :class:`Design` carrying every derived quantity.
+
+A Design is made by :func:`host_design.design` and renders itself without the
+search machinery that made it: :meth:`Design.to_json` (design.json),
+:meth:`Design.report_md` (report.md), :meth:`Design.firmware_sources`
+(spo_design.{h,c}), :meth:`Design.harness_sources` (the harness's model
+header) and :meth:`Design.write` (all of them into a directory, atomically).
+
+Everything a rendering prints is computed here, once, when the design is
+assembled (:func:`assemble`): the MATIs of the issued certificate, the Euler
+step, the firmware's microsecond timing, the fixed-point format. The
+rendering modules (output.py, codegen.py, modelgen.py) only format.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from host_design.appendix import Appendix
+from host_design.codegen import FixedFormat, config_arrays, fixed_format
+from host_design.errors import DesignError, NumericalError, PlantFileError
+from host_design.lmi import LMIResult
+from host_design.matrices import ErrorMatrices
+from host_design.plant import FIRMWARE, Plant
+from host_design.protocol import ProtocolConstants
+from host_design.timing import fall_time
+
+if TYPE_CHECKING:
+    from host_design.design import DesignPoint
+    from host_design.paper import PaperComparison
+
+UINT32_MAX = 2**32 - 1  # the firmware counts microseconds in uint32_t
+# The certificate method of the singular-perturbation chain (docs/theory.md A5-A10):
+# eps* from the appendix of `Theorem H - Observer`, tau_mati_f = eps T*.
+SINGULAR_PERTURBATION = "singular_perturbation"
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What one certificate method guarantees for a design.
+
+    Attributes
+    ----------
+    method : str
+        Name of the method (:data:`SINGULAR_PERTURBATION`).
+    eps : float
+        The plant's epsilon.
+    eps_star : float
+        Largest epsilon the certificate holds for.
+    certified : bool
+        Whether it holds for the plant's epsilon (``eps <= eps_star``).
+    tau_mati_s, tau_mati_f, tau_mati_u : float
+        Certified MATI of the slow, fast and input channels, seconds.
+    k, rate : float
+        |xi(t)|_E <= k |xi(0)|_E exp(-rate t) + ... of `eqn: DISS`.
+    k_sharp, rate_sharp : float
+        A tighter pair, also valid.
+    gamma_v1, gamma_v2, gamma_udot : float
+        DISS gains of the noise v1, v2 and of the input derivative.
+    assumes_v2_zero : bool
+        The bound is derived for v2 = 0 only (L2f != 0).
+    constants : Mapping[str, float]
+        The method's own constants (for the chain: the appendix, docs/theory.md A5-A10).
+    """
+
+    method: str
+    eps: float
+    eps_star: float
+    certified: bool
+    tau_mati_s: float
+    tau_mati_f: float
+    tau_mati_u: float
+    k: float
+    rate: float
+    k_sharp: float
+    rate_sharp: float
+    gamma_v1: float
+    gamma_v2: float
+    gamma_udot: float
+    assumes_v2_zero: bool
+    constants: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class Timing:
+    """The network timing the design is for, seconds (design.json ``timing``)."""
+
+    tau_mati_s: float
+    tau_miati_s: float
+    tau_mati_f: float
+    tau_miati_f: float  # a * tau_mati_f
+    tau_mati_u: float  # the input is sent with every slow transmission
+    a: float
+    input_with_slow: bool = True
+
+
+@dataclass(frozen=True)
+class EulerStep:
+    """Stability of the firmware's Euler flow (design.json ``euler``)."""
+
+    max_stable_step_s: float
+    recommended_step_s: float
+
+
+@dataclass(frozen=True)
+class FirmwareTiming:
+    """``max_step_us`` and ``mati_us`` of spo_config_t, as the firmware accepts them."""
+
+    max_step_us: int
+    mati_us: tuple[int, int, int]  # slow, fast, input
+
+
+@dataclass(frozen=True)
+class Search:
+    """How the design point was found (design.json ``search``)."""
+
+    evaluations: int
+    objective: str
+    score: float
+
+
+@dataclass(frozen=True)
+class InitialComparison:
+    """The synthesis against the search's initial point (the paper's gains).
+
+    ``point`` is None when the initial point has no certified design; ``error``
+    then says why. ``complete`` is False when the plant file gives no complete
+    initial point.
+    """
+
+    initial: Mapping[str, float]
+    complete: bool
+    point: DesignPoint | None = None
+    error: str = ""
+
+
+@dataclass(frozen=True)
+class Design:
+    """A certified observer design and everything derived from it.
+
+    Made by :func:`host_design.design`; frozen (its arrays are read-only).
+
+    Attributes
+    ----------
+    plant : Plant
+        The plant it was designed for.
+    slow_protocol, fast_protocol : ProtocolConstants
+        Constants of `Assumption UGES protocol` for each channel.
+    params : Mapping[str, float]
+        Values of the gain parameters (search mode; empty for given gains).
+    gains : Mapping[str, numpy.ndarray]
+        L1s, L1f, L2s, L2f of `eqn: observer`.
+    matrices : ErrorMatrices
+        The error-coordinate matrices for these gains (H-bar, A^r, A^s, ...).
+    slow, fast : LMIResult
+        Certified solutions of Condition 2 (`eqn: LMI reduced`) and Condition 1
+        (`eqn: LMI BL`).
+    T_s : float
+        T(L_s, gamma_s, lambda_s) of `eqn: function T - Observer`.
+    lambda_s_star, eta_s : float
+        Lemma `Lemma phi_s`: lambda_s* and the eta_s that makes phi_s fall from
+        1/lambda_s* to lambda_s* in exactly tau_mati_s.
+    fall_time : float
+        That fall time, recomputed (its residual against tau_mati_s is reported).
+    lambda_f_star, T_star : float
+        lambda_f* and T* = T(L_f, gamma_f, lambda_f*).
+    certificates : Mapping[str, Certificate]
+        The certificate of each method, by method name.
+    method : str
+        The method whose certificate is issued (its MATIs go into the firmware).
+    timing : Timing
+        The network timing of the issued certificate.
+    euler : EulerStep
+        Largest stable and recommended Euler step.
+    firmware : FirmwareTiming
+        The configuration's step and MATIs in microseconds.
+    config : Mapping[str, numpy.ndarray]
+        The coefficient arrays of spo_config_t (fast rows divided by epsilon).
+    fixed : FixedFormat
+        The fixed-point formats of the configuration.
+    a11f_max_real_eig : float
+        Largest real part of an eigenvalue of A11^f (< 0: Condition 1 is meaningful).
+    search : Search
+        Evaluations, objective and score of the design point.
+    paper : PaperComparison or None
+        The comparison with Section 6 (the paper's plant only).
+    initial : InitialComparison or None
+        Synthesis against its initial point (the paper's plant in search mode only).
+    """
+
+    plant: Plant
+    slow_protocol: ProtocolConstants
+    fast_protocol: ProtocolConstants
+    params: Mapping[str, float]
+    gains: Mapping[str, np.ndarray]
+    matrices: ErrorMatrices
+    slow: LMIResult
+    fast: LMIResult
+    T_s: float
+    lambda_s_star: float
+    eta_s: float
+    fall_time: float
+    lambda_f_star: float
+    T_star: float
+    appendix: Appendix
+    certificates: Mapping[str, Certificate]
+    method: str
+    timing: Timing
+    euler: EulerStep
+    firmware: FirmwareTiming
+    config: Mapping[str, np.ndarray]
+    fixed: FixedFormat
+    a11f_max_real_eig: float
+    search: Search
+    paper: PaperComparison | None = None
+    initial: InitialComparison | None = None
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    @property
+    def certificate(self) -> Certificate:
+        """The issued certificate (``certificates[method]``)."""
+        return self.certificates[self.method]
+
+    @property
+    def eps_certified(self) -> bool:
+        """Whether the issued certificate holds for the plant's epsilon."""
+        return self.certificate.certified
+
+    def json_document(self) -> dict[str, Any]:
+        """design.json as a dict (arrays as lists of rows, non-finite numbers as None)."""
+        from host_design.output import design_document
+
+        return design_document(self)
+
+    def to_json(self) -> str:
+        """The text of design.json (docs/design.md; read back by host_design.schema)."""
+        if "json" not in self._cache:
+            from host_design.output import design_json
+
+            self._cache["json"] = design_json(self)
+        text: str = self._cache["json"]
+        return text
+
+    def json_sha256(self) -> str:
+        """SHA-256 (hex) of :meth:`to_json`'s bytes: ties the generated sources to it."""
+        if "sha256" not in self._cache:
+            self._cache["sha256"] = hashlib.sha256(self.to_json().encode("utf-8")).hexdigest()
+        digest: str = self._cache["sha256"]
+        return digest
+
+    def report_md(self) -> str:
+        """The text of report.md."""
+        from host_design.output import report_md
+
+        return report_md(self)
+
+    def firmware_sources(self) -> dict[str, str]:
+        """The firmware configuration: ``{"spo_design.h": ..., "spo_design.c": ...}``."""
+        from host_design.output import firmware_sources
+
+        return firmware_sources(self)
+
+    def harness_sources(self) -> dict[str, str]:
+        """The harness's compiled-in model of the design: ``{"spo_model.h": ...}``."""
+        from host_design.modelgen import harness_sources
+
+        return harness_sources(self)
+
+    def files(self) -> dict[str, bytes]:
+        """Every output file, relative path -> bytes (what :meth:`write` writes)."""
+        files = {"design.json": self.to_json().encode("utf-8")}
+        files |= {f"firmware/{k}": v.encode("utf-8") for k, v in self.firmware_sources().items()}
+        files |= {f"harness/{k}": v.encode("utf-8") for k, v in self.harness_sources().items()}
+        files["report.md"] = self.report_md().encode("utf-8")
+        return files
+
+    def write(self, out: str | os.PathLike[str]) -> None:
+        """Write :meth:`files` into the directory ``out``, atomically.
+
+        The files are written into a fresh directory beside ``out`` and renamed
+        into place (host_design.files.write_tree): a failure at any point leaves an
+        existing ``out`` exactly as it was, and no symbolic link inside it is
+        followed.
+
+        Raises
+        ------
+        OutputError
+            If ``out`` is empty, not a directory, holds files the design tool did
+            not write, or cannot be written.
+        """
+        from host_design.files import write_tree
+
+        write_tree(self.files(), out)
+
+
+def euler_steps(plant: Plant, tau_miati_f: float) -> EulerStep:
+    """Largest stable Euler step of the flow matrix and the recommended step.
+
+    M = [[A11, A12], [A21/eps, A22/eps]]; for a mode mu with Re mu < 0,
+    |1 + h mu| <= 1 iff h <= -2 Re(mu)/|mu|^2. Modes with Re mu >= 0 are not
+    made stable by any step and are left out. Recommended: min(h_max/10,
+    tau_miati_f/2).
+    """
+    m, e = plant.mats, plant.epsilon
+    flow = np.block([[m["A11"], m["A12"]], [m["A21"] / e, m["A22"] / e]])
+    eig = np.linalg.eigvals(flow)
+    stable = [mu for mu in eig if mu.real < 0.0]
+    # -2 Re(mu) / |mu| / |mu|: |mu|^2 would overflow for a tiny epsilon
+    h_max = min((-2.0 * mu.real / abs(mu) / abs(mu) for mu in stable), default=math.inf)
+    rec = min(h_max / 10.0, tau_miati_f / 2.0)
+    return EulerStep(float(h_max), float(rec))
+
+
+def firmware_timing(timing: Timing, euler: EulerStep, eps: float | None = None) -> FirmwareTiming:
+    """max_step_us and mati_us of spo_config_t, checked against what the firmware accepts.
+
+    The firmware counts microseconds in uint32 and rejects max_step_us outside
+    1..SPO_MAX_STEP_LIMIT_US (spo.h) and a zero MATI. A recommended step above the
+    limit is lowered to it (a smaller Euler step stays stable); a step or a MATI
+    below 1 us cannot be represented and is an error rather than a silently
+    rounded (unstable, or rejected) configuration.
+    """
+    mati: list[int] = []
+    for key in ("tau_mati_s", "tau_mati_f", "tau_mati_u"):
+        value = getattr(timing, key)
+        us = math.floor(value * 1e6)
+        if us < 1:
+            what = f"timing.{key} = {value:.3g} s"
+            if key == "tau_mati_f" and eps is not None:
+                what = f"timing.tau_mati_f = epsilon·T* = {value:.3g} s (epsilon = {eps:g})"
+            raise DesignError(
+                f"{what} is below the firmware's 1 us timer resolution (raise epsilon or the MATI)"
+            )
+        if us > UINT32_MAX:
+            raise DesignError(
+                f"timing.{key} = {value:.6g} s exceeds the firmware's uint32 microsecond "
+                f"counter ({UINT32_MAX} us)"
+            )
+        mati.append(us)
+    step = euler.recommended_step_s
+    limit = FIRMWARE.max_step_us
+    step_us = math.floor(step * 1e6) if math.isfinite(step) else limit
+    if step_us < 1:
+        raise DesignError(
+            f"euler.recommended_step_s = {step:.3g} s is below the firmware's 1 us step "
+            f"(largest stable Euler step {euler.max_stable_step_s:.3g} s): the plant is too "
+            "stiff or tau_miati_f too short for the firmware's Euler flow"
+        )
+    return FirmwareTiming(min(step_us, limit), (mati[0], mati[1], mati[2]))
+
+
+def _config(
+    plant: Plant, gains: Mapping[str, np.ndarray]
+) -> tuple[dict[str, np.ndarray], FixedFormat]:
+    """The configuration arrays and their fixed-point format; a coefficient the
+    configuration cannot hold is an error naming the plant-file field it comes from."""
+    eps = plant.epsilon
+    with np.errstate(over="ignore"):
+        arrays = config_arrays(plant, dict(gains))
+    biggest = max(arrays, key=lambda k: float(np.max(np.abs(arrays[k]))))
+    magnitude = float(np.max(np.abs(arrays[biggest])))
+    source = biggest.removesuffix("_e")
+    try:
+        if not math.isfinite(magnitude):
+            raise DesignError("it overflows a double")
+        fmt = fixed_format(plant, arrays)
+    except DesignError as exc:
+        if biggest.endswith("_e"):
+            raise PlantFileError(
+                "epsilon",
+                f"{eps:g} is too small: the fast rows are stored divided by epsilon and "
+                f"{source}/epsilon reaches {magnitude:.3g} ({exc}; raise epsilon or scale "
+                "the model)",
+            ) from None
+        where = source if source in plant.mats else f"gains.{source}"
+        raise PlantFileError(where, f"entry {magnitude:g} ({exc}; scale the model)") from None
+    return arrays, fmt
+
+
+def _readonly(obj: Any) -> None:
+    """Make the arrays of a result record (and of dicts in it) read-only."""
+    values = obj.values() if isinstance(obj, dict) else vars(obj).values()
+    for v in values:
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+
+
+def assemble(
+    plant: Plant,
+    slow_protocol: ProtocolConstants,
+    fast_protocol: ProtocolConstants,
+    point: DesignPoint,
+) -> Design:
+    """The :class:`Design` of one certified design point (every derived quantity).
+
+    Raises
+    ------
+    PlantFileError, DesignError
+        When the design cannot be represented by the firmware, naming the field.
+    NumericalError
+        When a derived quantity is not a finite number, naming its cause.
+    """
+    eps = plant.epsilon
+    app = point.app
+    l2f_zero = bool(np.all(point.gains["L2f"] == 0.0))
+    tau_mati_f = eps * point.T_star
+    cert = Certificate(
+        method=SINGULAR_PERTURBATION,
+        eps=eps,
+        eps_star=app.eps_star,
+        certified=bool(eps <= app.eps_star),
+        tau_mati_s=plant.tau_mati_s,
+        tau_mati_f=tau_mati_f,
+        tau_mati_u=plant.tau_mati_s,
+        k=app.k,
+        rate=app.rate,
+        k_sharp=app.k_sharp,
+        rate_sharp=app.rate_sharp,
+        gamma_v1=app.gamma_v1,
+        gamma_v2=app.gamma_v2,
+        gamma_udot=app.gamma_udot,
+        assumes_v2_zero=not l2f_zero,
+        constants=app.as_dict(),
+    )
+    timing = Timing(
+        tau_mati_s=plant.tau_mati_s,
+        tau_miati_s=plant.tau_miati_s,
+        tau_mati_f=cert.tau_mati_f,
+        tau_miati_f=plant.a_fast * cert.tau_mati_f,
+        tau_mati_u=cert.tau_mati_u,
+        a=plant.a_fast,
+    )
+    arrays, fmt = _config(plant, point.gains)
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise"):
+            euler = euler_steps(plant, timing.tau_miati_f)
+    except (FloatingPointError, np.linalg.LinAlgError) as exc:
+        raise NumericalError(
+            "epsilon",
+            f"{eps:g}: the Euler step of the flow matrix (fast rows divided by epsilon) "
+            f"cannot be computed ({exc})",
+        ) from None
+    fw = firmware_timing(timing, euler, eps)
+    em = point.em
+    for record in (em, point.slow, point.fast):
+        _readonly(record)
+    _readonly(point.gains)
+    _readonly(arrays)
+    return Design(
+        plant=plant,
+        slow_protocol=slow_protocol,
+        fast_protocol=fast_protocol,
+        params=dict(point.params),
+        gains=point.gains,
+        matrices=em,
+        slow=point.slow,
+        fast=point.fast,
+        T_s=point.T_s,
+        lambda_s_star=point.lambda_s_star,
+        eta_s=point.eta_s,
+        fall_time=fall_time(em.L_s, point.slow.gamma, point.lambda_s_star, point.eta_s),
+        lambda_f_star=point.lambda_f_star,
+        T_star=point.T_star,
+        appendix=app,
+        certificates={cert.method: cert},
+        method=cert.method,
+        timing=timing,
+        euler=euler,
+        firmware=fw,
+        config=arrays,
+        fixed=fmt,
+        a11f_max_real_eig=float(np.max(np.linalg.eigvals(em.A11f).real)),
+        search=Search(point.evaluations, plant.options.objective, point.score),
+    )
