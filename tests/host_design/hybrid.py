@@ -87,13 +87,9 @@ def random_plant_doc(seed: int, couple: bool, split: bool = False) -> dict[str, 
 
 def design_doc(doc: dict[str, Any], out: Path) -> dict[str, Any]:
     """Run the design tool on a plant dict; return the parsed design.json."""
-    from host_design.design import Designer
-    from host_design.output import write_outputs
-    from host_design.plant import parse_plant
+    from host_design import Plant, design
 
-    plant = parse_plant(doc)
-    dz = Designer(plant)
-    write_outputs(plant, dz, dz.run(), out)
+    design(Plant.from_dict(doc)).write(out)
     return json.loads((out / "design.json").read_text())
 
 
