@@ -256,8 +256,3 @@ class Designer:
         point.evaluations = self.evaluations
         point.search_log = log
         return point
-
-
-def design(plant: Plant) -> DesignPoint:
-    """Run the design procedure for ``plant``."""
-    return Designer(plant).run()
