@@ -41,7 +41,9 @@ CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
 LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
 
-COMMON_SRCS := sha256 design scenario signals plant network errors lcm_io roles main
+# design.cpp (the compiled-in design, spo_model.h) and main.cpp (the default
+# design.json path) are built per design; everything else once.
+COMMON_SRCS := sha256 scenario signals plant network errors lcm_io roles
 COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
 VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
 BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
@@ -59,14 +61,19 @@ firmware:
 	$(MAKE) -C $(ROOT)/firmware lib
 
 # --- generated LCM code (never committed) ---------------------------------
+# Generated into a fresh directory, then renamed into place: a reader never
+# sees a half-generated tree.
 lcmtypes: $(STAMP)
 $(STAMP): $(TYPES)
-	@rm -rf $(GEN) && mkdir -p $(GEN)/c $(GEN)/cpp $(GEN)/python $(GEN)/java
-	$(LCM_GEN) -c --c-cpath $(GEN)/c --c-hpath $(GEN)/c $(TYPES)
-	$(LCM_GEN) -x --cpp-std c++11 --cpp-hpath $(GEN)/cpp $(TYPES)
-	$(LCM_GEN) -p --ppath $(GEN)/python $(TYPES)
-	$(LCM_GEN) -j --jpath $(GEN)/java $(TYPES)
-	@touch $@
+	@mkdir -p $(HB) && tmp="$$(mktemp -d $(HB)/.lcmgen.XXXXXX)" && \
+	mkdir -p $$tmp/c $$tmp/cpp $$tmp/python $$tmp/java && \
+	$(LCM_GEN) -c --c-cpath $$tmp/c --c-hpath $$tmp/c $(TYPES) && \
+	$(LCM_GEN) -x --cpp-std c++11 --cpp-hpath $$tmp/cpp $(TYPES) && \
+	$(LCM_GEN) -p --ppath $$tmp/python $(TYPES) && \
+	$(LCM_GEN) -j --jpath $$tmp/java $(TYPES) && \
+	touch $$tmp/.stamp && chmod 755 $$tmp && rm -rf $(GEN).old && \
+	{ [ ! -d $(GEN) ] || mv $(GEN) $(GEN).old; } && mv $$tmp $(GEN) && rm -rf $(GEN).old
+	@echo "lcm-gen: C, C++, Python and Java types in $(GEN)"
 
 # The C bindings are built too, so that a C consumer (e.g. a board-side
 # bridge) is known to compile.
@@ -86,6 +93,14 @@ $(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp)
 DESIGN_STAMP := $(OBJ)/design_root
 $(shell mkdir -p $(OBJ); [ "$$(cat $(DESIGN_STAMP) 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $(DESIGN_STAMP))
 
+# Per design: the compiled-in design (harness/spo_model.h, generated with it).
+define design_obj
+$(OBJ)/$(1)/design.o: $(HARNESS_DIR)/src/design.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(DESIGN_ROOT)/$(1)/harness/spo_model.h
+	@mkdir -p $$(@D)
+	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -I$(DESIGN_ROOT)/$(1)/harness -c $$< -o $$@
+endef
+$(foreach d,$(DESIGNS),$(eval $(call design_obj,$(d))))
+
 define variant
 $(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP) $(DESIGN_STAMP)
 	@mkdir -p $$(@D)
@@ -99,7 +114,7 @@ $(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIG
 	@mkdir -p $$(@D)
 	$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(BIN)/spo-harness-$(1)-$(2): $(filter-out $(OBJ)/common/main.o,$(COMMON_OBJS)) $(OBJ)/$(1)-$(2)/main.o $(OBJ)/$(1)-$(2)/fw_binding.o $(OBJ)/$(1)-$(2)/spo_design.o $(4) | firmware
+$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(OBJ)/$(1)-$(2)/main.o $(OBJ)/$(1)-$(2)/fw_binding.o $(OBJ)/$(1)-$(2)/spo_design.o $(4)
 	@mkdir -p $$(@D)
 	$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
 endef
@@ -107,12 +122,14 @@ $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),f32,,$(SPO_LIB_F32))))
 $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),q,-DSPO_FIXED=1,$(SPO_LIB_Q))))
 
 # A missing design is the design tool's to make; say so instead of "No rule".
-$(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c:
+$(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c $(DESIGN_ROOT)/%/harness/spo_model.h:
 	@echo "harness: $@ is missing; run \`make designs\` at the top level first" >&2; exit 2
 
-# The firmware archives come from the firmware Makefile (always asked, it
-# knows when they are up to date).
-$(SPO_LIB_F32) $(SPO_LIB_Q): firmware
+# The firmware archives come from the firmware Makefile, asked only when a
+# firmware source is newer than them (so the binaries are not relinked for
+# nothing).
+$(SPO_LIB_F32) $(SPO_LIB_Q) &: $(SPO_SRCS) $(SPO_HDRS) $(ROOT)/firmware/Makefile $(ROOT)/firmware/spo.mk
+	$(MAKE) -C $(ROOT)/firmware lib
 
 # --- demo, live, spy ------------------------------------------------------
 demo: all
@@ -120,7 +137,7 @@ demo: all
 	    --diss $(HARNESS_DIR)/scenarios/multinode.toml \
 	    $(HARNESS_DIR)/scenarios/paper_inputs.toml $(HARNESS_DIR)/scenarios/paper_noise.toml
 
-live: all
+live: $(BIN)/spo-harness-paper-f32
 	$(PY) -m spo_harness.live --bin $(BIN)/spo-harness-paper-f32 --scenario $(LIVE_SCENARIO) \
 	    --case $(LIVE_CASE) --url '$(URL)' --speed $(SPEED) --out $(BUILD)/live
 

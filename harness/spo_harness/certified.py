@@ -11,7 +11,6 @@ instant (`xi_norm`, `diss_bound`, computed by the monitor from design.json's
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import subprocess
@@ -19,6 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from host_design.errors import DesignJsonError
+from host_design.schema import read_design_json
 
 from .paths import HarnessToolError
 from .trace import Run
@@ -56,47 +58,25 @@ class Certificate:
         return f"NOT certified: {e} = {self.eps:.3g} > {e}* = {self.eps_star:.3g}"
 
 
-def _field(obj: object, path: str) -> object:
-    for key in path.split("."):
-        if not isinstance(obj, dict) or key not in obj:
-            raise HarnessToolError(f"design.json: missing key {path}")
-        obj = obj[key]
-    return obj
-
-
-def _number(raw: object, path: str) -> float:
-    v = _field(raw, path)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise HarnessToolError(f"design.json: {path} must be a finite number")
-    return float(v)
-
-
-def _flag(raw: object, path: str) -> bool:
-    v = _field(raw, path)
-    if not isinstance(v, bool):
-        raise HarnessToolError(f"design.json: {path} must be true or false")
-    return v
-
-
 def read_certificate(path: Path) -> Certificate:
-    """The certificate of one design.json."""
+    """The certificate of one design.json (read through host_design.schema)."""
     try:
-        data = path.read_bytes()
-        raw = json.loads(data)
-    except (OSError, ValueError) as e:
-        raise HarnessToolError(f"cannot read {path}: {e}") from e
-    protocols = {ch: str(_field(raw, f"protocol.{ch}.kind")) for ch in ("slow", "fast")}
+        doc = read_design_json(path)
+    except DesignJsonError as e:
+        raise HarnessToolError(str(e)) from None
+    if doc.eps_star is None:
+        raise HarnessToolError(f"design.json {path}: mati.eps_star must be a finite number")
     return Certificate(
-        design=str(_field(raw, "name")),
+        design=doc.name,
         path=path,
-        sha256=hashlib.sha256(data).hexdigest(),
-        eps=_number(raw, "plant.epsilon"),
-        eps_star=_number(raw, "mati.eps_star"),
-        eps_certified=_flag(raw, "eps_certified"),
-        diss_certified=_flag(raw, "diss.certified"),
-        assumes_v2_zero=_flag(raw, "diss.assumes_v2_zero"),
-        protocols=protocols,
-        timing={k: _number(raw, f"timing.{k}") for k in MIATI_KEYS.values()},
+        sha256=doc.sha256,
+        eps=doc.epsilon,
+        eps_star=doc.eps_star,
+        eps_certified=doc.eps_certified,
+        diss_certified=doc.diss_certified,
+        assumes_v2_zero=doc.assumes_v2_zero,
+        protocols=dict(doc.protocols),
+        timing={k: doc.timing[k] for k in MIATI_KEYS.values()},
     )
 
 

@@ -1,72 +1,37 @@
+// Built once per design: spo_model.h is the design's generated model
+// (host_design/modelgen.py), found on the include path of this design.
 #include "design.hpp"
 
-#include <nlohmann/json.hpp>
-
 #include "sha256.hpp"
+#include "spo_model.h"
 
 namespace spoh {
 namespace {
-using json = nlohmann::json;
 
-const json &at(const json &j, const std::string &key, const std::string &where) {
-    if (!j.is_object()) {
-        throw HarnessError((where.empty() ? std::string("the top level") : where.substr(0, where.size() - 1)) +
-                           " must be an object");
-    }
-    if (!j.contains(key)) {
-        throw HarnessError("missing key " + where + key);
-    }
-    return j.at(key);
-}
-
-double num(const json &j, const std::string &key, const std::string &where) {
-    const json &v = at(j, key, where);
-    if (!v.is_number()) throw HarnessError(where + key + " must be a number");
-    return v.get<double>();
-}
-
-// Several numbers of one section, each into its field.
-void read_nums(const json &section, const std::string &where, std::initializer_list<std::pair<const char *, double *>> fields) {
-    for (const auto &[key, field] : fields) *field = num(section, key, where);
-}
-
-// An integer-valued number in [lo, hi] (a node's rows, the Q formats).
-int integer(const json &j, const std::string &key, const std::string &where, int lo, int hi) {
-    const double v = num(j, key, where);
-    if (!(v >= lo && v <= hi) || v != static_cast<double>(static_cast<int>(v))) {
-        throw HarnessError(where + key + " must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-    }
-    return static_cast<int>(v);
-}
-
-// A matrix given as a list of rows; rows/cols < 0 mean "any".
-Mat matrix(const json &j, const std::string &key, const std::string &where, int rows, int cols) {
-    const json &v = at(j, key, where);
-    const std::string name = where + key;
-    if (!v.is_array() || v.empty()) throw HarnessError(name + " must be a list of rows");
-    const int r = static_cast<int>(v.size());
-    if (!v[0].is_array() || v[0].empty()) throw HarnessError(name + " must be a list of rows");
-    const int c = static_cast<int>(v[0].size());
-    if ((rows >= 0 && r != rows) || (cols >= 0 && c != cols)) {
-        throw HarnessError(name + " is " + std::to_string(r) + "x" + std::to_string(c) +
-                           ", expected " + (rows >= 0 ? std::to_string(rows) : "n") + "x" +
-                           (cols >= 0 ? std::to_string(cols) : "m"));
-    }
-    Mat m(r, c);
-    for (int i = 0; i < r; ++i) {
-        if (!v[i].is_array() || static_cast<int>(v[i].size()) != c) {
-            throw HarnessError(name + " row " + std::to_string(i) + " has the wrong length");
-        }
-        for (int k = 0; k < c; ++k) {
-            if (!v[i][k].is_number()) throw HarnessError(name + " has a non-number entry");
-            m(i, k) = v[i][k].get<double>();
-        }
+Mat matrix(const double *data, int rows, int cols) {
+    Mat m(rows, cols);
+    for (int i = 0; i < rows; ++i) {
+        for (int k = 0; k < cols; ++k) m(i, k) = data[i * cols + k];
     }
     return m;
 }
+
+#define SPO_MODEL_MATRIX(name) matrix(spo_model_##name, SPO_MODEL_##name##_ROWS, SPO_MODEL_##name##_COLS)
+
 }  // namespace
 
-Design parse_design(const std::string &path);
+const char *protocol_kind_name(ProtocolKind p) { return kProtocolKindNames.at(static_cast<size_t>(p)); }
+
+ProtocolKind protocol_kind_from_name(const std::string &name, const std::string &what) {
+    for (size_t i = 0; i < kProtocolKindNames.size(); ++i) {
+        if (name == kProtocolKindNames[i]) return static_cast<ProtocolKind>(i);
+    }
+    std::string expected;
+    for (size_t i = 0; i < kProtocolKindNames.size(); ++i) {
+        expected += (i == 0 ? "" : i + 1 == kProtocolKindNames.size() ? " or " : ", ") + std::string(kProtocolKindNames[i]);
+    }
+    throw HarnessError(what + " is '" + name + "', expected " + expected);
+}
 
 std::vector<int> Design::nodes_of(Channel ch) const {
     std::vector<int> out;
@@ -76,113 +41,55 @@ std::vector<int> Design::nodes_of(Channel ch) const {
     return out;
 }
 
+Design compiled_design() {
+    Design d;
+    d.name = SPO_MODEL_NAME;
+    d.sha256 = SPO_MODEL_JSON_SHA256;
+    d.epsilon = spo_model_epsilon;
+    d.A11 = SPO_MODEL_MATRIX(A11);
+    d.A12 = SPO_MODEL_MATRIX(A12);
+    d.A21 = SPO_MODEL_MATRIX(A21);
+    d.A22 = SPO_MODEL_MATRIX(A22);
+    d.B1 = SPO_MODEL_MATRIX(B1);
+    d.B2 = SPO_MODEL_MATRIX(B2);
+    d.C1s = SPO_MODEL_MATRIX(C1s);
+    d.C2s = SPO_MODEL_MATRIX(C2s);
+    d.C2f = SPO_MODEL_MATRIX(C2f);
+    d.L1s = SPO_MODEL_MATRIX(L1s);
+    d.L1f = SPO_MODEL_MATRIX(L1f);
+    d.L2s = SPO_MODEL_MATRIX(L2s);
+    d.L2f = SPO_MODEL_MATRIX(L2f);
+    d.Hx = SPO_MODEL_MATRIX(Hx);
+    d.Hys = SPO_MODEL_MATRIX(Hys);
+    d.Hus = SPO_MODEL_MATRIX(Hus);
+    d.Hv2 = SPO_MODEL_MATRIX(Hv2);
+    for (const spo_model_node_t &n : spo_model_nodes) {
+        d.nodes.push_back({n.name, static_cast<Channel>(n.channel), n.first, n.count});
+    }
+    d.tau_mati_s = spo_model_tau_mati_s;
+    d.tau_miati_s = spo_model_tau_miati_s;
+    d.tau_mati_f = spo_model_tau_mati_f;
+    d.tau_miati_f = spo_model_tau_miati_f;
+    d.tau_mati_u = spo_model_tau_mati_u;
+    d.protocol_slow = protocol_kind_name(protocol_kind_from_name(SPO_MODEL_PROTOCOL_SLOW, "protocol.slow.kind"));
+    d.protocol_fast = protocol_kind_name(protocol_kind_from_name(SPO_MODEL_PROTOCOL_FAST, "protocol.fast.kind"));
+    d.gamma_v1 = spo_model_gamma_v1;
+    d.gamma_v2 = spo_model_gamma_v2;
+    d.gamma_udot = spo_model_gamma_udot;
+    d.diss_k = spo_model_diss_k;
+    d.diss_rate = spo_model_diss_rate;
+    d.q_sig = spo_model_q_sig;
+    d.q_coef = spo_model_q_coef;
+    return d;
+}
+
 Design load_design(const std::string &path) {
-    // Every message names the file: "design.json PATH: what is wrong".
+    Design d = compiled_design();
     try {
-        return parse_design(path);
+        d.sha256 = sha256_hex(read_file(path));
     } catch (const HarnessError &e) {
         throw HarnessError("design.json " + path + ": " + e.what());
     }
-}
-
-Design parse_design(const std::string &path) {
-    const std::string text = read_file(path);
-    json j;
-    try {
-        j = json::parse(text);
-    } catch (const json::exception &e) {  // syntax errors and numbers out of double range
-        throw HarnessError("not valid JSON (" + std::string(e.what()) + ")");
-    }
-    Design d;
-    d.sha256 = sha256_hex(text);
-    const json &name = at(j, "name", "");
-    if (!name.is_string()) throw HarnessError("name must be a string");
-    d.name = name.get<std::string>();
-
-    const json &p = at(j, "plant", "");
-    d.epsilon = num(p, "epsilon", "plant.");
-    if (!(d.epsilon > 0)) throw HarnessError("plant.epsilon must be > 0");
-    d.A11 = matrix(p, "A11", "plant.", -1, -1);
-    const int nx = static_cast<int>(d.A11.rows());
-    if (d.A11.cols() != nx) throw HarnessError("plant.A11 must be square");
-    d.A22 = matrix(p, "A22", "plant.", -1, -1);
-    const int nz = static_cast<int>(d.A22.rows());
-    if (d.A22.cols() != nz) throw HarnessError("plant.A22 must be square");
-    d.A12 = matrix(p, "A12", "plant.", nx, nz);
-    d.A21 = matrix(p, "A21", "plant.", nz, nx);
-    d.B1 = matrix(p, "B1", "plant.", nx, -1);
-    const int nu = static_cast<int>(d.B1.cols());
-    d.B2 = matrix(p, "B2", "plant.", nz, nu);
-    d.C1s = matrix(p, "C1s", "plant.", -1, nx);
-    const int nys = static_cast<int>(d.C1s.rows());
-    d.C2s = matrix(p, "C2s", "plant.", -1, nx);
-    const int nyf = static_cast<int>(d.C2s.rows());
-    d.C2f = matrix(p, "C2f", "plant.", nyf, nz);
-
-    const json &g = at(j, "gains", "");
-    d.L1s = matrix(g, "L1s", "gains.", nx, nys);
-    d.L1f = matrix(g, "L1f", "gains.", nx, nyf);
-    d.L2s = matrix(g, "L2s", "gains.", nz, nys);
-    d.L2f = matrix(g, "L2f", "gains.", nz, nyf);
-
-    const json &nodes = at(j, "nodes", "");
-    if (!nodes.is_array() || nodes.empty()) throw HarnessError("nodes must be a non-empty list");
-    std::vector<int> covered[3] = {std::vector<int>(nys, 0), std::vector<int>(nyf, 0), std::vector<int>(nu, 0)};
-    int last_channel = 0;
-    for (size_t i = 0; i < nodes.size(); ++i) {
-        const std::string w = "nodes[" + std::to_string(i) + "].";
-        NodeSpec n;
-        const json &nm = at(nodes[i], "name", w);
-        const json &ch = at(nodes[i], "channel", w);
-        if (!nm.is_string() || !ch.is_string()) throw HarnessError(w + "name/channel must be strings");
-        n.name = nm.get<std::string>();
-        const std::string c = ch.get<std::string>();
-        if (c == "slow") n.channel = kSlow;
-        else if (c == "fast") n.channel = kFast;
-        else if (c == "input") n.channel = kInput;
-        else throw HarnessError(w + "channel is '" + c + "', expected slow, fast or input");
-        if (n.channel < last_channel) throw HarnessError("nodes must list all slow, then fast, then input nodes");
-        last_channel = n.channel;
-        n.first = integer(nodes[i], "first", w, 0, 255);
-        n.count = integer(nodes[i], "count", w, 1, 255);
-        const int size = n.channel == kSlow ? nys : n.channel == kFast ? nyf : nu;
-        if (n.count < 1 || n.first < 0 || n.first + n.count > size) {
-            throw HarnessError(w + "rows [first, first+count) outside the channel's " + std::to_string(size) + " rows");
-        }
-        for (int r = n.first; r < n.first + n.count; ++r) covered[n.channel][r]++;
-        d.nodes.push_back(n);
-    }
-    for (int c = 0; c < 3; ++c) {
-        for (int v : covered[c]) {
-            if (v != 1) throw HarnessError("the nodes must cover every row of every channel exactly once");
-        }
-    }
-
-    read_nums(at(j, "timing", ""), "timing.",
-              {{"tau_mati_s", &d.tau_mati_s}, {"tau_miati_s", &d.tau_miati_s}, {"tau_mati_f", &d.tau_mati_f},
-               {"tau_miati_f", &d.tau_miati_f}, {"tau_mati_u", &d.tau_mati_u}});
-    if (!(0 < d.tau_miati_s && d.tau_miati_s <= d.tau_mati_s && 0 < d.tau_miati_f && d.tau_miati_f <= d.tau_mati_f)) {
-        throw HarnessError("timing needs 0 < tau_miati <= tau_mati for slow and fast");
-    }
-    const json &pr = at(j, "protocol", "");
-    for (const char *ch : {"slow", "fast"}) {
-        const json &k = at(at(pr, ch, "protocol."), "kind", std::string("protocol.") + ch + ".");
-        if (!k.is_string()) throw HarnessError(std::string("protocol.") + ch + ".kind must be a string");
-        const std::string kind = k.get<std::string>();
-        if (kind != "single" && kind != "round_robin" && kind != "tod") {
-            throw HarnessError(std::string("protocol.") + ch + ".kind is '" + kind + "', expected single, round_robin or tod");
-        }
-        (std::string(ch) == "slow" ? d.protocol_slow : d.protocol_fast) = kind;
-    }
-    const std::initializer_list<std::pair<const char *, double *>> diss = {
-        {"gamma_v1", &d.gamma_v1}, {"gamma_v2", &d.gamma_v2}, {"gamma_udot", &d.gamma_udot}, {"k", &d.diss_k}, {"rate", &d.diss_rate}};
-    read_nums(at(j, "diss", ""), "diss.", diss);
-    for (const auto &[key, field] : diss) {
-        if (!(*field >= 0)) throw HarnessError(std::string("diss.") + key + " must be >= 0 (a bound of eqn: DISS)");
-    }
-    const json &fx = at(j, "fixed", "");
-    d.q_sig = integer(fx, "q_sig", "fixed.", 0, 31);
-    d.q_coef = integer(fx, "q_coef", "fixed.", 0, 31);
     return d;
 }
 

@@ -4,17 +4,14 @@
 
 namespace spoh {
 
-ErrorModel::ErrorModel(const Design &d) : d_(d) {
-    const Mat A11f = d.A22 - d.L2f * d.C2f;  // eqn: A11f - Observer
-    Eigen::FullPivLU<Mat> lu(A11f);
-    if (!lu.isInvertible()) throw HarnessError("design: A22 - L2f C2f is singular, Hbar is undefined");
-    A11f_inv_ = lu.inverse();
-    Kx_ = d.A21 - d.L2s * d.C1s - d.L2f * d.C2s;
-}
+ErrorModel::ErrorModel(const Design &d) : d_(d) {}
 
+// H-bar with the coefficients host_design computed (design.json `coords`,
+// compiled in through spo_model.h): the one definition of H-bar is
+// host_design.matrices.
 Vec ErrorModel::hbar(const Vec &delta_x, const Vec &e_ys, const Vec &e_us, const Vec &v1_hat,
                      const Vec &v2_hat) const {
-    return -A11f_inv_ * (Kx_ * delta_x + d_.L2s * (e_ys + v1_hat) + d_.L2f * v2_hat + d_.B2 * e_us);
+    return d_.Hx * delta_x + d_.Hys * (e_ys + v1_hat) + d_.Hv2 * v2_hat + d_.Hus * e_us;
 }
 
 ErrorCoords ErrorModel::compute(const ErrorInputs &in) const {

@@ -26,8 +26,6 @@ class ErrorModel {
 
   private:
     Design d_;
-    Mat A11f_inv_;  // (A22 - L2f C2f)^{-1}, eqn: A11f - Observer
-    Mat Kx_;        // A21 - L2s C1s - L2f C2s
 };
 
 }  // namespace spoh
