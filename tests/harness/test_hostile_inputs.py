@@ -204,77 +204,43 @@ def _set(path, value):
     return f
 
 
-# name: (mutation, error of the binary, error of spo_harness.design.load_design or None
-# where only the binary checks it)
+# name: (mutation, what the one Python reader of design.json, host_design.schema through
+# spo_harness.design.load_design, says). The binary parses no design.json (its design is
+# compiled in, harness/spo_model.h): it refuses any file but the one it was built from.
 DESIGN_ERRORS = {
-    "no plant": (_set(["plant"], KeyError), "missing key plant", "missing key plant"),
-    "no A11": (_set(["plant", "A11"], KeyError), "missing key plant.A11", "missing key plant.A11"),
-    "no L2f": (_set(["gains", "L2f"], KeyError), "missing key gains.L2f", "missing key gains.L2f"),
-    "no nodes": (_set(["nodes"], KeyError), "missing key nodes", "missing key nodes"),
-    "no MATI": (_set(["timing", "tau_mati_s"], KeyError), "timing.tau_mati_s", "timing.tau_mati_s"),
-    "no diss.k": (_set(["diss", "k"], KeyError), "missing key diss.k", "missing key diss.k"),
-    "no fixed": (_set(["fixed"], KeyError), "missing key fixed", "missing key fixed"),
-    "A12 shape": (_set(["plant", "A12"], [[1.0]]), "plant.A12 is 1x1, expected 2x2", "is 1x1"),
-    "ragged A11": (
-        _set(["plant", "A11"], [[1.0, 2.0], [3.0]]),
-        "row 1 has the wrong length",
-        "plant.A11 must be",
-    ),
-    "string in A11": (
-        _set(["plant", "A11"], [[1.0, "x"], [3.0, 4.0]]),
-        "non-number entry",
-        "plant.A11 must be",
-    ),
-    "A11 scalar": (
-        _set(["plant", "A11"], 3.0),
-        "plant.A11 must be a list of rows",
-        "plant.A11 must be",
-    ),
-    "nodes an object": (
-        _set(["nodes"], {"a": 1}),
-        "nodes must be a non-empty list",
-        "nodes must be a non-empty list",
-    ),
-    "node a string": (
-        _set(["nodes", 0], "slow"),
-        "nodes[0] must be an object",
-        "nodes[0] must be an object",
-    ),
-    "fractional row": (
-        _set(["nodes", 0, "first"], 0.5),
-        "nodes[0].first must be an integer",
-        "nodes[0].first must be an integer",
-    ),
-    "huge count": (
-        _set(["nodes", 0, "count"], 1e300),
-        "nodes[0].count must be an integer",
-        "nodes[0].count must be an integer",
-    ),
-    "unknown channel": (
-        _set(["nodes", 0, "channel"], "medium"),
-        "'medium', expected slow",
-        "'medium', expected slow",
-    ),
-    "negative epsilon": (
-        _set(["plant", "epsilon"], -1),
-        "plant.epsilon must be > 0",
-        "plant.epsilon must be a number > 0",
-    ),
+    "no plant": (_set(["plant"], KeyError), "missing key plant"),
+    "no A11": (_set(["plant", "A11"], KeyError), "missing key plant.A11"),
+    "no L2f": (_set(["gains", "L2f"], KeyError), "missing key gains.L2f"),
+    "no nodes": (_set(["nodes"], KeyError), "missing key nodes"),
+    "no MATI": (_set(["timing", "tau_mati_s"], KeyError), "missing key timing.tau_mati_s"),
+    "no diss.k": (_set(["diss", "k"], KeyError), "missing key diss.k"),
+    "no fixed": (_set(["fixed"], KeyError), "missing key fixed"),
+    "A12 shape": (_set(["plant", "A12"], [[1.0]]), "plant.A12 is 1x1, expected 2x2"),
+    "ragged A11": (_set(["plant", "A11"], [[1.0, 2.0], [3.0]]), "plant.A11 must be"),
+    "string in A11": (_set(["plant", "A11"], [[1.0, "x"], [3.0, 4.0]]), "plant.A11 must be"),
+    "A11 scalar": (_set(["plant", "A11"], 3.0), "plant.A11 must be"),
+    "nodes an object": (_set(["nodes"], {"a": 1}), "nodes must be a non-empty list"),
+    "node a string": (_set(["nodes", 0], "slow"), "nodes[0] must be an object"),
+    "fractional row": (_set(["nodes", 0, "first"], 0.5), "nodes[0].first must be an integer"),
+    "huge count": (_set(["nodes", 0, "count"], 1e300), "nodes[0].count must be an integer"),
+    "unknown channel": (_set(["nodes", 0, "channel"], "medium"), "'medium', expected slow"),
+    "negative epsilon": (_set(["plant", "epsilon"], -1), "plant.epsilon must be a number > 0"),
     "unknown protocol": (
         _set(["protocol", "slow", "kind"], "token"),
-        "protocol.slow.kind is 'token'",
-        None,
+        "protocol.slow.kind is 'token', expected single, round_robin or tod",
     ),
-    "negative gain": (_set(["diss", "gamma_v1"], -1.0), "diss.gamma_v1 must be >= 0", None),
-    "q_sig 99": (_set(["fixed", "q_sig"], 99), "fixed.q_sig must be an integer in [0, 31]", None),
-    "MIATI above MATI": (_set(["timing", "tau_miati_s"], 1.0), "0 < tau_miati <= tau_mati", None),
-    "top level a list": (lambda d: d.clear(), "missing key name", "missing key name"),
+    "negative gain": (_set(["diss", "gamma_v1"], -1.0), "diss.gamma_v1 must be >= 0"),
+    "q_sig 99": (_set(["fixed", "q_sig"], 99), "fixed.q_sig must be an integer in [0, 31]"),
+    "MIATI above MATI": (_set(["timing", "tau_miati_s"], 1.0), "0 < tau_miati <= tau_mati"),
+    "unknown key": (_set(["mati", "T_star2"], 1.0), "unknown key mati.T_star2"),
+    "top level a list": (lambda d: d.clear(), "missing key name"),
 }
+NOT_BUILT_FROM = "is not the design.json this binary's configuration was generated from"
 
 
 @pytest.mark.parametrize("name", sorted(DESIGN_ERRORS))
 def test_bad_design_json_gives_one_line_naming_the_key(harness, tmp_path, name):
-    mutate, expect, expect_py = DESIGN_ERRORS[name]
+    mutate, expect = DESIGN_ERRORS[name]
     d = copy.deepcopy(GOOD_DESIGN)
     mutate(d)
     path = tmp_path / "design.json"
@@ -282,13 +248,9 @@ def test_bad_design_json_gives_one_line_naming_the_key(harness, tmp_path, name):
     proc = harness.cmd("run", "--scenario", str(SCENARIOS / "profiles.toml"),
                        "--design", str(path), "--out", str(tmp_path / "o"))  # fmt: skip
     line = one_line_error(proc)
-    # The file's own checks come before the SHA-256 comparison, so the line says what is wrong.
-    assert line.startswith(f"spo-harness: error: design.json {path}: ") and expect in line, line
-    if expect_py is None:
-        load_design(path)  # the analysis side reads it; only the binary guards the run
-    else:
-        with pytest.raises(HarnessToolError, match="design.json .*" + re.escape(expect_py)):
-            load_design(path)
+    assert line.startswith(f"spo-harness: error: {path} ") and NOT_BUILT_FROM in line, line
+    with pytest.raises(HarnessToolError, match="design.json .*" + re.escape(expect)):
+        load_design(path)
 
 
 @pytest.mark.parametrize(
@@ -297,15 +259,18 @@ def test_bad_design_json_gives_one_line_naming_the_key(harness, tmp_path, name):
         ("", "not valid JSON"),
         ("{ nope", "not valid JSON"),
         ("[1, 2]", "the top level must be an object"),
-        (json.dumps(GOOD_DESIGN).replace('"epsilon": 0.016', '"epsilon": 1e400'), "overflow"),
+        (
+            json.dumps(GOOD_DESIGN).replace('"epsilon": 0.016', '"epsilon": 1e400'),
+            "plant.epsilon must be a finite number",
+        ),
     ],
 )
 def test_unparsable_design_json(harness, tmp_path, text, expect):
     path = tmp_path / "design.json"
     path.write_text(text)
     proc = harness.cmd("replay", str(tmp_path / "x.lcmlog"), "--design", str(path))
-    assert expect in one_line_error(proc)
-    with pytest.raises(HarnessToolError, match=r"design\.json"):
+    assert NOT_BUILT_FROM in one_line_error(proc)
+    with pytest.raises(HarnessToolError, match=r"design\.json .*" + re.escape(expect)):
         load_design(path)
 
 
