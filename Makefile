@@ -28,7 +28,8 @@ all: firmware
 help:
 	@echo "make demo    design the paper example, run the harness, write figures and a report"
 	@echo "make test    everything CI runs: unit, sanitizer, cross, design and integration tests"
-	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool"
+	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool (also: .venv/bin/spo-design)"
+	@echo "make designs the example designs the harness uses (rebuilt when their inputs change)"
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
@@ -59,7 +60,7 @@ deps-apt:
 # source tree on sys.path; it is removed so that only the installed packages count.
 deps-venv: $(VENV)/.stamp
 
-$(VENV)/.stamp: requirements.txt pyproject.toml
+$(VENV)/.stamp: requirements.txt pyproject.toml | deps-apt
 	@echo "deps: installing the project venv in $(VENV)"
 	@test -x $(PY) || python3 -m venv $(VENV)
 	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
@@ -77,10 +78,23 @@ cross: deps
 design: deps
 	$(PY) -m host_design design $(PLANT) --out $(OUT)
 
-# The designs the harness and the integration tests use.
-designs: deps
-	$(PY) -m host_design design host_design/examples/paper.toml --out build/design/paper
-	$(PY) -m host_design design host_design/examples/multinode.toml --out build/design/multinode
+# The designs the harness and the integration tests use. Each is rebuilt only
+# when its plant file, the design tool (its sources, the firmware header it
+# reads the limits from, the venv) changed; the tool replaces the output
+# directory as a whole, atomically, so a reader never sees half a design.
+DESIGN_NAMES := paper multinode
+DESIGN_JSONS := $(foreach d,$(DESIGN_NAMES),$(BUILD)/design/$(d)/design.json)
+TOOL_SRCS    := $(wildcard $(ROOT)/host_design/*.py) $(ROOT)/firmware/include/spo/spo.h
+
+designs: $(DESIGN_JSONS)
+
+$(BUILD)/design/%/design.json: $(ROOT)/host_design/examples/%.toml $(TOOL_SRCS) $(VENV)/.stamp
+	$(PY) -m host_design design $< --out $(@D)
+
+# `make live`, `make spy` and `make demo` may run side by side: their build
+# steps hold one lock, so the second waits for the first and then finds
+# everything built instead of writing the same files at the same time.
+LOCKED := mkdir -p $(BUILD) && flock $(BUILD)/.build.lock
 
 lint: deps
 	$(VENV)/bin/ruff check host_design harness tests
@@ -95,8 +109,9 @@ test: deps
 	$(MAKE) -j$(JOBS) -C harness all
 	$(PY) -m pytest -q tests/harness
 
-demo: designs
-	$(MAKE) -j$(JOBS) -C harness all
+demo: deps
+	@$(LOCKED) $(MAKE) --no-print-directory designs
+	@$(LOCKED) $(MAKE) --no-print-directory -j$(JOBS) -C harness all
 	$(MAKE) -C harness demo
 	@echo
 	@echo "demo: design reports  build/design/paper/report.md, build/design/multinode/report.md"
@@ -114,11 +129,13 @@ fuzz: deps
 	@$(MAKE) --no-print-directory deps-apt APT_PACKAGES="$(FUZZ_PACKAGES)"
 	$(MAKE) -C firmware fuzz
 
-live: designs
-	$(MAKE) -j$(JOBS) -C harness all
+live: deps
+	@$(LOCKED) $(MAKE) --no-print-directory designs
+	@$(LOCKED) $(MAKE) --no-print-directory -j$(JOBS) -C harness all
 	$(MAKE) -C harness live
 
-spy: designs
+spy: deps
+	@$(LOCKED) $(MAKE) --no-print-directory -C harness jar
 	$(MAKE) -C harness spy
 
 clean:
