@@ -194,4 +194,24 @@ extern const spo_config_t spo_design;
     fields.append(f".q_sig = {fmt.q_sig}u")
     fields.append(f".q_coef = {fmt.q_coef}u")
     parts.append("const spo_config_t spo_design = {\n    " + ",\n    ".join(fields) + "\n};\n")
+    parts.append(_static_asserts(plant, max_step_us))
     return header, "".join(parts)
+
+
+def _static_asserts(plant: Plant, max_step_us: int) -> str:
+    """C99 compile-time checks (negative array size on failure) that the configuration
+    fits the capacities and limits of the spo.h it is compiled with: an application
+    that lowers SPO_MAX_* with -D below this design fails to compile instead of
+    failing in spo_init."""
+    checks = (
+        ("n_x", f"{plant.n_x}u <= SPO_MAX_NX"),
+        ("n_z", f"{plant.n_z}u <= SPO_MAX_NZ"),
+        ("n_y", f"{max(plant.n_ys, plant.n_yf)}u <= SPO_MAX_NY"),
+        ("n_u", f"{plant.n_u}u <= SPO_MAX_NU"),
+        ("nodes", f"{len(plant.nodes)}u <= SPO_MAX_NODES"),
+        ("node_len", f"{max(n.count for n in plant.nodes)}u <= SPO_MAX_NODE_LEN"),
+        ("max_step", f"{max_step_us}u <= SPO_MAX_STEP_LIMIT_US"),
+    )
+    lines = ["\n/* The configuration fits the capacities of the spo.h it is compiled with. */\n"]
+    lines += [f"typedef char spo_design_fits_{n}[({c}) ? 1 : -1];\n" for n, c in checks]
+    return "".join(lines)
