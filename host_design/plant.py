@@ -63,7 +63,8 @@ def _key(k: object) -> str:
 def _show(v: object) -> str:
     """A value in a message: repr, except integers too long to print usefully."""
     if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10**20:
-        return f"an integer of {len(str(abs(v))) if abs(v) < 10**4000 else 'over 4000'} digits"
+        digits = len(str(abs(v))) if abs(v) < 10**4000 else "over 4000"
+        return f"<integer of {digits} digits>"
     r = repr(v)
     return r if len(r) <= 80 else r[:77] + "..."
 

@@ -1,17 +1,20 @@
 """Reading a plant file: a regular UTF-8 TOML file within the limits of a plant file.
 
-A plant of the firmware's largest size is a few kB and no value of the format
-nests deeper than a matrix inside a table (three levels of [ ] / { }), so the
-limits below refuse anything else before it is parsed: FIFOs, devices and
-sockets without reading from them (nothing blocks, nothing endless is read),
-files beyond :data:`MAX_FILE_BYTES`, and nesting beyond :data:`MAX_NESTING`
-(the standard library's TOML parser recurses once per level).
+A plant of the firmware's largest size is a few kB, no value of the format
+nests deeper than a matrix inside a table (three levels of [ ] / { }) and no
+key has more than three parts (gains.params.<name>), so the limits below refuse
+anything else before it is parsed: FIFOs, devices and sockets without reading
+from them (nothing blocks, nothing endless is read), files beyond
+:data:`MAX_FILE_BYTES`, nesting beyond :data:`MAX_NESTING` (the standard
+library's TOML parser recurses once per level) and dotted keys beyond
+:data:`MAX_KEY_PARTS` parts (it takes time quadratic in them).
 """
 
 from __future__ import annotations
 
 import os
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,32 +23,61 @@ from host_design.reading import ReadRefused, read_limited
 
 MAX_FILE_BYTES = 1 << 20
 MAX_NESTING = 8
+MAX_KEY_PARTS = 8  # the plant file's deepest key is gains.params.<name>
 
 
-def nesting_depth(text: str) -> int:
-    """Deepest nesting of [ ] and { } in TOML text, outside strings and comments.
+@dataclass(frozen=True)
+class Shape:
+    """What :func:`measure` finds in TOML text before it is parsed."""
 
-    The TOML parser of the standard library recurses once per level, so a file
-    nested thousands of levels deep would exhaust the stack: it is measured here,
-    in one pass without recursion, before parsing.
+    depth: int  # deepest nesting of [ ] and { }
+    key_parts: int  # most parts of one dotted key (a.b.c: 3)
+
+
+def measure(text: str) -> Shape:
+    """Nesting depth and dotted-key length of TOML text, outside strings and comments.
+
+    The TOML parser of the standard library recurses once per level of [ ] / { }
+    (a file nested thousands of levels deep exhausts the stack) and takes time
+    quadratic in the parts of a dotted key (a 50 000-part key takes most of a
+    minute), so both are measured here, in one pass without recursion, before
+    parsing. Keys are told from values by position: before ``=`` on a line or in
+    an inline table, and inside a table header.
     """
-    depth = best = 0
+    stack: list[str] = []  # "[" (array) or "{" (inline table) or "h" (table header)
+    best = parts = most = 0
+    key = True  # at a key position
     i, n = 0, len(text)
     while i < n:
         c = text[i]
         if c == "#":
             j = text.find("\n", i)
-            i = n if j < 0 else j + 1
-        elif c in "\"'":
+            i = n if j < 0 else j
+            continue
+        if c in "\"'":
             i = _string_end(text, i)
-        else:
-            if c in "[{":
-                depth += 1
-                best = max(best, depth)
-            elif c in "]}":
-                depth = max(0, depth - 1)
-            i += 1
-    return best
+            continue
+        if key and c == ".":
+            parts += 1
+            most = max(most, parts + 1)
+        elif c == "=" and key:
+            key, parts = False, 0
+        elif c == "\n" and not stack:
+            key, parts = True, 0
+        elif c == "[":
+            stack.append("h" if key and not stack else "[")
+        elif c == "{":
+            stack.append("{")
+            key, parts = True, 0
+        elif c in "]}" and stack:
+            if stack.pop() == "h":
+                parts = 0
+            key = False  # after an array, an inline table or a header: a value (or the line end)
+        elif c == "," and stack and stack[-1] == "{":
+            key, parts = True, 0
+        best = max(best, len(stack))
+        i += 1
+    return Shape(best, most)
 
 
 def _string_end(text: str, i: int) -> int:
@@ -108,11 +140,16 @@ def read_plant_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     """
     p = Path(path)
     text = read_plant_text(p)
-    depth = nesting_depth(text)
-    if depth > MAX_NESTING:
+    shape = measure(text)
+    if shape.depth > MAX_NESTING:
         raise PlantFileError(
             str(p),
-            f"nests [ ] or {{ }} {depth} levels deep, more than a plant file's {MAX_NESTING}",
+            f"nests [ ] or {{ }} {shape.depth} levels deep (a plant file: at most {MAX_NESTING})",
+        )
+    if shape.key_parts > MAX_KEY_PARTS:
+        raise PlantFileError(
+            str(p),
+            f"has a dotted key of {shape.key_parts} parts (a plant file: at most {MAX_KEY_PARTS})",
         )
     try:
         return tomllib.loads(text)

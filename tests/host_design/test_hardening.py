@@ -1,0 +1,204 @@
+"""Hostile files and output directories (issue "inputs that lie", host_design part):
+special files refused without blocking, --out written all or nothing, no link followed."""
+
+from __future__ import annotations
+
+import errno
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+import host_design.files as files_mod
+from host_design import OutputError, Plant, design
+from host_design.cli import main
+from host_design.plant_file import MAX_FILE_BYTES
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "host_design" / "examples" / "paper.toml"
+
+
+def _cli(*args: str, cwd: Path | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "host_design", "design", *args, "--quiet"],
+        capture_output=True, text=True, cwd=cwd or ROOT, timeout=timeout, check=False,
+    )  # fmt: skip
+
+
+def _tree(root: Path) -> dict[str, bytes | str]:
+    """Every entry under root: file bytes, or the target of a link, or "dir"."""
+    out: dict[str, bytes | str] = {}
+    for p in sorted(root.rglob("*")):
+        rel = str(p.relative_to(root))
+        if p.is_symlink():
+            out[rel] = "-> " + os.readlink(p)
+        elif p.is_dir():
+            out[rel] = "dir"
+        else:
+            out[rel] = p.read_bytes()
+    return out
+
+
+def test_fifo_without_a_writer_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "plant.toml"
+    os.mkfifo(fifo)
+    proc = _cli(str(fifo), "--out", str(tmp_path / "out"), timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr == f"host_design: error: plant file: {fifo}: is a FIFO, not a regular file\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_device_is_refused_without_reading_it(tmp_path):
+    proc = _cli("/dev/zero", "--out", str(tmp_path / "out"), timeout=30)
+    assert proc.returncode == 2
+    expect = (
+        "host_design: error: plant file: /dev/zero: is a character device, not a regular file\n"
+    )
+    assert proc.stderr == expect
+
+
+def test_a_link_to_a_device_is_refused_too(tmp_path):
+    (tmp_path / "plant.toml").symlink_to("/dev/zero")
+    rc = main(["design", str(tmp_path / "plant.toml"), "--out", str(tmp_path / "o")])
+    assert rc == 2
+
+
+def test_oversized_plant_file_is_refused(tmp_path, capsys):
+    big = tmp_path / "plant.toml"
+    big.write_bytes(PAPER.read_bytes() + b"#" * MAX_FILE_BYTES)
+    rc = main(["design", str(big), "--out", str(tmp_path / "o")])
+    size = big.stat().st_size
+    assert rc == 2
+    assert capsys.readouterr().err == (
+        f"host_design: error: plant file: {big}: is {size} bytes, more than a plant file's "
+        f"{MAX_FILE_BYTES}\n"
+    )
+
+
+def test_empty_out_is_refused_and_nothing_is_written(tmp_path):
+    before = _tree(tmp_path)
+    proc = _cli(str(PAPER), "--out", "", cwd=tmp_path)
+    assert (proc.returncode, proc.stderr) == (
+        2,
+        "host_design: error: --out: must be a non-empty path\n",
+    )
+    assert _tree(tmp_path) == before
+    with pytest.raises(OutputError, match="non-empty"):
+        design(Plant.from_toml(PAPER)).write("")
+
+
+@pytest.fixture(scope="module")
+def paper_files() -> dict[str, bytes]:
+    return design(Plant.from_toml(PAPER)).files()
+
+
+def test_links_inside_out_are_not_followed(tmp_path, paper_files):
+    out = tmp_path / "out"
+    files_mod.write_tree(paper_files, out)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (out / "design.json").unlink()
+    (out / "design.json").symlink_to(victim)
+    os.rename(out / "firmware", tmp_path / "old_firmware")
+    (out / "firmware").symlink_to(elsewhere, target_is_directory=True)
+    assert main(["design", str(PAPER), "--out", str(out), "--quiet"]) == 0
+    assert victim.read_text() == "precious\n"
+    assert list(elsewhere.iterdir()) == []
+    assert not (out / "design.json").is_symlink() and not (out / "firmware").is_symlink()
+    assert (out / "design.json").read_bytes() == paper_files["design.json"]
+    assert (out / "firmware" / "spo_design.h").read_bytes() == paper_files["firmware/spo_design.h"]
+
+
+def test_out_that_is_a_link_is_refused(tmp_path, capsys):
+    target = tmp_path / "real"
+    target.mkdir()
+    (target / "keep.txt").write_text("x")
+    link = tmp_path / "out"
+    link.symlink_to(target, target_is_directory=True)
+    assert main(["design", str(PAPER), "--out", str(link), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        err == f"host_design: error: --out {link}: is a symbolic link; name the directory itself\n"
+    )
+    assert _tree(target) == {"keep.txt": b"x"}
+
+
+def test_out_holding_other_files_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["design", str(PAPER), "--out", str(out), "--quiet"]) == 2
+    assert capsys.readouterr().err == (
+        f"host_design: error: --out {out}: holds 'notes.txt', which the design tool did not "
+        "write; choose a new or empty directory\n"
+    )
+    assert _tree(out) == {"notes.txt": b"mine"}
+
+
+@pytest.mark.parametrize("where", ["third file", "exchange"])
+def test_a_failure_mid_write_leaves_the_old_out_exactly_as_it_was(
+    tmp_path, monkeypatch, capsys, paper_files, where
+):
+    out = tmp_path / "out"
+    old = {k: v.replace(b"paper", b"older") for k, v in paper_files.items()}
+    files_mod.write_tree(old, out)
+    before = _tree(out)
+    stat_before = {p: os.lstat(out / p).st_ino for p in before}
+    if where == "third file":
+        real, calls = files_mod._write_file, []
+
+        def full_disk(path: Path, data: bytes) -> None:
+            calls.append(path)
+            if len(calls) == 3:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            real(path, data)
+
+        monkeypatch.setattr(files_mod, "_write_file", full_disk)
+    else:
+
+        def no_exchange(a: str, b: str) -> bool:
+            raise OSError(errno.EIO, os.strerror(errno.EIO), b)
+
+        monkeypatch.setattr(files_mod, "_exchange", no_exchange)
+    assert main(["design", str(PAPER), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    reason = "No space left on device" if where == "third file" else "Input/output error"
+    assert err == f"host_design: error: --out {out}: {reason}; {out} is unchanged\n"
+    assert _tree(out) == before
+    assert {p: os.lstat(out / p).st_ino for p in before} == stat_before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no temporary left
+
+
+def test_a_new_out_and_its_parents_are_created(tmp_path, paper_files):
+    out = tmp_path / "a" / "b" / "out"
+    files_mod.write_tree(paper_files, out)
+    assert {k: v for k, v in _tree(out).items() if v != "dir"} == paper_files
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (out.stat().st_mode & 0o777) == (0o777 & ~mask)
+
+
+def test_writers_side_by_side_each_leave_a_whole_design(tmp_path, paper_files):
+    out = tmp_path / "out"
+    errors: list[BaseException] = []
+
+    def write() -> None:
+        try:
+            for _ in range(5):
+                files_mod.write_tree(paper_files, out)
+        except BaseException as exc:  # collected for the assertion below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert {k: v for k, v in _tree(out).items() if v != "dir"} == paper_files
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
