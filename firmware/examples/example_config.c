@@ -1,7 +1,7 @@
 /*
  * The paper's Section 6 example as a const configuration (what host_design
  * generates; this copy lets `make -C firmware cross` link the example on its
- * own). B1 = (0, 1)^T, B2 = 0 as decided in NOTES.md; fast rows divided by
+ * own). B1 = (0, 1)^T, B2 = 0 as decided in docs/README.md; fast rows divided by
  * eps = 0.016. Fixed point: q_sig = 20, q_coef = 22 (tests/firmware/paper_config.c
  * explains the choice).
  */

@@ -2,7 +2,7 @@
  * SPO_COEF/SPO_REAL, which give float literals in the float build and
  * rounded Q(SPO_Q_COEF)/Q(SPO_Q_SIG) integers in the fixed build.
  *
- * Paper example (`Section Example - Observer`). Decisions (NOTES.md): the
+ * Paper example (`Section Example - Observer`). Decisions (docs/README.md): the
  * paper does not print B1, B2; we use B1 = (0, 1)^T, B2 = (0, 0)^T.
  * Fast rows are stored divided by eps = 0.016 (spo_config_t contract).
  *

@@ -200,7 +200,7 @@ static run_result_t run_paper(void)
 /*
  * Bound. The reference and the runtime take the same Euler steps, so the
  * difference is arithmetic only. T = 20 s, S = max |state| ~ 16, the slow
- * error mode is nearly undamped (eigenvalue -0.0022, NOTES.md) so any
+ * error mode is nearly undamped (eigenvalue -0.0022, docs/design.md) so any
  * persistent perturbation of the derivative integrates over T:
  *  - update rounding: compensated (Kahan / 2^-31-LSB residue, spo_arith.h),
  *    so it does not accumulate: the state is within half an LSB of the
