@@ -15,7 +15,70 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-PAPER = (HERE.parents[2] / "host_design" / "examples" / "paper.toml").read_text()
+# The paper's Section 6 example (host_design/examples/paper.toml without its
+# comments), kept here so that the corpus does not change with the example file.
+PAPER = """name = "paper"
+note = "hostile-input corpus: the paper's Section 6 example with one change"
+epsilon = 0.016
+A11 = [[0.001, 0.0], [0.0, -1.2]]
+A12 = [[0.37, 0.0], [0.0, 0.0]]
+A21 = [[0.0, 0.0], [1.1, 0.0]]
+A22 = [[-0.37, 0.0], [-0.37, -4.9]]
+B1 = [[0.0], [1.0]]
+B2 = [[0.0], [0.0]]
+C1s = [[-0.03, 1.9]]
+C2s = [[-1.0, 0.0]]
+C2f = [[0.0, -1.0]]
+
+[[node]]
+name = "ys"
+channel = "slow"
+first = 0
+count = 1
+
+[[node]]
+name = "yf"
+channel = "fast"
+first = 0
+count = 1
+
+[[node]]
+name = "u"
+channel = "input"
+first = 0
+count = 1
+
+[protocol]
+slow = "single"
+fast = "single"
+
+[timing]
+tau_mati_s = 0.15
+tau_miati_s = 0.149
+a = 0.5
+
+[gains]
+mode = "given"
+L1s = [[0.02], [0.0]]
+L2s = [[-0.01], [-0.01]]
+L1f = [[0.0], [0.18]]
+L2f = [[0.0], [0.0]]
+
+[design]
+objective = "eps_T"
+a_rho_s = 0.14
+a_rho_f = 2.5
+lambda_s_star = 0.33
+lambda_f_star = 0.456
+eta_split_s = [0.1, 0.1, 0.5]
+
+[ranges]
+x = 4.0
+z = 4.0
+y_s = 8.0
+y_f = 4.0
+u = 256.0
+"""
 BIG = "1" + "0" * 400  # 10**400: an integer no float holds
 ALLOWED_TOP = (
     "['A11', 'A12', 'A21', 'A22', 'B1', 'B2', 'C1s', 'C2f', 'C2s', 'design', 'epsilon', "
