@@ -15,8 +15,9 @@ the temporary directory and leaves an existing ``out`` exactly as it was.
 Nothing inside an existing ``out`` is ever opened: a symbolic link there
 (``out/design.json`` -> any file) is moved away and unlinked with the rest,
 never written through. ``out`` itself must be a real directory (not a link)
-that holds nothing but the design tool's own outputs, so that replacing it
-cannot delete anything else.
+that holds nothing but entries of the tree being written (for a design:
+design.json, report.md, firmware/, harness/), so that replacing it cannot
+delete anything else.
 """
 
 from __future__ import annotations
@@ -32,8 +33,6 @@ from pathlib import Path, PurePosixPath
 
 from host_design.errors import OutputError
 
-# Top-level entries of an output directory the design tool writes (Design.files()).
-OWN_ENTRIES = frozenset({"design.json", "report.md", "firmware", "harness"})
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
@@ -62,8 +61,9 @@ def _exchange(a: str, b: str) -> bool:
     raise OSError(err, os.strerror(err), b)
 
 
-def _check_existing(out: Path) -> bool:
-    """Whether ``out`` exists; refuse it when replacing it could lose anything."""
+def _check_existing(out: Path, own: frozenset[str]) -> bool:
+    """Whether ``out`` exists; refuse it when replacing it could lose anything (an entry
+    that is not among ``own``, the top-level entries of what is being written)."""
     try:
         st = os.lstat(out)
     except (FileNotFoundError, NotADirectoryError):
@@ -78,7 +78,7 @@ def _check_existing(out: Path) -> bool:
         entries = os.listdir(out)
     except OSError as exc:
         raise OutputError(f"--out {out}: {exc.strerror or exc}") from None
-    foreign = sorted(e for e in entries if e not in OWN_ENTRIES)
+    foreign = sorted(e for e in entries if e not in own)
     if foreign:
         raise OutputError(
             f"--out {out}: holds {foreign[0]!r}, which the design tool did not write; "
@@ -146,7 +146,7 @@ def write_tree(files: Mapping[str, bytes], out: str | os.PathLike[str]) -> None:
         parts = PurePosixPath(rel).parts
         if not parts or PurePosixPath(rel).is_absolute() or ".." in parts:
             raise OutputError(f"output file {rel!r}: not a relative path inside --out")
-    exists = _check_existing(out)
+    exists = _check_existing(out, frozenset(PurePosixPath(rel).parts[0] for rel in files))
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
