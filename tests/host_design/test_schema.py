@@ -106,3 +106,16 @@ def test_duplicate_keys_and_non_files_are_refused(paper, tmp_path):
 def test_schema_sections_are_the_documented_ones():
     assert list(SCHEMA)[:4] == ["name", "tool", "note", "plant"]
     assert "coords" in SCHEMA and set(SCHEMA["coords"]) == {"Hx", "Hys", "Hus", "Hv2"}
+
+
+def test_the_cpp_harness_parses_no_design_json():
+    """Its design is compiled in (harness/spo_model.h): no JSON parser reads design.json."""
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[2] / "harness" / "src"
+    for path in sorted(src.glob("*.[ch]pp")):
+        text = path.read_text()
+        assert "json::parse" not in text and "json.parse" not in text, path.name
+    design_cpp = (src / "design.cpp").read_text()
+    assert '#include "spo_model.h"' in design_cpp and "nlohmann" not in design_cpp
+    assert "nlohmann" not in (src / "errors.cpp").read_text()
