@@ -54,6 +54,29 @@ class ErrorMatrices:
     S: np.ndarray  # [A11s, A12s]: f_dx on (delta_x, e_s)
 
 
+@dataclass(frozen=True)
+class QuasiSteady:
+    """H-bar = Hx delta_x + Hys (e_ys + v1_hat) + Hv2 v2_hat + Hus e_us (theory.md A0)."""
+
+    Hx: np.ndarray
+    Hys: np.ndarray
+    Hus: np.ndarray
+    Hv2: np.ndarray
+
+
+def quasi_steady(plant: Plant, gains: dict[str, np.ndarray]) -> QuasiSteady:
+    """The quasi-steady state of delta_z, the solution of g_delta_z(..., H-bar, e_f = 0) = 0.
+
+    Needs A11^f = A22 - L2f C2f invertible (Hurwitz in the paper's setting).
+    """
+    m = plant.mats
+    inv = np.linalg.inv(m["A22"] - gains["L2f"] @ m["C2f"])
+    gx = m["A21"] - gains["L2s"] @ m["C1s"] - gains["L2f"] @ m["C2s"]
+    return QuasiSteady(
+        Hx=-inv @ gx, Hys=-inv @ gains["L2s"], Hus=-inv @ m["B2"], Hv2=-inv @ gains["L2f"]
+    )
+
+
 def error_matrices(
     plant: Plant,
     gains: dict[str, np.ndarray],
@@ -87,6 +110,7 @@ def error_matrices(
     a14r = a12r
     a15r = l1f - d @ l2f
     nes = nys + nu
+    qs = quasi_steady(plant, gains)
     a21s = np.vstack([c1s @ a11r, np.zeros((nu, nx))])
     a22s = np.zeros((nes, nes))
     a22s[:nys, :nys] = c1s @ a12r
@@ -114,10 +138,10 @@ def error_matrices(
         L_f=pf.m * norm2(a22f) / pf.a_w,
         a_w_s_v1=ps.m * norm2(c1s @ a14r),
         a_w_s_v2=ps.m * norm2(c1s @ a15r),
-        Hx=-inv @ (a21 - l2s @ c1s - l2f @ c2s),
-        Hys=-inv @ l2s,
-        Hus=-inv @ b2,
-        Hv2=-inv @ l2f,
+        Hx=qs.Hx,
+        Hys=qs.Hys,
+        Hus=qs.Hus,
+        Hv2=qs.Hv2,
         E=np.hstack([a12 - l1f @ c2f, l1f]),
         S=np.hstack([a11r, a12r, a13r]),
     )
