@@ -9,8 +9,16 @@ For given gains (``gains.mode = "given"``) the procedure is deterministic:
    interval) eta_s from Lemma `Lemma phi_s`; for each lambda_f* (given, or
    LAMBDA_FRACS of [lambda_f, 1)) T* = T(L_f, gamma_f, lambda_f*);
 4. the appendix constants, and the objective: eps*·T* (``eps_T``),
-   -(gamma_s + gamma_f) (``gamma``) or T(L_s, gamma_s, lambda_s) (``tau_mati_s``).
+   -(gamma_s + gamma_f) (``gamma``), T(L_s, gamma_s, lambda_s) (``tau_mati_s``),
+   or one of the direct certificate (theory.md A16): the common factor t of the
+   certified MATIs over the reference pair (``mati``), or minus the sum of its DISS
+   gains at the required pair (``noise``).
 The best candidate wins; ties keep the first in grid order.
+
+For the final point, :meth:`Designer.run` adds the certificates of theory.md
+A12-A16: the direct certificate at the reference pair and at its largest MATIs,
+and the repaired singular-perturbation chain; a method that cannot certify
+records its reason in ``DesignPoint.refusals`` (certify.py issues the result).
 
 For ``gains.mode = "search"`` the gains are affine in named parameters; the
 search is a full grid of ``design.grid`` points per parameter over the box,
@@ -22,6 +30,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,13 +39,17 @@ import numpy as np
 from host_design.appendix import (
     Appendix,
     FastTerms,
+    SlowTerms,
     appendix_constants,
     fast_terms,
     slow_terms,
 )
+from host_design.chain import ChainCertificate, repaired_chain
+from host_design.direct import DirectCertificate, DirectProblem, direct_certificate
 from host_design.errors import DesignError, InfeasibleError
 from host_design.lmi import Condition, Conditions, LMIResult
 from host_design.matrices import ErrorMatrices, error_matrices
+from host_design.plain import plain_system
 from host_design.plant import Plant
 from host_design.protocol import ProtocolConstants, protocol_constants
 from host_design.timing import lambda_max_for, lemma_eta, mati_T
@@ -46,6 +59,7 @@ A_RHO_GRID_SEARCH = (1e-2, 1e-1, 1.0, 10.0)
 LAMBDA_FRACS = (0.1, 0.3, 0.5, 0.7, 0.9)
 LAMBDA_FRACS_SEARCH = (0.3, 0.7)
 MAX_GRID_POINTS = 2000  # about two minutes of coarse evaluations
+DIRECT_OBJECTIVES = ("mati", "noise")  # objectives scored by the direct certificate
 
 
 @dataclass
@@ -66,6 +80,13 @@ class DesignPoint:
     score: float
     evaluations: int = 0
     search_log: list[dict[str, Any]] = field(default_factory=list)
+    slow_terms: SlowTerms | None = None
+    fast_terms: FastTerms | None = None
+    # certificates of theory.md A12-A16 for the final point (Designer.run)
+    direct: DirectCertificate | None = None  # at the reference / required MATI pair
+    direct_max: DirectCertificate | None = None  # the largest certified MATIs
+    chain: ChainCertificate | None = None  # repaired singular-perturbation chain
+    refusals: dict[str, str] = field(default_factory=dict)  # method -> why it did not certify
 
 
 class Designer:
@@ -84,6 +105,8 @@ class Designer:
         )
         self.evaluations = 0
         self._check_lambda_stars()
+        self._direct_problem: DirectProblem | None = None
+        self._ref: tuple[float, float] | None = None
 
     def _check_lambda_stars(self) -> None:
         """lambda_s* > lambda_s and lambda_f* >= lambda_f (Lemma phi_s, Theorem H) depend
@@ -108,6 +131,38 @@ class Designer:
         if obj == "gamma":
             return -(gs + gf)
         return t_s
+
+    def reference_pair(self, point: DesignPoint) -> tuple[float, float]:
+        """The MATI pair the direct certificate is measured against (theory.md A16).
+
+        ``design.required_mati = [tau_s, tau_f]`` when the plant sets it (read from
+        the options; plant.py does not know the key yet), otherwise
+        (timing.tau_mati_s, eps T*) of the first point evaluated, so that one search
+        compares every candidate with the same pair.
+        """
+        req = getattr(self.plant.options, "required_mati", None)
+        if req is not None:
+            return float(req[0]), float(req[1])
+        if self._ref is None:
+            self._ref = (self.plant.tau_mati_s, self.plant.epsilon * point.T_star)
+        return self._ref
+
+    def direct_for(
+        self, gains: dict[str, np.ndarray], ref: tuple[float, float], mode: str
+    ) -> DirectCertificate:
+        """The direct certificate for ``gains`` (the SDPs are built once per designer)."""
+        if self._direct_problem is None:
+            self._direct_problem = DirectProblem(plain_system(self.plant, gains), self.ps, self.pf)
+        return direct_certificate(
+            self.plant, gains, self.ps, self.pf, ref, objective=mode, problem=self._direct_problem
+        )
+
+    def _direct_score(self, point: DesignPoint) -> float:
+        ref = self.reference_pair(point)
+        if self.plant.options.objective == "mati":
+            return self.direct_for(point.gains, ref, "mati").t_factor
+        cert = self.direct_for(point.gains, ref, "gamma")
+        return -(cert.diss.gamma_v1 + cert.diss.gamma_v2 + cert.diss.gamma_udot)
 
     @staticmethod
     def _solve_all(
@@ -188,19 +243,68 @@ class Designer:
                                 params=dict(values), gains=gains, em=em, slow=rs, fast=rf,
                                 T_s=t_s, lambda_s_star=lam_s, eta_s=eta_s,
                                 lambda_f_star=lam_f, T_star=t_star, app=app, score=score,
+                                slow_terms=st, fast_terms=ft,
                             )  # fmt: skip
         if best is None:
             why = "; ".join(reasons[:3]) or "no admissible candidate"
             raise InfeasibleError("Theorem H - Observer (tau_mati_s)", why)
+        if opts.objective in DIRECT_OBJECTIVES:
+            # the direct certificate depends on the gains only: one per evaluation
+            best.score = self._direct_score(best)
         return best
 
-    def run(self) -> DesignPoint:
-        """The design: analysis of given gains, or the deterministic search."""
+    def certify(self, point: DesignPoint) -> DesignPoint:
+        """Add the certificates of theory.md A12-A16 to ``point``; return it.
+
+        A method that cannot certify records why in ``point.refusals`` instead of
+        raising: the paper's outputs of the point stay what they are.
+        """
+        opts = self.plant.options
+        ref = self.reference_pair(point)
+        mode = "mati" if opts.objective == "mati" else "gamma"
+        jobs = {
+            "direct": lambda: self.direct_for(point.gains, ref, mode),
+            "direct_max": lambda: self.direct_for(point.gains, ref, "mati"),
+            "singular_perturbation": lambda: self._chain(point),
+        }
+        for key, job in jobs.items():
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", RuntimeWarning)
+                    result = job()
+            except DesignError as exc:
+                point.refusals[key] = str(exc)
+                continue
+            except (np.linalg.LinAlgError, ArithmeticError, ValueError, RuntimeWarning) as exc:
+                point.refusals[key] = f"numerical failure: {type(exc).__name__}: {exc}"
+                continue
+            if key == "direct":
+                point.direct = result  # type: ignore[assignment]
+            elif key == "direct_max":
+                point.direct_max = result  # type: ignore[assignment]
+            else:
+                point.chain = result  # type: ignore[assignment]
+        return point
+
+    def _chain(self, point: DesignPoint) -> ChainCertificate:
+        st = point.slow_terms or slow_terms(self.plant, point.em, self.ps, point.slow)
+        ft = point.fast_terms or fast_terms(self.plant, point.em, self.ps, self.pf, point.fast)
+        return repaired_chain(
+            self.plant, point.em, self.ps, self.pf, st, ft, point.app, point.lambda_s_star,
+            point.lambda_f_star, point.T_star, self.plant.options.theta_frac,
+        )  # fmt: skip
+
+    def run(self, certificates: bool = True) -> DesignPoint:
+        """The design: analysis of given gains, or the deterministic search.
+
+        With ``certificates`` the final point also gets the certificates of
+        theory.md A12-A16 (:meth:`certify`).
+        """
         spec = self.plant.gains
         if spec.mode == "given":
             point = self.evaluate({})
             point.evaluations = self.evaluations
-            return point
+            return self.certify(point) if certificates else point
         names = sorted(spec.params)
         grid = self.plant.options.grid
         if grid ** len(names) > MAX_GRID_POINTS:
@@ -255,7 +359,7 @@ class Designer:
         point = self.evaluate(best_vals, coarse=False)
         point.evaluations = self.evaluations
         point.search_log = log
-        return point
+        return self.certify(point) if certificates else point
 
 
 def design(plant: Plant) -> DesignPoint:

@@ -3,7 +3,7 @@
 With slow transmissions every h_s and fast ones every h_f, the noise-free error
 x = (zeta, e_s, e_f) of plain.py is a linear periodic hybrid system: between
 transmissions x' = F x, at a transmission of node j the reset J_j. The
-schedule is made periodic by taking h_f = h_s / N (N = round(h_s / h_f) >= 1)
+schedule is made periodic by taking h_f = h_s / N (N = ceil(h_s / h_f) >= 1)
 and putting each slow transmission a fraction ``phase`` into a fast interval,
 so that slow and fast never coincide. Round robin (and a single node) serve
 nodes in a fixed cyclic order, so over ell_s ell_f slow periods the schedule
@@ -59,11 +59,12 @@ class Periodic:
 
 def _base(h_s: float, h_f: float) -> tuple[float, float, str, int]:
     """(h_s, h_f used, the more frequent channel, N): N transmissions of the frequent
-    channel per transmission of the other, the longer period kept exact."""
+    channel per transmission of the other; the longer period is kept exact and the
+    shorter one rounded down (never above the period asked for)."""
     if h_f <= h_s:
-        n = max(1, round(h_s / h_f))
+        n = max(1, math.ceil(h_s / h_f - 1e-9))
         return h_s, h_s / n, "fast", n
-    n = max(1, round(h_f / h_s))
+    n = max(1, math.ceil(h_f / h_s - 1e-9))
     return h_f / n, h_f, "slow", n
 
 
@@ -129,7 +130,8 @@ def _run(cycle: list[np.ndarray], start: int, count: int) -> np.ndarray:
 
 
 def _tod_node(e: np.ndarray, rows: tuple[tuple[int, int], ...]) -> int:
-    return int(np.argmax([np.linalg.norm(e[a:b]) for a, b in rows]))
+    """Try-once-discard: the node with the largest error (ties: the lowest index)."""
+    return int(np.argmax([float(e[a:b] @ e[a:b]) for a, b in rows]))
 
 
 def growth(
@@ -171,6 +173,7 @@ def growth(
     offs = {"slow": (s.n, s.n + s.k_s), "fast": (s.n + s.k_s, s.n + s.k_s + s.k_f)}
     kinds = {"slow": protocol[0], "fast": protocol[1]}
     counters = {"slow": 0, "fast": 0}
+    resets = {(ch, j): s.reset(ch, j) for ch in rows for j in range(len(rows[ch]))}
 
     def jump(ch: str, x: np.ndarray) -> np.ndarray:
         a, b = offs[ch]
@@ -179,10 +182,11 @@ def growth(
         else:
             j = counters[ch] % len(rows[ch])
         counters[ch] += 1
-        return s.reset(ch, j) @ x
+        return resets[(ch, j)] @ x
 
     rng = np.random.default_rng(seed)
     dim = s.n + s.k_s + s.k_f
+    periods = max(2, min(periods, 20000 // n))  # at most about 20000 steps per start
     worst = -math.inf
     for _ in range(starts):
         x = rng.standard_normal(dim)
