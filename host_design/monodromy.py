@@ -39,7 +39,8 @@ class Periodic:
     rho : float
         Spectral radius of the monodromy matrix (inf when it overflows).
     growth : float
-        ln(rho) / period: the exponential rate of the error per second (< 0: stable).
+        ln(rho) / period: the exponential rate of the error per second (< 0: stable);
+        NaN when try-once-discard would need more than the budget of transmissions.
     exact : bool
         True for round robin / single node (spectral radius), False when a channel
         uses try-once-discard (empirical growth of the piecewise-linear map).
@@ -53,7 +54,7 @@ class Periodic:
 
     @property
     def stable(self) -> bool:
-        """Whether the error converges under this schedule."""
+        """Whether the error converges under this schedule (False when not evaluated)."""
         return self.growth < 0.0
 
 
@@ -143,6 +144,7 @@ def growth(
     periods: int = 40,
     starts: int = 4,
     seed: int = 0,
+    budget: int = 20000,
 ) -> Periodic:
     """Growth of the error under periodic sampling (exact for cyclic orders, see module doc).
 
@@ -154,9 +156,26 @@ def growth(
         As for :func:`monodromy`.
     protocol : (str, str)
         Slow and fast protocol kinds (``single``, ``round_robin`` or ``tod``).
-    periods, starts, seed
-        Try-once-discard only: base periods iterated, random initial states, their seed.
+    periods, starts, seed, budget
+        Try-once-discard only: base periods iterated (at most ``budget`` transmissions
+        per initial state), random initial states, their seed.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        # an unstable schedule overflows: that is an answer (rho = inf), not a warning
+        return _growth(s, h_s, h_f, protocol, phase, periods, starts, seed, budget)
+
+
+def _growth(
+    s: PlainSystem,
+    h_s: float,
+    h_f: float,
+    protocol: tuple[str, str],
+    phase: float,
+    periods: int,
+    starts: int,
+    seed: int,
+    budget: int,
+) -> Periodic:
     if "tod" not in protocol:
         phi, period, hs, hf = monodromy(s, h_s, h_f, phase)
         if not np.all(np.isfinite(phi)):
@@ -184,9 +203,14 @@ def growth(
         counters[ch] += 1
         return resets[(ch, j)] @ x
 
+    cycle = [resets[(freq, k)] @ e_full for k in range(len(rows[freq]))]
+    tod_freq = kinds[freq] == "tod"
+    if tod_freq and n > budget:
+        # one period alone exceeds the budget: not evaluated (callers treat NaN as unknown)
+        return Periodic(hs, hf, math.nan, math.nan, False)
     rng = np.random.default_rng(seed)
     dim = s.n + s.k_s + s.k_f
-    periods = max(2, min(periods, 20000 // n))  # at most about 20000 steps per start
+    periods = max(2, min(periods, budget // n)) if tod_freq else periods
     worst = -math.inf
     for _ in range(starts):
         x = rng.standard_normal(dim)
@@ -194,8 +218,12 @@ def growth(
         log_norm = 0.0
         for _m in range(periods):
             x = jump(freq, e_b @ jump(rare, e_a @ x))
-            for _k in range(n - 1):
-                x = jump(freq, e_full @ x)
+            if tod_freq:
+                for _k in range(n - 1):
+                    x = jump(freq, e_full @ x)
+            else:  # a cyclic frequent channel between two state-dependent rare jumps
+                x = _run(cycle, counters[freq], n - 1) @ x
+                counters[freq] += n - 1
             nrm = float(np.linalg.norm(x))
             if not (math.isfinite(nrm) and nrm > 0.0):
                 log_norm = math.inf if not math.isfinite(nrm) else -math.inf

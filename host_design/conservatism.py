@@ -1,0 +1,213 @@
+"""Measured conservatism: certified boxes of MATIs against periodic sampling (theory.md A19).
+
+For periodic sampling with periods (h_s, h_f), monodromy.py decides exactly
+(round robin, single nodes) whether the error converges. On a log grid of
+(h_s, h_f) that gives the empirical stability region; along the edges of
+each certified box it gives the largest period of one channel that still
+converges with the other channel at its certified MATI, and the ratio
+empirical / certified per channel. Periodic sampling is a subset of the
+admissible sequences, so each ratio is an upper bound on how conservative the
+certificate is (a sequence that is not periodic may diverge earlier).
+
+:func:`write_figure` draws the region and the boxes (log axes) into a PNG.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from host_design.monodromy import Periodic, growth
+from host_design.plain import PlainSystem
+
+EDGE_RTOL = 0.01  # boundary periods located to 1 %
+H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
+TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
+
+
+@dataclass(frozen=True)
+class Box:
+    """A certified box of MATIs: intervals up to (tau_s, tau_f) on (slow, fast)."""
+
+    label: str
+    tau_s: float
+    tau_f: float
+
+
+@dataclass(frozen=True)
+class Edge:
+    """Empirical limits along the edges of one certified box.
+
+    Attributes
+    ----------
+    h_s_max, h_f_max : float
+        Largest slow period (fast period at the box's tau_f) and largest fast period
+        (slow period at the box's tau_s) for which periodic sampling converges: the
+        first loss of stability scanning upwards from the box, to 1 %.
+    s_open, f_open : bool
+        The scan stopped without losing stability (at H_MAX, or where
+        try-once-discard exceeds its budget): h_*_max is then only a lower bound.
+    ratio_s, ratio_f : float
+        h_s_max / tau_s and h_f_max / tau_f (lower bounds when open).
+    box_stable : bool
+        Whether the corner (tau_s, tau_f) itself converges (it must, if certified).
+    """
+
+    box: Box
+    h_s_max: float
+    h_f_max: float
+    s_open: bool
+    f_open: bool
+    ratio_s: float
+    ratio_f: float
+    box_stable: bool
+
+
+@dataclass(frozen=True)
+class Conservatism:
+    """The empirical stability region and the edges of every certified box."""
+
+    h_s: tuple[float, ...]
+    h_f: tuple[float, ...]
+    growth: tuple[tuple[float, ...], ...]  # growth[i][j] at (h_s[i], h_f[j]), 1/s
+    exact: bool
+    edges: tuple[Edge, ...]
+
+
+def _growth(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> Periodic:
+    return growth(s, hs, hf, kinds, starts=2, budget=TOD_BUDGET)
+
+
+def _stable(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> bool:
+    return _growth(s, kinds, hs, hf).stable
+
+
+def _limit(
+    s: PlainSystem, kinds: tuple[str, str], start: float, other: float, slow: bool
+) -> tuple[float, bool]:
+    """(largest converging period above ``start`` on one axis, whether the scan stayed open)."""
+
+    def g(h: float) -> float:
+        return (_growth(s, kinds, h, other) if slow else _growth(s, kinds, other, h)).growth
+
+    lo, hi = start, min(start * 2.0, H_MAX)
+    while True:
+        v = g(hi)
+        if math.isnan(v):
+            return lo, True
+        if not v < 0.0:
+            break
+        lo = hi
+        if hi >= H_MAX:
+            return lo, True
+        hi = min(hi * 2.0, H_MAX)
+    while hi / lo > 1.0 + EDGE_RTOL:
+        mid = math.sqrt(lo * hi)
+        v = g(mid)
+        if math.isnan(v):
+            return lo, True
+        if v < 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo, False
+
+
+def conservatism(
+    s: PlainSystem,
+    kinds: tuple[str, str],
+    boxes: list[Box],
+    points: int = 24,
+) -> Conservatism:
+    """Periodic-sampling region on a log grid around ``boxes``, and their edges.
+
+    Parameters
+    ----------
+    s : PlainSystem
+        The error system (noise-free).
+    kinds : (str, str)
+        Protocol kinds of the slow and fast channels.
+    boxes : list of Box
+        Certified boxes to measure.
+    points : int
+        Grid points per axis.
+    """
+    if not boxes:
+        raise ValueError("conservatism: no certified box to measure")
+    edges = []
+    for b in boxes:
+        corner = _stable(s, kinds, b.tau_s, b.tau_f)
+        hs, s_open = _limit(s, kinds, b.tau_s, b.tau_f, slow=True) if corner else (b.tau_s, False)
+        hf, f_open = _limit(s, kinds, b.tau_f, b.tau_s, slow=False) if corner else (b.tau_f, False)
+        edges.append(Edge(b, hs, hf, s_open, f_open, hs / b.tau_s, hf / b.tau_f, corner))
+    fin_s = [e.h_s_max for e in edges]
+    fin_f = [e.h_f_max for e in edges]
+    lo_s, lo_f = min(b.tau_s for b in boxes) / 10.0, min(b.tau_f for b in boxes) / 10.0
+    hi_s = 3.0 * max(fin_s + [b.tau_s for b in boxes])
+    hi_f = 3.0 * max(fin_f + [b.tau_f for b in boxes])
+    g_s, g_f = np.geomspace(lo_s, hi_s, points), np.geomspace(lo_f, hi_f, points)
+    grid = []
+    exact = True
+    for h1 in g_s:
+        row = []
+        for h2 in g_f:
+            per = _growth(s, kinds, float(h1), float(h2))
+            exact = exact and per.exact
+            row.append(per.growth)
+        grid.append(tuple(row))
+    return Conservatism(
+        tuple(float(v) for v in g_s), tuple(float(v) for v in g_f), tuple(grid), exact,
+        tuple(edges),
+    )  # fmt: skip
+
+
+def write_figure(c: Conservatism, path: Path, title: str) -> Path:
+    """Draw ``c`` into the PNG ``path`` (log axes); written to a temporary file, then renamed.
+
+    A symlink at ``path`` is replaced, never followed.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    hs, hf = np.array(c.h_s), np.array(c.h_f)
+    g = np.array(c.growth).T  # rows: h_f
+    stable = np.where(np.isnan(g), np.nan, np.where(g < 0, 1.0, 0.0))
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=110)
+    ax.contourf(hs, hf, stable, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#d9ead3"])
+    ax.contour(hs, hf, stable, levels=[0.5], colors=["#38761d"], linewidths=1.5)
+    styles = ["#1155cc", "#cc0000", "#9900ff", "#e69138"]
+    for i, e in enumerate(c.edges):
+        col = styles[i % len(styles)]
+        b = e.box
+        ax.plot([hs[0], b.tau_s, b.tau_s], [b.tau_f, b.tau_f, hf[0]], color=col, lw=2,
+                label=f"{b.label}: ({b.tau_s:.3g} s, {b.tau_f:.3g} s)")  # fmt: skip
+        ax.plot([e.h_s_max], [b.tau_f], ">" if e.s_open else "o", color=col, ms=5)
+        ax.plot([b.tau_s], [e.h_f_max], "^" if e.f_open else "s", color=col, ms=5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("slow period h_s (s)")
+    ax.set_ylabel("fast period h_f (s)")
+    kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard)"
+    ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".conservatism-", suffix=".png", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return path
