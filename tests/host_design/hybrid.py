@@ -321,10 +321,20 @@ def schedule(m: Model, sc: Scenario, rng: np.random.Generator) -> list[tuple[int
     return out
 
 
-def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str, Any]:
+def simulate(
+    m: Model,
+    sc: Scenario,
+    x0: np.ndarray,
+    z0: np.ndarray,
+    events: list[tuple[int, str]] | None = None,
+    unit: float | None = None,
+) -> dict[str, Any]:
     """Plant + observer in physical coordinates; returns t, |xi|_E and the sups of
     |v1|, |v2|, |udot| over [0, t] at every recorded instant (before and after each
-    transmission and midway through every interval)."""
+    transmission and midway through every interval).
+
+    ``events`` (ticks of ``unit`` seconds, kind "slow"/"fast", increasing) replaces the
+    schedule of :func:`schedule`; the protocols still choose the node."""
     rng = np.random.default_rng(sc.seed)
     p, g, eps = m.pl, m.g, sc.eps
     nx, nz, nys, nyf, nu = m.nx, m.nz, m.nys, m.nyf, m.nu
@@ -371,9 +381,10 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
         eus = hold["u"] - u_now()
         dx = xo - xp
         dy = zo - zp - m.hbar(dx, eys, eus, hold["v1"], hold["v2"])
-        return {"dx": dx, "eys": eys, "eus": eus, "dy": dy, "ef": ef}
+        return {"dx": dx, "eys": eys, "eus": eus, "dy": dy, "ef": ef, "dz": zo - zp}
 
-    unit = eps * m.T_star / UNITS
+    if unit is None:
+        unit = eps * m.T_star / UNITS
     cache: dict[int, np.ndarray] = {}
 
     def advance(k: int) -> None:
@@ -404,7 +415,7 @@ def simulate(m: Model, sc: Scenario, x0: np.ndarray, z0: np.ndarray) -> dict[str
     s[iw] = forcing()
     t = 0
     record(0.0)
-    for when, kind in schedule(m, sc, rng):
+    for when, kind in schedule(m, sc, rng) if events is None else events:
         if when * unit > sc.t_end:
             break
         half = (when - t) // 2
@@ -453,3 +464,47 @@ def diss_rhs(doc: dict[str, Any], run: dict[str, np.ndarray], sharp: bool) -> np
     k, r = (d["k_sharp"], d["rate_sharp"]) if sharp else (d["k"], d["rate"])
     return (k * run["xi"][0] * np.exp(-r * run["t"]) + d["gamma_v1"] * run["v1"]
             + d["gamma_v2"] * run["v2"] + d["gamma_udot"] * run["udot"])  # fmt: skip
+
+
+# ---- plain coordinates (docs/theory.md A12), from the plant and observer equations -----------
+
+
+def plain_derivative(
+    m: Model,
+    eps: float,
+    zeta: np.ndarray,
+    es: np.ndarray,
+    ef: np.ndarray,
+    eus: np.ndarray,
+    v1h: np.ndarray,
+    v2h: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(zeta', e_s', e_f') of zeta = (x_o - x_p, z_o - z_p) between transmissions.
+
+    Written from `eqn: plant` and `eqn: observer`: the observer's innovations are
+    (held output + held noise) - (held observer output) = e_y + v_hat - C zeta, the
+    held input is u + e_us; the held values do not move, so e_s' = C1s delta_x' and
+    e_f' = C2s delta_x' + C2f delta_z'.
+    """
+    p, g = m.pl, m.g
+    dx, dz = zeta[: m.nx], zeta[m.nx :]
+    inn_s = es + v1h - p["C1s"] @ dx
+    inn_f = ef + v2h - p["C2s"] @ dx - p["C2f"] @ dz
+    ddx = p["A11"] @ dx + p["A12"] @ dz + p["B1"] @ eus + g["L1s"] @ inn_s + g["L1f"] @ inn_f
+    ddz = (p["A21"] @ dx + p["A22"] @ dz + p["B2"] @ eus + g["L2s"] @ inn_s
+           + g["L2f"] @ inn_f) / eps  # fmt: skip
+    return np.concatenate([ddx, ddz]), p["C1s"] @ ddx, p["C2s"] @ ddx + p["C2f"] @ ddz
+
+
+def design_full(doc: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Like :func:`design_doc`, but also the plant, designer and (certified) point."""
+    from host_design.design import Designer
+    from host_design.output import write_outputs
+    from host_design.plant import parse_plant
+
+    plant = parse_plant(doc)
+    dz = Designer(plant)
+    point = dz.run()
+    write_outputs(plant, dz, point, out)
+    return {"plant": plant, "designer": dz, "point": point,
+            "doc": json.loads((out / "design.json").read_text())}  # fmt: skip
