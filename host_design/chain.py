@@ -46,9 +46,24 @@ MU_FRACS = (0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.1, 0.05, 0.02, 0.01)
 
 @dataclass(frozen=True)
 class ChainDiss:
-    """|xi(t)|_E <= k |xi(0)|_E e^(-rate t) + gamma_v1 |v1| + gamma_v2 |v2| + gamma_udot |u_dot|."""
+    """|xi(t)|_E <= k |xi(0)|_E e^(-rate t) + gamma_v1 |v1| + gamma_v2 |v2| + gamma_udot |u_dot|.
+
+    Attributes
+    ----------
+    mu : float
+        Flow decay of U: U' <= -mu U + Gamma for every eps <= eps_star_mu.
+    eps_star_mu : float
+        eps* of this (d, kappa, mu): at least the plant's epsilon.
+    a_Delta : tuple of float
+        Coefficients of |v1_hat|^2, |v2_hat|^2, |u_dot|^2 in the fast perturbation.
+    g : tuple of float
+        Gamma <= g1 ||v1||^2 + g2 ||v2||^2 + g3 ||u_dot||^2.
+    """
 
     mu: float
+    eps_star_mu: float
+    a_Delta: tuple[float, float, float]
+    g: tuple[float, float, float]
     k: float
     rate: float
     gamma_v1: float
@@ -365,6 +380,9 @@ def _diss(
     jump = 2.0 * math.sqrt(a_v / ((1.0 - math.exp(-mu * ch.tau_m)) * a_u)) if a_v > 0 else 0.0
     return ChainDiss(
         mu=mu,
+        eps_star_mu=1.0 / ((1.0 + theta_frac) * ch.inv_eps(d, kappa, mu)),
+        a_Delta=(deltas[0], deltas[1], deltas[2]),
+        g=(g1, g2, g3),
         k=math.sqrt(abar_u / a_u),
         rate=0.5 * mu,
         gamma_v1=math.sqrt(g1 / (mu * a_u)) + jump,
