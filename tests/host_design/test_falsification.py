@@ -218,3 +218,59 @@ def test_comparison_system_gives_the_diss_constants(designs, paper, name, inputs
         level = math.sqrt(post[-1] / ap["a_U"])
         total = d["gamma_v1"] * v1 + d["gamma_v2"] * v2 + d["gamma_udot"] * ud
         assert 0.05 * total < level <= total
+
+
+# ---- the direct certificate (docs/theory.md A18) ---------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def direct_cases(paper, multinode, tmp_path_factory) -> dict[str, dict[str, Any]]:
+    from hybrid import design_full
+
+    out = {"paper": paper, "multinode": multinode}
+    raw = random_plant_doc(0, False, True)
+    out[raw["name"]] = design_full(raw, tmp_path_factory.mktemp(raw["name"]))
+    return out
+
+
+def _attack(case: dict[str, Any], cert: Any, steps: int = 150) -> Any:
+    from host_design.falsify import falsify
+    from host_design.plain import plain_system
+
+    s = plain_system(case["plant"], case["point"].gains)
+    return falsify(s, cert, case["designer"].ps, case["designer"].pf, seed=1, steps=steps)
+
+
+@pytest.mark.parametrize("name", ["paper", "multinode", "rand0n"])
+@pytest.mark.parametrize("which", ["direct", "direct_max"])
+def test_no_sequence_inside_the_certified_box_breaks_the_direct_certificate(
+    direct_cases, name, which
+):
+    """Random, adversarial (greedy on U and on |x|) and periodic sequences inside the box:
+    U never decays slower than certified, never grows at a transmission, and no periodic
+    schedule in the box grows faster than e^{-rate_U t / 2}."""
+    case = direct_cases[name]
+    cert = getattr(case["point"], which)
+    res = _attack(case, cert)
+    assert res.holds, res
+    assert res.steps >= 1000
+
+
+def test_the_falsification_catches_wrong_constants(direct_cases):
+    """Mutation test: a certified rate twenty times too large is contradicted by a periodic
+    schedule inside the box, and a slow or fast MATI ten times too large by the clock of U
+    (phi leaves [lambda*, 1/lambda*], U stops decreasing) along the sequences."""
+    import dataclasses
+
+    case = direct_cases["paper"]
+    cert = case["point"].direct
+    assert _attack(case, dataclasses.replace(cert, rate_U=20.0 * cert.rate_U)).growth_margin > 0
+    for field in ("tau_mati_s", "tau_mati_f"):
+        bad = dataclasses.replace(cert, **{field: 10.0 * getattr(cert, field)})
+        res = _attack(case, bad)
+        assert not res.holds and max(res.flow_excess, res.jump_excess) > 1e-3, (field, res)
+    mcase = direct_cases["multinode"]
+    mbad = dataclasses.replace(mcase["point"].direct_max,
+                               tau_mati_s=10.0 * mcase["point"].direct_max.tau_mati_s)  # fmt: skip
+    # ten times the slow MATI is beyond the true periodic limit of this plant: divergence
+    assert _attack(mcase, mbad).growth_margin > 0

@@ -56,3 +56,26 @@ def test_a_solver_result_failing_reverification_is_an_error(monkeypatch, tmp_pat
     assert rc == 2 and err.count("\n") == 1
     assert "failed re-verification" in err
     assert not (tmp_path / "design.json").exists()
+
+
+@pytest.mark.parametrize("objective", ["mati", "noise"])
+def test_the_search_on_the_direct_certificate(objective):
+    """Objective ``mati`` maximises the common factor t of the certified MATIs over the
+    reference pair, ``noise`` minimises the sum of the DISS gains at the required pair
+    (theory.md A16); the winner scores at least as well as the paper's gains."""
+    doc = tomllib.loads((ROOT / "host_design/examples/paper_synth.toml").read_text())
+    doc["design"].update(grid=2, refine=2)
+    plant = parse_plant(doc)
+    plant.options.objective = objective  # not yet a plant-file value (plant.py)
+    plant.options.required_mati = (0.15, 0.0072)
+    dz = Designer(plant)
+    best = dz.run()
+    start = dz.evaluate({"n1": 0.02, "n2": 0.01, "n3": 0.18}, coarse=True)
+    assert best.score >= start.score
+    d = best.direct
+    if objective == "mati":
+        assert best.score == pytest.approx(d.t_factor) and d.t_factor > 1.0
+        assert d.tau_mati_s >= 0.15 * d.t_factor * 0.94
+    else:
+        assert d.tau_mati_s == pytest.approx(0.15) and d.tau_mati_f == pytest.approx(0.0072)
+        assert best.score == pytest.approx(-(d.diss.gamma_v1 + d.diss.gamma_v2 + d.diss.gamma_udot))
