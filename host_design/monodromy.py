@@ -130,6 +130,41 @@ def _run(cycle: list[np.ndarray], start: int, count: int) -> np.ndarray:
     return out
 
 
+def propagate(
+    s: PlainSystem,
+    events: list[tuple[float, str, int]],
+    x0: np.ndarray,
+    times: np.ndarray,
+) -> np.ndarray:
+    """Noise-free x(t) at ``times`` along an explicit list of transmissions.
+
+    ``events`` are (t, channel, node) in increasing t; at a time of ``times`` equal to an
+    event's, the state after that event is returned. This is the map the monodromy is
+    a product of, for a schedule of any shape (for instance one read from a harness log).
+    """
+    f = s.flow_matrix()
+    cache: dict[int, np.ndarray] = {}
+
+    def flow(dt: float) -> np.ndarray:
+        key = round(dt * 1e9)
+        if key not in cache:
+            cache[key] = expm(f * (key * 1e-9))
+        return cache[key]
+
+    resets = {(ch, j): s.reset(ch, j) for ch, rows in (("slow", s.slow_rows),
+              ("fast", s.fast_rows)) for j in range(len(rows))}  # fmt: skip
+    out = np.zeros((len(times), x0.size))
+    x, t, k = x0.astype(float).copy(), 0.0, 0
+    for i, tq in enumerate(times):
+        while k < len(events) and events[k][0] <= tq:
+            te, ch, j = events[k]
+            x = resets[(ch, j)] @ (flow(te - t) @ x)
+            t, k = te, k + 1
+        out[i] = flow(tq - t) @ x
+        x, t = out[i], tq
+    return out
+
+
 def _tod_node(e: np.ndarray, rows: tuple[tuple[int, int], ...]) -> int:
     """Try-once-discard: the node with the largest error (ties: the lowest index)."""
     return int(np.argmax([float(e[a:b] @ e[a:b]) for a, b in rows]))
