@@ -46,6 +46,8 @@ MATI_MARGIN = 0.05
 ALPHA_FRAC = 0.5  # decay alpha of V = zeta' P zeta: this fraction of the largest feasible one
 LAMBDA_STAR_FRACS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 SIGMA_TOL = 1e-6  # closed-form correction a solver result may need before it counts as inaccurate
+STRICT = (1e-9, 1e-7, 1e-5)  # stage-3 strictness margins tried in turn (relative to the LMI)
+TAU_MAX = 4000.0  # s: no MATI beyond the firmware's 32-bit microsecond clock is certified
 VERIFY_RTOL = 1e-9  # lambda_max(block matrix) <= VERIFY_RTOL * max(1, |block matrix|)
 T_RTOL = 1e-3  # bisections on the MATI factor t and on alpha stop at this relative width
 SOLVERS = ("CLARABEL", "SCS")
@@ -452,14 +454,14 @@ class DirectProblem:
         Returns (t, t_s, t_f) or None when not even t = 1e-9 is feasible.
         """
 
-        def grow(make: object, lo: float) -> float:
-            hi = lo * 2.0
-            for _ in range(80):
-                if make(hi) is None:  # type: ignore[operator]
-                    break
-                lo, hi = hi, hi * 2.0
-            else:
-                return lo
+        def grow(make: object, lo: float, cap: float) -> float:
+            if lo >= cap:
+                return cap
+            hi = min(lo * 2.0, cap)
+            while make(hi) is not None:  # type: ignore[operator]
+                if hi >= cap:
+                    return cap
+                lo, hi = hi, min(hi * 2.0, cap)
             while hi / lo > 1.0 + T_RTOL:
                 mid = math.sqrt(lo * hi)
                 if make(mid) is None:  # type: ignore[operator]
@@ -473,9 +475,10 @@ class DirectProblem:
             t /= 4.0
             if t < 1e-9:
                 return None
-        t = grow(lambda v: self.try_box(v * ref[0], v * ref[1]), t)
-        t_s = grow(lambda v: self.try_box(v * ref[0], t * ref[1]), t)
-        t_f = grow(lambda v: self.try_box(t_s * ref[0], v * ref[1]), t)
+        cap_s, cap_f = TAU_MAX / ref[0], TAU_MAX / ref[1]
+        t = grow(lambda v: self.try_box(v * ref[0], v * ref[1]), t, min(cap_s, cap_f))
+        t_s = grow(lambda v: self.try_box(v * ref[0], t * ref[1]), t, cap_s)
+        t_f = grow(lambda v: self.try_box(t_s * ref[0], v * ref[1]), t, cap_f)
         return t, t_s, t_f
 
     def largest_alpha(self, gs: float, gf: float) -> float | None:
@@ -495,15 +498,18 @@ class DirectProblem:
         return lo
 
     def noise_gains(
-        self, gs: float, gf: float, alpha: float, tau_u: float
+        self, gs: float, gf: float, alpha: float, tau_u: float, strict: float = STRICT[0]
     ) -> tuple[np.ndarray, float, np.ndarray, str]:
-        """Stage 3: (P, c_f2, (g_u, g_v1, g_v2), solver) minimising g_u tau_u^2 + g_v1 + g_v2."""
+        """Stage 3: (P, c_f2, (g_u, g_v1, g_v2), solver) minimising g_u tau_u^2 + g_v1 + g_v2.
+
+        ``strict``: the LMI is asked to be <= -strict (1 + |K_s^T K_s|) I.
+        """
         sdp = self.sdp
         sdp.Gs.value = gs * gs * self.prot_s.a_w**2
         sdp.Gf.value = gf * gf * self.prot_f.a_w**2
         sdp.alpha.value = alpha
         sdp.wts.value = np.array([max(tau_u * tau_u, 1e-12), 1.0, 1.0])
-        sdp.strict.value = 1e-9 * (1.0 + float(np.linalg.norm(sdp.Qs.value, 2)))
+        sdp.strict.value = strict * (1.0 + float(np.linalg.norm(sdp.Qs.value, 2)))
         solver = _solve(sdp.gains)
         if solver is None or sdp.g.value is None or sdp.Pp.value is None or sdp.x.value is None:
             raise SolverError(
@@ -673,7 +679,10 @@ def direct_certificate(
             mati_T(L_s, caps0[0] * max(root, 1e-12), prot_s.lam),
             mati_T(L_f, caps0[1] * max(root, 1e-12), prot_f.lam),
         )
-        box = ((1.0 - MATI_MARGIN) * T_best[0], (1.0 - MATI_MARGIN) * T_best[1])
+        box = (
+            min((1.0 - MATI_MARGIN) * T_best[0], TAU_MAX),
+            min((1.0 - MATI_MARGIN) * T_best[1], TAU_MAX),
+        )
     else:
         t = 1.0
         box = ref
@@ -697,19 +706,24 @@ def direct_certificate(
     assert alpha_max is not None
     alpha = ALPHA_FRAC * alpha_max
     tau_u = box[0]
-    P, cf2, g, solver = problem.noise_gains(caps[0], caps[1], alpha, tau_u)
-    # ---- the numpy judge (theory.md A13) ----
-    lam_p = np.linalg.eigvalsh(P)
-    if not lam_p[0] > 0.0:
-        raise CertificateError(f"{NAME}: P > 0", -float(lam_p[0]), 0.0)
-    if not cf2 > 0.0:
-        raise SolverError(f"{NAME}: solver returned a fast-channel weight c_f^2 = {cf2:g} <= 0")
-    corner = corner_of(s, prot_s, prot_f, caps[0], caps[1], cf2, g)
-    sigma = closed_form_sigma(s, prot_s, prot_f, P, alpha, cf2, corner)
-    if not sigma <= 1.0 + SIGMA_TOL:
+    # ---- the numpy judge (theory.md A13); a first-order-accurate optimum gets a wider
+    # strictness margin before it counts as inaccurate ----
+    for strict in STRICT:
+        P, cf2, g, solver = problem.noise_gains(caps[0], caps[1], alpha, tau_u, strict)
+        lam_p = np.linalg.eigvalsh(P)
+        if not lam_p[0] > 0.0:
+            raise CertificateError(f"{NAME}: P > 0", -float(lam_p[0]), 0.0)
+        if not cf2 > 0.0:
+            raise SolverError(f"{NAME}: solver returned a fast-channel weight c_f^2 = {cf2:g} <= 0")
+        corner = corner_of(s, prot_s, prot_f, caps[0], caps[1], cf2, g)
+        sigma = closed_form_sigma(s, prot_s, prot_f, P, alpha, cf2, corner)
+        if sigma <= 1.0 + SIGMA_TOL:
+            break
+    else:
         raise SolverError(
             f"{NAME}: the solver's result is inaccurate: its dissipation gains must be raised by "
-            f"a factor {sigma:.6g} (> 1 + {SIGMA_TOL:g}) for the block matrix to be <= 0"
+            f"a factor {sigma:.6g} (> 1 + {SIGMA_TOL:g}) for the block matrix to be <= 0, at "
+            f"every strictness margin {STRICT}"
         )
     fac = max(sigma, 1.0) * (1.0 + 1e-9)
     gamma_s, gamma_f = caps[0] * math.sqrt(fac), caps[1] * math.sqrt(fac)
