@@ -47,7 +47,7 @@ def test_minimum_gamma_s_is_minimal(paper):
 def test_printed_paper_P_s_is_rejected(paper):
     em, dz = paper["point"].em, paper["designer"]
     p_s = np.array([[0.14, -0.55], [-0.55, 2.8]])
-    # by hand: the top-left block has a positive eigenvalue (about +0.14, NOTES.md)
+    # by hand: the top-left block has a positive eigenvalue (about +0.14)
     top = block_matrix(p_s, em.A11s, em.A12s, em.AHs, 0.14, 3.4, 0.0, 1.0, 1.0)[:2, :2]
     assert np.linalg.eigvalsh(top)[-1] == pytest.approx(0.14, abs=0.03)
     with pytest.raises(CertificateError, match="top-left"):

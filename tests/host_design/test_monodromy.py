@@ -126,7 +126,7 @@ def test_the_edges_separate_converging_from_diverging_runs(designs):
                                        pt.direct_max.tau_mati_f)], points=6)  # fmt: skip
     edge = cons.edges[0]
     assert edge.box_stable and not edge.s_open and edge.ratio_s > 1.0 and edge.ratio_f > 1.0
-    assert edge.h_s_max > 100.0  # hundreds of seconds (NOTES); the certified box is 15 s
+    assert edge.h_s_max > 100.0  # hundreds of seconds; the certified box is 15 s
     tau_f = pt.direct_max.tau_mati_f
     for factor, converges in ((0.5, True), (2.0, False)):
         h_s = factor * edge.h_s_max
