@@ -275,7 +275,9 @@ class Designer:
             except DesignError as exc:
                 point.refusals[key] = str(exc)
                 continue
-            except (np.linalg.LinAlgError, ArithmeticError, ValueError, RuntimeWarning) as exc:
+            except (np.linalg.LinAlgError, ArithmeticError, ValueError, Warning) as exc:
+                # a warning made an error (here, or by the caller's filters): no number of
+                # that certificate is trusted, and the paper's outputs are not affected
                 point.refusals[key] = f"numerical failure: {type(exc).__name__}: {exc}"
                 continue
             if key == "direct":

@@ -50,7 +50,9 @@ STRICT = (1e-9, 1e-7, 1e-5)  # stage-3 strictness margins tried in turn (relativ
 TAU_MAX = 4000.0  # s: no MATI beyond the firmware's 32-bit microsecond clock is certified
 VERIFY_RTOL = 1e-9  # lambda_max(block matrix) <= VERIFY_RTOL * max(1, |block matrix|)
 T_RTOL = 1e-3  # bisections on the MATI factor t and on alpha stop at this relative width
-SOLVERS = ("CLARABEL", "SCS")
+# Clarabel only: a first-order solver (SCS) is accurate to about 1e-4, which the closed-form
+# judge (SIGMA_TOL) rejects anyway, and its long runs on a hard instance cost minutes
+SOLVERS = ("CLARABEL",)
 NAME = "direct certificate (theory.md A12)"
 
 
