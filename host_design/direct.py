@@ -49,7 +49,7 @@ SIGMA_TOL = 1e-6  # closed-form correction a solver result may need before it co
 STRICT = (1e-9, 1e-7, 1e-5)  # stage-3 strictness margins tried in turn (relative to the LMI)
 TAU_MAX = 4000.0  # s: no MATI beyond the firmware's 32-bit microsecond clock is certified
 VERIFY_RTOL = 1e-9  # lambda_max(block matrix) <= VERIFY_RTOL * max(1, |block matrix|)
-T_RTOL = 1e-3  # bisections on the MATI factor t and on alpha stop at this relative width
+T_RTOL = 1e-2  # bisections on the MATI factor t and on alpha stop at this relative width
 # Clarabel only: a first-order solver (SCS) is accurate to about 1e-4, which the closed-form
 # judge (SIGMA_TOL) rejects anyway, and its long runs on a hard instance cost minutes
 SOLVERS = ("CLARABEL",)
@@ -415,6 +415,7 @@ class DirectProblem:
         """Use the error system ``s`` (same dimensions and epsilon)."""
         self.s = s
         self.sdp.load(s, self.prot_s, self.prot_f)
+        self.known: list[_Point] = []  # accepted points of this system, newest last
         self.L = (
             self.prot_s.m * norm2(s.C_s @ s.B_s) / self.prot_s.a_w,
             self.prot_f.m * norm2(s.C_f @ s.B_f) / self.prot_f.a_w,
@@ -427,17 +428,22 @@ class DirectProblem:
         sdp.Gf.value = gf * gf * self.prot_f.a_w**2
         sdp.alpha.value = alpha
         solver = _solve(sdp.feas)
-        if solver is None or sdp.Pp.value is None or sdp.x.value is None:
-            return None
-        P = sdp.P()
-        if not float(np.linalg.eigvalsh(P)[0]) > 0.0:
-            return None
-        cf2 = max(float(sdp.x.value), 0.0) * sdp.q0
-        if not cf2 > 0.0:
-            return None
-        corner = corner_of(self.s, self.prot_s, self.prot_f, gs, gf, cf2)
-        sig = closed_form_sigma(self.s, self.prot_s, self.prot_f, P, alpha, cf2, corner)
-        return _Point(P, cf2, sig, solver) if sig < 1.0 else None
+        cands: list[tuple[np.ndarray, float, str]] = []
+        if solver is not None and sdp.Pp.value is not None and sdp.x.value is not None:
+            cands.append((sdp.P(), max(float(sdp.x.value), 0.0) * sdp.q0, solver))
+        # The margin of the SDP is uniform, so near the boundary the solver's optimum can be
+        # worse than a P already accepted for smaller caps; a P that certifies is one.
+        cands += [(k.P, k.c_f2, k.solver) for k in reversed(self.known)]
+        for P, cf2, name in cands:
+            if not (cf2 > 0.0 and float(np.linalg.eigvalsh(P)[0]) > 0.0):
+                continue
+            corner = corner_of(self.s, self.prot_s, self.prot_f, gs, gf, cf2)
+            sig = closed_form_sigma(self.s, self.prot_s, self.prot_f, P, alpha, cf2, corner)
+            if sig < 1.0:
+                pt = _Point(P, cf2, sig, name)
+                self.known = [*self.known[-7:], pt]
+                return pt
+        return None
 
     def caps_for(self, tau_s: float, tau_f: float) -> tuple[float, float] | None:
         """(gamma_s, gamma_f) whose T equals (tau_s, tau_f), None if T never reaches one."""
