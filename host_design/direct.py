@@ -679,9 +679,9 @@ def direct_certificate(
             )
         t, t_s, t_f = best
         caps0 = problem.caps_for(t_s * ref[0], t_f * ref[1])
-        assert caps0 is not None
-        pt0 = problem.try_caps(caps0[0], caps0[1], 0.0)
-        assert pt0 is not None
+        pt0 = None if caps0 is None else problem.try_caps(caps0[0], caps0[1], 0.0)
+        if caps0 is None or pt0 is None:  # the search accepted exactly these caps
+            raise SolverError(f"{NAME}: the MATI optimum found by the search does not re-verify")
         root = math.sqrt(pt0.sigma)
         T_best = (
             mati_T(L_s, caps0[0] * max(root, 1e-12), prot_s.lam),
@@ -711,7 +711,8 @@ def direct_certificate(
             f"{box[1]:.4g} s) (with the margin of theory.md A13): {detail}",
         )
     alpha_max = problem.largest_alpha(caps[0], caps[1])
-    assert alpha_max is not None
+    if alpha_max is None:
+        raise SolverError(f"{NAME}: the MATI box that re-verified at alpha = 0 no longer does")
     alpha = ALPHA_FRAC * alpha_max
     tau_u = box[0]
     # ---- the numpy judge (theory.md A13); a first-order-accurate optimum gets a wider
