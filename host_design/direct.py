@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from host_design.errors import CertificateError, InfeasibleError, SolverError
+from host_design.errors import CertificateError, DesignError, InfeasibleError, SolverError
 from host_design.matrices import norm2, quasi_steady
 from host_design.plain import PlainSystem, plain_system
 from host_design.plant import Plant
@@ -668,7 +668,6 @@ def direct_certificate(
     else:
         problem.load(s)
     L_s, L_f = problem.L
-    half = 1.0 - 0.5 * MATI_MARGIN
     if objective == "mati":
         best = problem.best_factor(ref)
         if best is None:
@@ -695,6 +694,44 @@ def direct_certificate(
         t = 1.0
         box = ref
         T_best = (ref[0] / (1.0 - MATI_MARGIN), ref[1] / (1.0 - MATI_MARGIN))
+    if objective == "gamma":
+        return _finish(plant, gains, s, problem, prot_s, prot_f, box, T_best, t, ref, objective)
+    # The largest box first; if its dissipation stage does not solve (a channel whose own
+    # factor went far beyond the common one can leave a nearly vanishing corner), the
+    # channels' own factors are pulled back towards the common factor t, geometrically.
+    common = ((1.0 - MATI_MARGIN) * t * ref[0], (1.0 - MATI_MARGIN) * t * ref[1])
+    last: DesignError | None = None
+    for e in (1.0, 0.5, 0.25, 0.125, 0.0):
+        trial = tuple(
+            min(full, c ** (1.0 - e) * full**e) for full, c in zip(box, common, strict=True)
+        )
+        try:
+            return _finish(
+                plant, gains, s, problem, prot_s, prot_f, (trial[0], trial[1]), T_best, t,
+                ref, objective,
+            )  # fmt: skip
+        except (SolverError, InfeasibleError) as exc:
+            last = exc
+    assert last is not None
+    raise last
+
+
+def _finish(
+    plant: Plant,
+    gains: dict[str, np.ndarray],
+    s: PlainSystem,
+    problem: DirectProblem,
+    prot_s: ProtocolConstants,
+    prot_f: ProtocolConstants,
+    box: tuple[float, float],
+    T_best: tuple[float, float],
+    t: float,
+    ref: tuple[float, float],
+    objective: str,
+) -> DirectCertificate:
+    """Stages 2 and 3 of theory.md A13 for the MATI box ``box``, the judge, clocks and DISS."""
+    L_s, L_f = problem.L
+    half = 1.0 - 0.5 * MATI_MARGIN
     caps = problem.caps_for(box[0] / half, box[1] / half)
     if caps is None or problem.try_caps(caps[0], caps[1], 0.0) is None:
         best = problem.best_factor(ref)
