@@ -37,7 +37,9 @@ CHANNELS = ("slow", "fast", "input")
 # The protocols of `Assumption UGES protocol` the design supports (docs/theory.md A1);
 # the one list of their names in Python.
 PROTOCOLS = ("single", "round_robin", "tod")
-OBJECTIVES = ("eps_T", "gamma", "tau_mati_s")
+OBJECTIVES = ("eps_T", "gamma", "tau_mati_s", "mati", "noise")
+# Certificate methods (theory.md A16): "auto" issues the better of the two.
+METHODS = ("auto", "direct", "singular_perturbation")
 
 # Capacities of the firmware, read from firmware/include/spo/spo.h (host_design.limits).
 FIRMWARE = read_limits()
@@ -195,7 +197,15 @@ class Options:
     ----------
     objective : str
         ``"eps_T"`` (max eps*·T*, the paper's), ``"gamma"`` (min gamma_s + gamma_f) or
-        ``"tau_mati_s"`` (max T(L_s, gamma_s, lambda_s)).
+        ``"tau_mati_s"`` (max T(L_s, gamma_s, lambda_s)), ``"mati"`` (max the MATIs
+        the direct certificate gives at the plant's eps) or ``"noise"`` (min its DISS
+        gains at the required MATI pair).
+    method : str
+        Certificate to issue: ``"auto"`` (the better of the two), ``"direct"`` or
+        ``"singular_perturbation"`` (theory.md A16).
+    required_mati : tuple of two floats or None
+        (tau_mati_s, tau_mati_f) the direct certificate must reach, seconds, each in
+        (0, 4000]; None: (timing.tau_mati_s, eps T*).
     a_rho_s, a_rho_f : float or None
         Fixed a_rho of Condition 2 / Condition 1, in [1e-9, 1e9]; None: a grid.
     lambda_s_star, lambda_f_star : float or None
@@ -213,6 +223,8 @@ class Options:
     """
 
     objective: str = "eps_T"
+    method: str = "auto"
+    required_mati: tuple[float, float] | None = None
     a_rho_s: float | None = None
     a_rho_f: float | None = None
     lambda_s_star: float | None = None
@@ -233,6 +245,23 @@ class Options:
                 "design.objective",
                 f"must be one of {list(OBJECTIVES)}, got {_show(self.objective)}",
             )
+        if self.method not in METHODS:
+            raise PlantFileError(
+                "design.method", f"must be one of {list(METHODS)}, got {_show(self.method)}"
+            )
+        req = self.required_mati
+        if req is not None:
+            ok = isinstance(req, list | tuple) and len(req) == 2
+            ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in req)
+            if not ok:
+                raise PlantFileError(
+                    "design.required_mati", "must be two numbers [tau_mati_s, tau_mati_f]"
+                )
+            pair = tuple(
+                _bounded(v, "design.required_mati", lo=0.0, hi=4000.0, hi_open=False)
+                for v in req  # type: ignore[union-attr]
+            )
+            put("required_mati", (pair[0], pair[1]))
         # a_rho far outside the grid 1e-3..1e2 makes Lambda11 or the LMI scaling degenerate
         for k in ("a_rho_s", "a_rho_f"):
             v = getattr(self, k)

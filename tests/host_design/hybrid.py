@@ -494,13 +494,13 @@ def plain_derivative(
 
 def design_full(doc: dict[str, Any], out: Path) -> dict[str, Any]:
     """Like :func:`design_doc`, but also the plant, designer and (certified) point."""
+    from host_design import Plant
     from host_design.design import Designer
-    from host_design.output import write_outputs
-    from host_design.plant import parse_plant
+    from host_design.result import assemble
 
-    plant = parse_plant(doc)
+    plant = Plant.from_dict(doc)
     dz = Designer(plant)
     point = dz.run()
-    write_outputs(plant, dz, point, out)
+    assemble(plant, dz.ps, dz.pf, point).write(out)
     return {"plant": plant, "designer": dz, "point": point,
             "doc": json.loads((out / "design.json").read_text())}  # fmt: skip

@@ -14,15 +14,10 @@ network and observer at eps = eps*(mu). Also: the paper's own arithmetic
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from hybrid import Model, Scenario, design_full, random_plant_doc, simulate
 
 SAMPLES = 800

@@ -19,17 +19,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from hybrid import Model, Scenario, design_full, plain_derivative, random_plant_doc, simulate
+from scipy.integrate import quad
 
 from host_design.certify import issued_certificate
 from host_design.direct import DirectProblem, direct_certificate

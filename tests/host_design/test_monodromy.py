@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 from hybrid import Model, Scenario, design_full, random_plant_doc, simulate
 
 from host_design.conservatism import Box, conservatism, write_figure

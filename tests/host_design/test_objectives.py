@@ -64,10 +64,8 @@ def test_the_search_on_the_direct_certificate(objective):
     reference pair, ``noise`` minimises the sum of the DISS gains at the required pair
     (theory.md A16); the winner scores at least as well as the paper's gains."""
     doc = tomllib.loads((ROOT / "host_design/examples/paper_synth.toml").read_text())
-    doc["design"].update(grid=2, refine=2)
+    doc["design"].update(grid=2, refine=2, objective=objective, required_mati=[0.15, 0.0072])
     plant = parse_plant(doc)
-    plant.options.objective = objective  # not yet a plant-file value (plant.py)
-    plant.options.required_mati = (0.15, 0.0072)
     dz = Designer(plant)
     best = dz.run()
     start = dz.evaluate({"n1": 0.02, "n2": 0.01, "n3": 0.18}, coarse=True)
