@@ -25,6 +25,12 @@ double num(const json &j, const std::string &key, const std::string &where) {
     return v.get<double>();
 }
 
+bool flag(const json &j, const std::string &key, const std::string &where) {
+    const json &v = at(j, key, where);
+    if (!v.is_boolean()) throw HarnessError(where + key + " must be true or false");
+    return v.get<bool>();
+}
+
 // Several numbers of one section, each into its field.
 void read_nums(const json &section, const std::string &where, std::initializer_list<std::pair<const char *, double *>> fields) {
     for (const auto &[key, field] : fields) *field = num(section, key, where);
@@ -180,6 +186,9 @@ Design parse_design(const std::string &path) {
     for (const auto &[key, field] : diss) {
         if (!(*field >= 0)) throw HarnessError(std::string("diss.") + key + " must be >= 0 (a bound of eqn: DISS)");
     }
+    d.eps_certified = flag(j, "eps_certified", "");
+    d.diss_certified = flag(at(j, "diss", ""), "certified", "diss.");
+    d.diss_assumes_v2_zero = flag(at(j, "diss", ""), "assumes_v2_zero", "diss.");
     const json &fx = at(j, "fixed", "");
     d.q_sig = integer(fx, "q_sig", "fixed.", 0, 31);
     d.q_coef = integer(fx, "q_coef", "fixed.", 0, 31);

@@ -28,6 +28,9 @@ struct Design {
     double tau_mati_s = 0, tau_miati_s = 0, tau_mati_f = 0, tau_miati_f = 0, tau_mati_u = 0;
     std::string protocol_slow, protocol_fast;  // "single" | "round_robin" | "tod"
     double gamma_v1 = 0, gamma_v2 = 0, gamma_udot = 0, diss_k = 0, diss_rate = 0;
+    // The certificate: eps_certified (eps <= eps*) and diss.certified; the
+    // bound of eqn: DISS may assume v2 = 0 (diss.assumes_v2_zero).
+    bool eps_certified = false, diss_certified = false, diss_assumes_v2_zero = false;
     int q_sig = 0, q_coef = 0;
 
     int n_x() const { return static_cast<int>(A11.rows()); }
