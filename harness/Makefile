@@ -41,7 +41,11 @@ CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
 LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
 
-COMMON_SRCS := sha256 design scenario signals plant network errors lcm_io roles main
+# Every source in src/ is built once, except main.cpp (per design) and the
+# fw_*.cpp files that include spo.h (per design and firmware build).
+ALL_SRCS    := $(basename $(notdir $(wildcard $(HARNESS_DIR)/src/*.cpp)))
+FW_SRCS     := $(filter fw_%,$(ALL_SRCS))
+COMMON_SRCS := $(filter-out main fw_%,$(ALL_SRCS))
 COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
 VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
 BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
@@ -93,7 +97,7 @@ $(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/s
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
 
-$(OBJ)/$(1)-$(2)/fw_binding.o: $(HARNESS_DIR)/src/fw_binding.cpp $(HARNESS_DIR)/src/fw_binding.hpp $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS)
+$(OBJ)/$(1)-$(2)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS) $(STAMP)
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
@@ -101,7 +105,7 @@ $(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIG
 	@mkdir -p $$(@D)
 	$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(BIN)/spo-harness-$(1)-$(2): $(filter-out $(OBJ)/common/main.o,$(COMMON_OBJS)) $(OBJ)/$(1)-$(2)/main.o $(OBJ)/$(1)-$(2)/fw_binding.o $(OBJ)/$(1)-$(2)/spo_design.o $(4) | firmware
+$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)-$(2)/main.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4) | firmware
 	@mkdir -p $$(@D)
 	$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
 endef
