@@ -21,13 +21,18 @@ class ErrorModel {
   public:
     explicit ErrorModel(const Design &d);
     ErrorCoords compute(const ErrorInputs &in) const;
+    // The same into `out`, whose vectors keep their storage from one call to
+    // the next (no allocation once sized: one record per recording instant).
+    void compute(const ErrorInputs &in, ErrorCoords &out) const;
     // Hbar(delta_x, e_ys, e_us, v-hat) as printed in "Change of coordinates".
     Vec hbar(const Vec &delta_x, const Vec &e_ys, const Vec &e_us, const Vec &v1_hat, const Vec &v2_hat) const;
+    void hbar(const Vec &delta_x, const Vec &e_ys, const Vec &e_us, const Vec &v1_hat, const Vec &v2_hat, Vec &out) const;
 
   private:
     Design d_;
     Mat A11f_inv_;  // (A22 - L2f C2f)^{-1}, eqn: A11f - Observer
     Mat Kx_;        // A21 - L2s C1s - L2f C2s
+    mutable Vec s1_, s2_, s3_, s4_;  // scratch of compute(in, out) and hbar(..., out)
 };
 
 }  // namespace spoh
