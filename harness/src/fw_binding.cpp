@@ -2,7 +2,6 @@
 
 #include <cmath>
 #include <limits>
-#include <tuple>
 #include <utility>
 
 extern "C" {
@@ -46,18 +45,20 @@ double from_real(spo_real_t v) {
     }
 }
 
-std::vector<double> from_real(const std::vector<spo_real_t> &v, size_t n) {
-    std::vector<double> out(n);
+// Into a message field that keeps its capacity from one estimate to the
+// next (the harness fills one message per recording instant).
+void from_real(const spo_real_t *v, size_t n, std::vector<double> &out) {
+    out.resize(n);
     for (size_t i = 0; i < n; ++i) out[i] = from_real(v[i]);
-    return out;
 }
 
 // The held values of one channel and, for an output channel, the observer's
 // outputs held with them (y_hat, yo_hat of spo_get_held), from one call.
-std::pair<std::vector<double>, std::vector<double>> held(const spo_observer_t *o, uint8_t ch, size_t n) {
-    std::vector<spo_real_t> y(n + 1), yo(n + 1);
-    if (spo_get_held(o, ch, y.data(), yo.data(), n) != SPO_OK) throw HarnessError("firmware: spo_get_held failed");
-    return {from_real(y, n), from_real(yo, n)};
+void held(const spo_observer_t *o, uint8_t ch, size_t n, std::vector<double> &y_out, std::vector<double> *yo_out) {
+    spo_real_t y[SPO_MAX_NY + SPO_MAX_NU + 1], yo[SPO_MAX_NY + SPO_MAX_NU + 1];
+    if (spo_get_held(o, ch, y, yo, n) != SPO_OK) throw HarnessError("firmware: spo_get_held failed");
+    from_real(y, n, y_out);
+    if (yo_out) from_real(yo, n, *yo_out);
 }
 }  // namespace
 
@@ -104,31 +105,31 @@ int FwObserver::advance(uint32_t t_us) { return spo_advance(&impl_->obs, t_us); 
 void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     const spo_observer_t *o = &impl_->obs;
     const spo_config_t &c = spo_design;
-    std::vector<spo_real_t> x(c.n_x), z(c.n_z);
-    if (spo_get_estimate(o, x.data(), c.n_x, z.data(), c.n_z) != SPO_OK) throw HarnessError("firmware: spo_get_estimate failed");
+    spo_real_t x[SPO_MAX_NX], z[SPO_MAX_NZ];
+    if (spo_get_estimate(o, x, c.n_x, z, c.n_z) != SPO_OK) throw HarnessError("firmware: spo_get_estimate failed");
     e.n_x = static_cast<int16_t>(c.n_x);
-    e.x_o = from_real(x, c.n_x);
+    from_real(x, c.n_x, e.x_o);
     e.n_z = static_cast<int16_t>(c.n_z);
-    e.z_o = from_real(z, c.n_z);
+    from_real(z, c.n_z, e.z_o);
     e.n_ys = static_cast<int16_t>(c.n_ys);
-    std::tie(e.ys_held, e.yos_held) = held(o, SPO_CH_SLOW, c.n_ys);
+    held(o, SPO_CH_SLOW, c.n_ys, e.ys_held, &e.yos_held);
     e.n_yf = static_cast<int16_t>(c.n_yf);
-    std::tie(e.yf_held, e.yof_held) = held(o, SPO_CH_FAST, c.n_yf);
+    held(o, SPO_CH_FAST, c.n_yf, e.yf_held, &e.yof_held);
     e.n_u = static_cast<int16_t>(c.n_u);
-    e.u_held = held(o, SPO_CH_INPUT, c.n_u).first;
+    held(o, SPO_CH_INPUT, c.n_u, e.u_held, nullptr);
     spo_diag_t d;
     if (spo_get_diag(o, &d) != SPO_OK) throw HarnessError("firmware: spo_get_diag failed");
     e.fw_t_us = d.t_us;
-    e.accepted = static_cast<int32_t>(d.accepted);
-    e.rejected_node = static_cast<int32_t>(d.rejected_node);
-    e.rejected_length = static_cast<int32_t>(d.rejected_length);
-    e.rejected_nonfinite = static_cast<int32_t>(d.rejected_nonfinite);
-    e.rejected_stale = static_cast<int32_t>(d.rejected_stale);
-    e.queue_overflows = static_cast<int32_t>(d.queue_overflows);
-    e.saturations = static_cast<int32_t>(d.saturations);
+    e.accepted = static_cast<int64_t>(d.accepted);
+    e.rejected_node = static_cast<int64_t>(d.rejected_node);
+    e.rejected_length = static_cast<int64_t>(d.rejected_length);
+    e.rejected_nonfinite = static_cast<int64_t>(d.rejected_nonfinite);
+    e.rejected_stale = static_cast<int64_t>(d.rejected_stale);
+    e.queue_overflows = static_cast<int64_t>(d.queue_overflows);
+    e.saturations = static_cast<int64_t>(d.saturations);
     e.mati_exceeded_mask = static_cast<int32_t>(d.mati_exceeded_mask);
     e.last_error = static_cast<int32_t>(d.last_error);
-    e.harness_saturations = static_cast<int32_t>(harness_saturations_);
+    e.harness_saturations = static_cast<int64_t>(harness_saturations_);
 }
 
 }  // namespace spoh
