@@ -1,24 +1,30 @@
 // spo-harness: runs the firmware observer against the simulated plant and
 // network. Built once per (design, firmware build); see docs/harness.md.
 //
-//   run       deterministic run(s) of a scenario, one folder per case
+//   run       deterministic run(s) of a scenario: one folder per case, or
+//             one JSON line per case (--summary)
 //   live      one role of a live run over UDP multicast
 //   check-log decode and check every message of an LCM log
+//   replay    re-run the firmware on a log's packets and compare
 //   info      the compiled design and build, as JSON
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "design.hpp"
 #include "fw_binding.hpp"
 #include "lcm_io.hpp"
+#include "outdir.hpp"
+#include "records.hpp"
 #include "roles.hpp"
 #include "scenario.hpp"
 
@@ -31,12 +37,89 @@ using namespace spoh;
 
 namespace {
 
-const char *kUsage =
-    "usage: spo-harness run --scenario FILE [--case SLUG]... [--out DIR] [--design FILE] [--seed N] [--duration S] [--drain arrival|record]\n"
-    "       spo-harness live --role plant|observer|monitor --scenario FILE --case SLUG [--url URL] [--speed X] [--out DIR] [--design FILE] [--duration S] [--seed N] [--peer-timeout S]\n"
-    "       spo-harness check-log FILE\n"
-    "       spo-harness replay FILE [--tolerance X] [--design FILE]\n"
-    "       spo-harness info\n";
+// ------------------------------------------------------------ the options
+
+enum class Kind { kText, kNumber, kInteger, kChoice, kFlag };
+enum Use : char { kOptional = 'o', kRequired = 'r', kRepeated = '*' };
+
+struct OptionSpec {
+    const char *name;
+    const char *metavar;  // usage text; for kChoice the choices, '|'-separated
+    Kind kind;
+    double lo, hi;        // kNumber / kInteger: the accepted range
+    bool lo_open;         // kNumber: lo itself excluded
+    std::map<std::string, Use> commands;
+};
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kMaxSeed = 9007199254740992.0;  // 2^53: every integer below is exact in a double
+
+// One table for parsing, validation and the usage text.
+const std::vector<OptionSpec> &options() {
+    static const std::vector<OptionSpec> t = {
+        {"--role", "plant|observer|monitor", Kind::kChoice, 0, 0, false, {{"live", kRequired}}},
+        {"--scenario", "FILE", Kind::kText, 0, 0, false, {{"run", kRequired}, {"live", kRequired}}},
+        {"--case", "SLUG", Kind::kText, 0, 0, false, {{"run", kRepeated}, {"live", kRequired}}},
+        {"--out", "DIR", Kind::kText, 0, 0, false, {{"run", kOptional}, {"live", kOptional}}},
+        {"--design", "FILE", Kind::kText, 0, 0, false, {{"run", kOptional}, {"live", kOptional}, {"replay", kOptional}}},
+        {"--seed", "N", Kind::kInteger, 0, kMaxSeed, false, {{"run", kOptional}, {"live", kOptional}}},
+        {"--duration", "S", Kind::kNumber, 0, kMaxTimeS, true, {{"run", kOptional}, {"live", kOptional}}},
+        {"--t0-us", "N", Kind::kInteger, 0, 4294967295.0, false, {{"run", kOptional}, {"live", kOptional}, {"replay", kOptional}}},
+        {"--max-packet-rate", "N", Kind::kNumber, 0, kInf, true, {{"run", kOptional}, {"live", kOptional}}},
+        {"--drain", "arrival|record", Kind::kChoice, 0, 0, false, {{"run", kOptional}}},
+        {"--record", "full|decimated|summary", Kind::kChoice, 0, 0, false, {{"run", kOptional}}},
+        {"--window", "S", Kind::kNumber, 0, kMaxTimeS, true, {{"run", kOptional}}},
+        {"--summary", nullptr, Kind::kFlag, 0, 0, false, {{"run", kOptional}}},
+        {"--url", "URL", Kind::kText, 0, 0, false, {{"live", kOptional}}},
+        {"--speed", "X", Kind::kNumber, 0, kInf, true, {{"live", kOptional}}},
+        {"--peer-timeout", "S", Kind::kNumber, 0, kInf, false, {{"live", kOptional}}},
+        {"--tolerance", "X", Kind::kNumber, 0, kInf, false, {{"replay", kOptional}}},
+        {"--allow-headerless", nullptr, Kind::kFlag, 0, 0, false, {{"replay", kOptional}}},
+    };
+    return t;
+}
+
+struct CommandSpec {
+    const char *name;
+    const char *positional;  // nullptr: none
+};
+const std::vector<CommandSpec> kCommands = {
+    {"run", nullptr}, {"live", nullptr}, {"check-log", "FILE"}, {"replay", "FILE"}, {"info", nullptr}};
+
+std::string usage() {
+    std::string u;
+    for (const auto &c : kCommands) {
+        u += (u.empty() ? "usage: spo-harness " : "       spo-harness ") + std::string(c.name);
+        if (c.positional) u += std::string(" ") + c.positional;
+        for (const auto &o : options()) {
+            auto it = o.commands.find(c.name);
+            if (it == o.commands.end()) continue;
+            std::string item = std::string(o.name) + (o.metavar ? std::string(" ") + o.metavar : "");
+            if (it->second == kRepeated) item += "]...";
+            u += it->second == kRequired ? " " + item : " [" + item + (it->second == kRepeated ? "" : "]");
+        }
+        u += "\n";
+    }
+    return u;
+}
+
+std::string fmt_num(double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%g", v);
+    return buf;
+}
+
+std::string choices_text(const char *metavar) {
+    std::vector<std::string> c;
+    std::string s(metavar);
+    for (size_t i = 0, j; i <= s.size(); i = j + 1) {
+        j = std::min(s.find('|', i), s.size());
+        c.push_back(s.substr(i, j - i));
+    }
+    std::string out;
+    for (size_t i = 0; i < c.size(); ++i) out += (i == 0 ? "" : i + 1 == c.size() ? " or " : ", ") + c[i];
+    return out;
+}
 
 struct Args {
     std::string cmd;
@@ -48,33 +131,79 @@ struct Args {
         return it == opts.end() ? dflt : it->second.back();
     }
     bool has(const std::string &k) const { return opts.count(k) != 0; }
+    double num(const std::string &k) const { return std::strtod(get(k).c_str(), nullptr); }
 };
 
+void validate(const OptionSpec &o, const std::string &v) {
+    const std::string name = o.name;
+    if (o.kind == Kind::kChoice) {
+        const std::string bar = std::string("|") + o.metavar + "|";
+        if (v.empty() || v.find('|') != std::string::npos || bar.find("|" + v + "|") == std::string::npos) {
+            throw HarnessError(name + " must be " + choices_text(o.metavar));
+        }
+        return;
+    }
+    if (o.kind != Kind::kNumber && o.kind != Kind::kInteger) return;
+    char *end = nullptr;
+    const double x = std::strtod(v.c_str(), &end);
+    if (v.empty() || *end != '\0' || !std::isfinite(x)) throw HarnessError(name + " must be a number, got '" + v + "'");
+    if (o.kind == Kind::kInteger) {
+        if (!(x >= o.lo && x <= o.hi) || x != std::floor(x)) {
+            throw HarnessError(name + " must be an integer in [" + (o.hi == kMaxSeed ? "0, 2^53" : fmt_num(o.lo) + ", " + fmt_num(o.hi)) + "]");
+        }
+        return;
+    }
+    const bool ok = (o.lo_open ? x > o.lo : x >= o.lo) && x <= o.hi;
+    if (!ok) {
+        const std::string lo = (o.lo_open ? "> " : ">= ") + fmt_num(o.lo);
+        throw HarnessError(name + " must be " + (o.hi == kInf ? lo : "in " + std::string(o.lo_open ? "(" : "[") + fmt_num(o.lo) + ", " + fmt_num(o.hi) + "]") +
+                           ", got " + v);
+    }
+}
+
 Args parse_args(int argc, char **argv) {
-    if (argc < 2) throw HarnessError(std::string("missing command\n") + kUsage);
+    if (argc < 2) throw HarnessError("missing command\n" + usage());
     Args a;
     a.cmd = argv[1];
-    static const std::vector<std::string> known = {"--scenario", "--case", "--out", "--design", "--seed",
-                                                   "--duration", "--role", "--url", "--speed", "--tolerance", "--drain", "--peer-timeout"};
+    if (a.cmd == "-h" || a.cmd == "--help") return a;
+    const auto cmd = std::find_if(kCommands.begin(), kCommands.end(), [&](const CommandSpec &c) { return a.cmd == c.name; });
+    if (cmd == kCommands.end()) throw HarnessError("unknown command '" + a.cmd + "'");
     for (int i = 2; i < argc; ++i) {
         const std::string k = argv[i];
-        if (k.rfind("--", 0) == 0) {
-            if (std::find(known.begin(), known.end(), k) == known.end()) throw HarnessError("unknown option " + k);
-            if (i + 1 >= argc) throw HarnessError("option " + k + " needs a value");
-            a.opts[k].push_back(argv[++i]);
-        } else {
+        if (k.rfind("--", 0) != 0) {
             a.positional.push_back(k);
+            continue;
+        }
+        const auto o = std::find_if(options().begin(), options().end(), [&](const OptionSpec &s) { return k == s.name; });
+        if (o == options().end()) throw HarnessError("unknown option " + k);
+        // An option the command does not take is an error rather than silently ignored.
+        if (!o->commands.count(a.cmd)) throw HarnessError(a.cmd + " takes no option " + k);
+        if (o->kind == Kind::kFlag) {
+            a.opts[k].push_back("1");
+            continue;
+        }
+        if (i + 1 >= argc) throw HarnessError("option " + k + " needs a value");
+        const std::string v = argv[++i];
+        validate(*o, v);
+        a.opts[k].push_back(v);
+    }
+    const size_t n_pos = cmd->positional ? 1 : 0;
+    if (a.positional.size() > n_pos) throw HarnessError(a.cmd + ": unexpected argument '" + a.positional[n_pos] + "'");
+    if (a.positional.size() < n_pos) throw HarnessError(a.cmd + " needs one " + cmd->positional);
+    for (const auto &o : options()) {
+        auto it = o.commands.find(a.cmd);
+        if (it == o.commands.end()) continue;
+        if (it->second == kRequired && !a.has(o.name)) {
+            throw HarnessError(a.cmd + " needs " + o.name + (o.metavar ? std::string(" ") + o.metavar : ""));
+        }
+        if (it->second != kRepeated && a.has(o.name) && a.opts.at(o.name).size() > 1) {
+            throw HarnessError(std::string("option ") + o.name + " given more than once");
         }
     }
     return a;
 }
 
-double parse_double(const std::string &s, const std::string &what) {
-    char *end = nullptr;
-    const double v = std::strtod(s.c_str(), &end);
-    if (s.empty() || *end != '\0' || !std::isfinite(v)) throw HarnessError(what + " must be a number, got '" + s + "'");
-    return v;
-}
+// ------------------------------------------------------------ a run's setup
 
 Design load_checked_design(const Args &a) {
     const std::string path = a.get("--design", SPO_HARNESS_DESIGN_JSON);
@@ -97,55 +226,34 @@ Design load_checked_design(const Args &a) {
     return d;
 }
 
+// A case with the command line's overrides applied.
+CaseSpec resolve(const CaseSpec &c, const Args &a) {
+    CaseSpec r = c;
+    if (a.has("--seed")) r.seed = static_cast<uint64_t>(a.num("--seed"));
+    if (a.has("--duration")) r.duration_s = a.num("--duration");
+    if (a.has("--max-packet-rate")) r.network.max_packet_rate = a.num("--max-packet-rate");
+    if (a.has("--summary")) r.record.mode = "summary";
+    if (a.has("--record")) r.record.mode = a.get("--record");
+    if (a.has("--window")) r.record.window_s = a.num("--window");
+    return r;
+}
+
 RunInfo make_info(const Scenario &s, const CaseSpec &c, const Design &d, const Args &a, const std::string &mode) {
     RunInfo info;
     info.scenario = s.name;
     info.case_name = c.name;
+    info.slug = c.slug;
     info.scenario_file = s.path;
     info.design_name = d.name;
     info.design_sha256 = d.sha256;
     info.build = firmware_info().build;
     info.mode = mode;
-    info.seed = s.seed;
-    if (a.has("--seed")) {
-        const double v = parse_double(a.get("--seed"), "--seed");
-        if (!(v >= 0 && v <= 9007199254740992.0) || v != std::floor(v)) throw HarnessError("--seed must be an integer in [0, 2^53]");
-        info.seed = static_cast<uint64_t>(v);
-    }
-    double dur = c.duration_s.value_or(s.duration_s);
-    if (a.has("--duration")) dur = parse_double(a.get("--duration"), "--duration");
-    if (!(dur > 0) || dur > 4000) throw HarnessError("the run length must be in (0, 4000] s");
-    info.duration_us = s_to_us(dur);
-    info.record_us = s_to_us(s.record_dt_s);
+    info.record_mode = c.record.mode;
+    info.seed = c.seed;
+    info.duration_us = s_to_us(c.duration_s);
+    info.record_us = s_to_us(c.record_dt_s);
+    info.t0_tick = a.has("--t0-us") ? static_cast<uint32_t>(a.num("--t0-us")) : 0u;
     return info;
-}
-
-void write_run_json(const fs::path &dir, const Scenario &s, const CaseSpec &c, const RunInfo &info,
-                    const RunCounts &k, const MonitorRole &m, double wall_s) {
-    nlohmann::ordered_json j;
-    j["scenario"] = s.name;
-    j["title"] = s.title;
-    j["scenario_file"] = s.path;
-    j["case"] = c.name;
-    j["slug"] = c.slug;
-    j["design"] = info.design_name;
-    j["design_sha256"] = info.design_sha256;
-    j["build"] = info.build;
-    j["mode"] = info.mode;
-    j["seed"] = info.seed;
-    j["duration_s"] = us_to_s(info.duration_us);
-    j["record_dt_s"] = us_to_s(info.record_us);
-    j["sent"] = {{"slow", k.sent[0]}, {"fast", k.sent[1]}, {"input", k.sent[2]}};
-    j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
-    j["lost"] = k.lost;
-    j["duplicated"] = k.duplicated;
-    j["rows"] = m.rows();
-    j["incomplete_records"] = m.incomplete();
-    j["unpaired_records"] = m.unpaired();
-    j["wall_s"] = wall_s;
-    std::ofstream out(dir / "run.json");
-    out << j.dump(2) << "\n";
-    if (!out) throw HarnessError("cannot write " + (dir / "run.json").string());
 }
 
 const CaseSpec &find_case(const Scenario &s, const std::string &slug) {
@@ -170,102 +278,227 @@ bool ttl_is_zero(const std::string &url) {
     return false;
 }
 
+class NullLink : public PlantLink {
+  public:
+    void header(const spo_lcm::spo_run_header_t &) override {}
+    void packet(const spo_lcm::spo_packet_t &) override {}
+    void truth(const spo_lcm::spo_truth_t &) override {}
+};
+
 // Every case is checked (run length, signals against the design, timing,
-// protocols, initial state: what building its plant role checks) before the
-// first one runs, so a bad case cannot leave half a scenario's folders behind.
-void validate_cases(const Scenario &s, const std::vector<const CaseSpec *> &cases, const Design &d, const Args &a,
-                    const std::string &mode) {
+// protocols, packet rate, initial state, record settings: what building its
+// roles checks) before the first one runs, so a bad case cannot leave half a
+// scenario's results behind.
+std::vector<CaseSpec> validate_cases(const Scenario &s, const std::vector<const CaseSpec *> &cases, const Design &d,
+                                     const Args &a, const std::string &mode) {
+    std::vector<CaseSpec> out;
     for (const CaseSpec *c : cases) {
         try {
-            const RunInfo info = make_info(s, *c, d, a, mode);
-            Bus probe("memq://");
-            PlantRole plant(d, s, *c, info, probe, false, 0.0);
+            CaseSpec r = resolve(*c, a);
+            if (r.record.mode == "decimated" && !(r.record.window_s >= r.record_dt_s)) {
+                throw HarnessError("the record window (" + fmt_num(r.record.window_s) + " s) must be >= record_dt_s (" +
+                                   fmt_num(r.record_dt_s) + " s)");
+            }
+            const RunInfo info = make_info(s, r, d, a, mode);
+            NullLink probe;
+            PlantRole plant(d, r, info, probe);
+            out.push_back(std::move(r));
         } catch (const HarnessError &e) {
             throw HarnessError("scenario " + s.path + ": case '" + c->slug + "': " + e.what());
         }
     }
+    return out;
 }
 
-fs::path make_dir(const fs::path &p) {
-    std::error_code ec;
-    fs::create_directories(p, ec);
-    if (ec) throw HarnessError("cannot create " + p.string() + ": " + ec.message());
-    return p;
+nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunInfo &info, const RunCounts &k,
+                                const MonitorCore &m, int64_t unpaired, double wall_s, const nlohmann::ordered_json &figures) {
+    nlohmann::ordered_json j;
+    j["scenario"] = s.name;
+    j["title"] = s.title;
+    j["scenario_file"] = s.path;
+    j["case"] = c.name;
+    j["slug"] = c.slug;
+    j["design"] = info.design_name;
+    j["design_sha256"] = info.design_sha256;
+    j["build"] = info.build;
+    j["mode"] = info.mode;
+    j["record_mode"] = info.record_mode;
+    j["seed"] = info.seed;
+    j["t0_us"] = info.t0_tick;
+    j["duration_s"] = us_to_s(info.duration_us);
+    j["record_dt_s"] = us_to_s(info.record_us);
+    j["sent"] = {{"slow", k.sent[0]}, {"fast", k.sent[1]}, {"input", k.sent[2]}};
+    j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
+    j["lost"] = k.lost;
+    j["duplicated"] = k.duplicated;
+    j["rows"] = m.rows();
+    j["incomplete_records"] = m.incomplete();
+    j["unpaired_records"] = unpaired;
+    j["unwritten_records"] = figures["unwritten"];
+    j["status"] = figures["status"];
+    j["wall_s"] = wall_s;
+    j["figures"] = figures;
+    return j;
+}
+
+void write_json(const std::string &path, const nlohmann::ordered_json &j) {
+    std::ofstream out(path);
+    out << j.dump(2) << "\n";
+    if (!out) throw HarnessError("cannot write " + path);
+}
+
+// "N records not written: a because ..., b because ..." (the true causes, each counted).
+std::string unwritten_line(const MonitorCore &m) {
+    std::string s = std::to_string(m.incomplete()) + " records not written:";
+    const char *sep = " ";
+    for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) {
+        if (m.unwritten()[i] == 0) continue;
+        s += sep + std::to_string(m.unwritten()[i]) + " because " + unwritten_phrase(static_cast<Unwritten>(i));
+        sep = ", ";
+    }
+    return s;
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// CPU time of this process, s: what a run costs one core, however loaded the machine.
+double cpu_seconds() {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+// One case of `run`. Returns whether its status is "ok".
+bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args &a, const fs::path &out) {
+    const auto wall0 = std::chrono::steady_clock::now();
+    const double cpu0 = cpu_seconds();
+    const RunInfo info = make_info(s, c, d, a, "deterministic");
+    const std::string &mode = c.record.mode;
+    const Coverage cov = coverage(d, c);
+    RunFigures figures(d, info);
+    if (mode == "summary") {
+        // The same plant, network, firmware and monitor, called directly: no
+        // encoding, no files; the figures as one JSON line.
+        nlohmann::ordered_json j;
+        try {
+            ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+            MonitorCore mon(d, {&figures});
+            DirectLink link(obs, mon);
+            PlantRole plant(d, c, info, link);
+            plant.run();
+            mon.finish();
+            j = figures.json(c, plant.counts(), mon, 0, cov);
+        } catch (const HarnessError &e) {
+            // A batch goes on: the case's line says what went wrong.
+            j["scenario"] = s.name;
+            j["case"] = c.slug;
+            j["seed"] = c.seed;
+            j["build"] = info.build;
+            j["status"] = std::string("error: ") + e.what();
+        }
+        j["wall_s"] = seconds_since(wall0);
+        j["cpu_s"] = cpu_seconds() - cpu0;
+        std::printf("%s\n", j.dump().c_str());
+        return j["status"] == "ok";
+    }
+    StagedDir dir(out / c.slug);
+    RunCounts counts;
+    int64_t unpaired = 0;
+    std::optional<MonitorCore> mon_holder;
+    std::string extra;
+    if (mode == "full") {
+        Bus bus("memq://");
+        bus.open_log(dir.file("run.lcmlog"), true);
+        ObserverRole observer(d, bus, false, a.get("--drain", "arrival") == "arrival", info.t0_tick);
+        TraceWriter trace(d, dir.file("trace.csv"));
+        ErrorPublisher errors(bus);
+        MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&trace, &errors, &figures});
+        MonitorRole monitor(d, bus, mon, false);
+        BusPlantLink link(bus, true);
+        PlantRole plant(d, c, info, link);
+        plant.run();
+        bus.drain();
+        mon.finish();
+        bus.close_log();
+        counts = plant.counts();
+        unpaired = monitor.unpaired();
+    } else {
+        ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+        WindowWriter windows(d, info, c.record.window_s, dir.file("windows.csv"));
+        MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&windows, &figures});
+        DirectLink link(obs, mon);
+        PlantRole plant(d, c, info, link);
+        plant.run();
+        mon.finish();
+        counts = plant.counts();
+        extra = ", " + std::to_string(windows.windows()) + " windows";
+    }
+    const MonitorCore &mon = *mon_holder;
+    const nlohmann::ordered_json fig = figures.json(c, counts, mon, unpaired, cov);
+    const double wall = seconds_since(wall0);
+    write_json(dir.file("run.json"), run_json(s, c, info, counts, mon, unpaired, wall, fig));
+    dir.commit();
+    std::printf("%s/%s: %.1f s simulated in %.2f s wall, sent slow %lld fast %lld input %lld%s -> %s\n", s.name.c_str(),
+                c.slug.c_str(), us_to_s(info.duration_us), wall, static_cast<long long>(counts.sent[0]),
+                static_cast<long long>(counts.sent[1]), static_cast<long long>(counts.sent[2]), extra.c_str(),
+                dir.dest().string().c_str());
+    if (mon.incomplete() > 0) std::printf("%s/%s: %s\n", s.name.c_str(), c.slug.c_str(), unwritten_line(mon).c_str());
+    const std::string status = fig["status"];
+    if (status != "ok") std::printf("%s/%s: run failed: %s\n", s.name.c_str(), c.slug.c_str(), status.c_str());
+    return status == "ok";
 }
 
 int cmd_run(const Args &a) {
-    if (!a.has("--scenario")) throw HarnessError("run needs --scenario FILE");
     const Design d = load_checked_design(a);
     const Scenario s = load_scenario(a.get("--scenario"));
     if (s.design != d.name) {
         throw HarnessError("scenario " + s.name + " is written for design '" + s.design + "', this binary runs '" + d.name + "'");
     }
-    std::vector<const CaseSpec *> cases;
+    std::vector<const CaseSpec *> selected;
     if (a.has("--case")) {
-        for (const auto &slug : a.opts.at("--case")) cases.push_back(&find_case(s, slug));
+        for (const auto &slug : a.opts.at("--case")) selected.push_back(&find_case(s, slug));
     } else {
-        for (const auto &c : s.cases) cases.push_back(&c);
+        for (const auto &c : s.cases) selected.push_back(&c);
     }
+    // Results stay under the output folder: scenario names and slugs are slugs.
     const fs::path out = a.get("--out", "build/runs/" + s.name);
-    const std::string drain = a.get("--drain", "arrival");
-    if (drain != "arrival" && drain != "record") throw HarnessError("--drain must be arrival or record");
-    validate_cases(s, cases, d, a, "deterministic");
-    for (const CaseSpec *c : cases) {
-        const auto wall0 = std::chrono::steady_clock::now();
-        const RunInfo info = make_info(s, *c, d, a, "deterministic");
-        const fs::path dir = make_dir(out / c->slug);
-        Bus bus("memq://");
-        bus.open_log((dir / "run.lcmlog").string(), true);
-        ObserverRole observer(d, bus, false, drain == "arrival");
-        MonitorRole monitor(d, bus, (dir / "trace.csv").string(), false);
-        PlantRole plant(d, s, *c, info, bus, true, 0.0);
-        plant.run();
-        bus.drain();
-        bus.close_log();
-        if (observer.rejected_messages() != 0) throw HarnessError("observer rejected messages in a deterministic run");
-        const RunCounts &counts = plant.counts();
-        const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-        write_run_json(dir, s, *c, info, counts, monitor, wall);
-        std::printf("%s/%s: %.1f s simulated in %.2f s wall, sent slow %d fast %d input %d -> %s\n", s.name.c_str(),
-                    c->slug.c_str(), us_to_s(info.duration_us), wall, counts.sent[0], counts.sent[1], counts.sent[2],
-                    dir.string().c_str());
-        if (monitor.incomplete() > 0) {
-            std::printf("%s/%s: %lld records not written: the firmware had not applied every published packet (queue overflows)\n",
-                        s.name.c_str(), c->slug.c_str(), static_cast<long long>(monitor.incomplete()));
-        }
-    }
-    return 0;
+    if (out.empty()) throw HarnessError("--out must name a folder");
+    const std::vector<CaseSpec> cases = validate_cases(s, selected, d, a, "deterministic");
+    bool ok = true;
+    for (const CaseSpec &c : cases) ok = run_case(s, c, d, a, out) && ok;
+    std::fflush(stdout);
+    return ok ? 0 : 1;
 }
 
 int cmd_live(const Args &a) {
     const std::string role = a.get("--role");
-    if (role != "plant" && role != "observer" && role != "monitor") throw HarnessError("live needs --role plant, observer or monitor");
-    if (!a.has("--scenario") || !a.has("--case")) throw HarnessError("live needs --scenario FILE and --case SLUG");
     const Design d = load_checked_design(a);
     const Scenario s = load_scenario(a.get("--scenario"));
-    const CaseSpec &c = find_case(s, a.get("--case"));
+    const CaseSpec &c0 = find_case(s, a.get("--case"));
     if (s.design != d.name) {
         throw HarnessError("scenario " + s.name + " is written for design '" + s.design + "', this binary runs '" + d.name + "'");
     }
-    validate_cases(s, {&c}, d, a, "live");
+    const CaseSpec c = validate_cases(s, {&c0}, d, a, "live").front();
     const RunInfo info = make_info(s, c, d, a, "live");
     const std::string url = a.get("--url", "udpm://239.255.76.67:7667?ttl=0");
     if (url.rfind("udpm://", 0) == 0 && !ttl_is_zero(url)) {
         throw HarnessError("live URL " + url + " must carry ?ttl=0, so that no datagram leaves this machine");
     }
-    const double speed = a.has("--speed") ? parse_double(a.get("--speed"), "--speed") : 1.0;
-    if (!(speed > 0)) throw HarnessError("--speed must be > 0");
+    const double speed = a.has("--speed") ? a.num("--speed") : 1.0;
     // Silence of a peer that makes this role give up: by default 2 s, or
     // ten recording periods of wall time when that is longer.
-    const double peer_timeout = a.has("--peer-timeout") ? parse_double(a.get("--peer-timeout"), "--peer-timeout")
-                                                        : std::max(2.0, 10.0 * us_to_s(info.record_us) / speed);
-    if (peer_timeout < 0) throw HarnessError("--peer-timeout must be >= 0 (0: never give up)");
+    const double peer_timeout = a.has("--peer-timeout") ? a.num("--peer-timeout") : std::max(2.0, 10.0 * us_to_s(info.record_us) / speed);
     Bus bus(url);
     if (role == "plant") {
-        PlantRole plant(d, s, c, info, bus, false, speed, peer_timeout);
+        LivePlantLink link(bus, speed, peer_timeout);
+        PlantRole plant(d, c, info, link);
+        link.set_plant(&plant);
         plant.run();
         const RunCounts &k = plant.counts();
-        std::printf("plant: done, sent slow %d fast %d input %d\n", k.sent[0], k.sent[1], k.sent[2]);
+        std::printf("plant: done, sent slow %lld fast %lld input %lld\n", static_cast<long long>(k.sent[0]),
+                    static_cast<long long>(k.sent[1]), static_cast<long long>(k.sent[2]));
         return 0;
     }
     // Observer and monitor stop at the end-of-run header, when a peer falls
@@ -273,14 +506,14 @@ int cmd_live(const Args &a) {
     // plus a grace period.
     const double limit_s = us_to_s(info.duration_us) / speed + 10.0;
     const auto t0 = std::chrono::steady_clock::now();
-    auto expired = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > limit_s; };
+    auto expired = [&] { return seconds_since(t0) > limit_s; };
     const PeerWatch watch(bus, peer_timeout);
     const std::vector<std::string> from_plant = {kChPacket, kChTruth, kChRun};
     const char *kAborted = "the plant aborted the run (SPO_RUN phase 2: it lost a peer)";
     char late[96];
     std::snprintf(late, sizeof late, "no end of the run (SPO_RUN phase 1) within %.1f s of wall time", limit_s);
     if (role == "observer") {
-        ObserverRole observer(d, bus, true);
+        ObserverRole observer(d, bus, true, true, info.t0_tick);
         while (!observer.done() && !expired()) {
             bus.handle_timeout(100);
             if (!observer.done()) watch.check(from_plant, "plant");
@@ -290,19 +523,30 @@ int cmd_live(const Args &a) {
         std::printf("observer: done, rejected %d messages\n", observer.rejected_messages());
         return 0;
     }
-    const fs::path dir = make_dir(a.get("--out", "build/live/" + s.name + "/" + c.slug));
-    bus.open_log((dir / "run.lcmlog").string(), false);
-    MonitorRole monitor(d, bus, (dir / "trace.csv").string(), true);
+    const fs::path dest = a.get("--out", "build/live/" + s.name + "/" + c.slug);
+    StagedDir dir(dest);
+    bus.open_log(dir.file("run.lcmlog"), false);
+    TraceWriter trace(d, dir.file("trace.csv"));
+    ErrorPublisher errors(bus);
+    MonitorCore core(d, {&trace, &errors});
+    MonitorRole monitor(d, bus, core, true);
+    // What was written is kept, also when a peer is lost.
     auto report = [&] {
+        core.finish();
+        bus.close_log();
         nlohmann::ordered_json j;
-        j["records"] = monitor.rows();
-        j["incomplete_records"] = monitor.incomplete();
+        j["records"] = core.rows();
+        j["incomplete_records"] = core.incomplete();
+        nlohmann::ordered_json un = nlohmann::ordered_json::object();
+        for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) un[unwritten_key(static_cast<Unwritten>(i))] = core.unwritten()[i];
+        j["unwritten_records"] = un;
         j["unpaired_records"] = monitor.unpaired();
         j["completed"] = monitor.done() && !monitor.aborted();
-        std::ofstream((dir / "monitor.json").string()) << j.dump(2) << "\n";
-        std::printf("monitor: %lld records, %lld not written (a published packet did not reach the observer), %lld unpaired -> %s\n",
-                    static_cast<long long>(monitor.rows()), static_cast<long long>(monitor.incomplete()),
-                    static_cast<long long>(monitor.unpaired()), dir.string().c_str());
+        write_json(dir.file("monitor.json"), j);
+        dir.commit();
+        std::printf("monitor: %lld records, %lld not written, %lld unpaired -> %s\n", static_cast<long long>(core.rows()),
+                    static_cast<long long>(core.incomplete()), static_cast<long long>(monitor.unpaired()), dest.string().c_str());
+        if (core.incomplete() > 0) std::printf("monitor: %s\n", unwritten_line(core).c_str());
     };
     try {
         while (!monitor.done() && !expired()) {
@@ -324,7 +568,6 @@ int cmd_live(const Args &a) {
 }
 
 int cmd_check_log(const Args &a) {
-    if (a.positional.size() != 1) throw HarnessError("check-log needs one FILE");
     const std::string path = a.positional[0];
     LogReader log(path);
     std::map<std::string, long> counts;
@@ -355,22 +598,21 @@ int cmd_check_log(const Args &a) {
 // Feed the packets and recording instants of a log to a fresh firmware
 // observer, exactly as the observer role does, and compare its estimates with
 // the logged ones: a log recorded with one firmware (or build) replayed
-// against another.
+// against another. The log's run header names its design (checked) and the
+// firmware's start tick; a log without one is refused unless
+// --allow-headerless says to replay it unchecked.
 int cmd_replay(const Args &a) {
-    if (a.positional.size() != 1) throw HarnessError("replay needs one FILE");
     const std::string path = a.positional[0];
-    const double tol = a.has("--tolerance") ? parse_double(a.get("--tolerance"), "--tolerance") : 0.0;
-    if (!(tol >= 0)) throw HarnessError("--tolerance must be >= 0");
+    const double tol = a.has("--tolerance") ? a.num("--tolerance") : 0.0;
     const Design d = load_checked_design(a);
     LogReader log(path);
     Bus bus("memq://");
-    ObserverRole observer(d, bus, false);
+    std::optional<ObserverRole> observer;
     std::map<int64_t, spo_lcm::spo_estimate_t> replayed, logged;
     bus.subscribe(kChEstimate, [&replayed](const std::string &ch, const void *data, size_t len, int64_t) {
         auto e = decode<spo_lcm::spo_estimate_t>(data, len, ch);
         replayed[e.utime] = e;
     });
-    long n = 0;
     LogReader::Event ev;
     while (log.next(ev)) {
         const std::string &ch = ev.channel;
@@ -381,12 +623,23 @@ int cmd_replay(const Args &a) {
                 if (h.phase == 0 && h.design_sha256 != d.sha256) {
                     throw HarnessError("the log was recorded with design " + h.design_sha256.substr(0, 12) + "..., this binary runs " + d.sha256.substr(0, 12) + "...");
                 }
+                if (h.phase == 0 && !observer) {
+                    if (h.t0_us < 0 || h.t0_us > 4294967295LL) throw HarnessError("run header t0_us " + std::to_string(h.t0_us) + " is not a 32-bit tick");
+                    const uint32_t t0 = a.has("--t0-us") ? static_cast<uint32_t>(a.num("--t0-us")) : static_cast<uint32_t>(h.t0_us);
+                    observer.emplace(d, bus, false, true, t0);
+                }
             } else if (ch == kChEstimate) {
                 auto e = decode<spo_lcm::spo_estimate_t>(ev.data.data(), len, ch);
                 logged[e.utime] = e;
                 continue;
             } else if (ch != kChPacket && ch != kChTruth) {
                 continue;
+            } else if (!observer) {
+                if (!a.has("--allow-headerless")) {
+                    throw HarnessError(ch + " before the log's run header (SPO_RUN phase 0): without it the log's design cannot be "
+                                            "checked (--allow-headerless replays it anyway)");
+                }
+                observer.emplace(d, bus, false, true, a.has("--t0-us") ? static_cast<uint32_t>(a.num("--t0-us")) : 0u);
             }
         } catch (const HarnessError &e) {
             throw HarnessError(path + ": event " + std::to_string(log.count() - 1) + ": " + e.what());
@@ -395,7 +648,6 @@ int cmd_replay(const Args &a) {
         // counts corrupt ones exactly as it did live.
         bus.publish_raw(ch, ev.timestamp, ev.data);
         bus.drain();
-        ++n;
     }
     if (log.count() == 0) throw HarnessError(path + " holds no LCM event");
     if (logged.empty()) throw HarnessError(path + " holds no SPO_ESTIMATE to compare with");
@@ -412,7 +664,7 @@ int cmd_replay(const Args &a) {
         ++compared;
     }
     std::printf("replay: %ld estimates compared, max |estimate - logged| = %.3e (%s build), rejected %d\n", compared, worst,
-                firmware_info().build.c_str(), observer.rejected_messages());
+                firmware_info().build.c_str(), observer ? observer->rejected_messages() : 0);
     return worst <= tol ? 0 : 1;
 }
 
@@ -438,41 +690,16 @@ int cmd_info() {
 
 }  // namespace
 
-// Options and positional arguments each command takes; anything else is an
-// error rather than silently ignored (a misplaced --tolerance, a stray file).
-void check_usage(const Args &a) {
-    static const std::map<std::string, std::pair<std::vector<std::string>, size_t>> usage = {
-        {"run", {{"--scenario", "--case", "--out", "--design", "--seed", "--duration", "--drain"}, 0}},
-        {"live", {{"--role", "--scenario", "--case", "--url", "--speed", "--out", "--design", "--duration", "--seed", "--peer-timeout"}, 0}},
-        {"check-log", {{}, 1}},
-        {"replay", {{"--tolerance", "--design"}, 1}},
-        {"info", {{}, 0}},
-    };
-    auto it = usage.find(a.cmd);
-    if (it == usage.end()) return;  // main() reports the unknown command
-    const auto &[options, n_positional] = it->second;
-    for (const auto &kv : a.opts) {
-        if (std::find(options.begin(), options.end(), kv.first) == options.end()) {
-            throw HarnessError(a.cmd + " takes no option " + kv.first);
-        }
-    }
-    if (a.positional.size() > n_positional) throw HarnessError(a.cmd + ": unexpected argument '" + a.positional[n_positional] + "'");
-}
-
 int main(int argc, char **argv) {
     try {
         const Args a = parse_args(argc, argv);
-        check_usage(a);
         if (a.cmd == "run") return cmd_run(a);
         if (a.cmd == "live") return cmd_live(a);
         if (a.cmd == "check-log") return cmd_check_log(a);
         if (a.cmd == "replay") return cmd_replay(a);
         if (a.cmd == "info") return cmd_info();
-        if (a.cmd == "-h" || a.cmd == "--help") {
-            std::fputs(kUsage, stdout);
-            return 0;
-        }
-        throw HarnessError("unknown command '" + a.cmd + "'");
+        std::fputs(usage().c_str(), stdout);  // -h, --help
+        return 0;
     } catch (const PeerLost &e) {
         std::fprintf(stderr, "spo-harness: error: %s\n", e.what());
         return 3;

@@ -7,12 +7,13 @@ namespace spoh {
 
 OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t seed)
     : mode_(n.timing), rng_(Rng::derive(seed, 0x7111)) {
-    auto bound = [](std::optional<double> over, double design, const char *name, bool is_mati) {
+    auto bound = [&n](std::optional<double> over, double design, const char *name, bool is_mati) {
         if (!over) return design;
         if (!(*over > 0)) throw HarnessError(std::string("network: ") + name + " must be > 0");
-        if (is_mati && *over > design + 1e-12) {
+        if (is_mati && *over > design + 1e-12 && !n.beyond_certificate) {
             throw HarnessError(std::string("network: ") + name + " = " + std::to_string(*over) +
-                               " s exceeds the design's certified " + std::to_string(design) + " s");
+                               " s exceeds the design's certified " + std::to_string(design) +
+                               " s (beyond_certificate = true runs it anyway, outside the theorem)");
         }
         return *over;
     };
@@ -41,25 +42,55 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
                            std::to_string((mati_f_ + 2 * miati_f_) * 1e-6) +
                            " s: no fast instant fits between two slow ones under eqn: Stefan timer - Observer");
     }
-    period_s_ = n.slow_period_s ? s_to_us(*n.slow_period_s) : mati_s_;
-    period_f_ = n.fast_period_s ? s_to_us(*n.fast_period_s) : mati_f_;
+    period_[kSlow] = n.slow_period_s ? s_to_us(*n.slow_period_s) : mati_s_;
+    period_[kFast] = n.fast_period_s ? s_to_us(*n.fast_period_s) : mati_f_;
+    const int64_t lo[2] = {miati_s_, miati_f_}, hi[2] = {mati_s_, mati_f_};
+    const char *names[2] = {"slow", "fast"};
+    const char *bounds[2] = {"[tau_miati_s, tau_mati_s]", "[tau_miati_f, tau_mati_f]"};
+    auto range = [&](int ch) { return std::string(bounds[ch]) + " = [" + std::to_string(lo[ch] * 1e-6) + ", " + std::to_string(hi[ch] * 1e-6) + "] s"; };
     if (mode_ == "periodic") {
-        if (period_s_ < miati_s_ || period_s_ > mati_s_) {
-            throw HarnessError("network: slow_period_s must lie in [tau_miati_s, tau_mati_s] = [" +
-                               std::to_string(miati_s_ * 1e-6) + ", " + std::to_string(mati_s_ * 1e-6) + "] s");
+        for (int ch = 0; ch < 2; ++ch) {
+            if (period_[ch] < lo[ch] || period_[ch] > hi[ch]) {
+                throw HarnessError(std::string("network: ") + names[ch] + "_period_s must lie in " + range(ch));
+            }
         }
-        if (period_f_ < miati_f_ || period_f_ > mati_f_) {
-            throw HarnessError("network: fast_period_s must lie in [tau_miati_f, tau_mati_f] = [" +
-                               std::to_string(miati_f_ * 1e-6) + ", " + std::to_string(mati_f_ * 1e-6) + "] s");
+    }
+    if (mode_ == "schedule") {
+        const std::vector<double> *lists[2] = {&n.slow_intervals_s, &n.fast_intervals_s};
+        for (int ch = 0; ch < 2; ++ch) {
+            for (size_t i = 0; i < lists[ch]->size(); ++i) {
+                const int64_t v = s_to_us((*lists[ch])[i]);
+                if (v < lo[ch] || v > hi[ch]) {
+                    throw HarnessError(std::string("network: ") + names[ch] + "_intervals_s[" + std::to_string(i) + "] = " +
+                                       std::to_string((*lists[ch])[i]) + " s is outside " + range(ch));
+                }
+                intervals_[ch].push_back(v);
+            }
         }
     }
     next_s_ = draw_slow();
 }
 
-int64_t OutputSchedule::draw(int64_t last, int64_t period, int64_t miati, int64_t mati) {
-    if (mode_ == "periodic") return last + period;
+int64_t OutputSchedule::draw(Channel ch, int64_t last) {
+    const int64_t miati = ch == kSlow ? miati_s_ : miati_f_, mati = ch == kSlow ? mati_s_ : mati_f_;
+    if (mode_ == "periodic") return last + period_[ch];
     if (mode_ == "worst_case") return last + mati;
+    if (mode_ == "schedule") {
+        const std::vector<int64_t> &v = intervals_[ch];
+        const int64_t dt = v[next_interval_[ch]];
+        next_interval_[ch] = (next_interval_[ch] + 1) % v.size();
+        return last + dt;
+    }
     return last + miati + static_cast<int64_t>(rng_.uniform() * static_cast<double>(mati - miati + 1));
+}
+
+double OutputSchedule::max_rate(Channel ch) const {
+    int64_t shortest = ch == kSlow ? miati_s_ : miati_f_;
+    if (mode_ == "periodic") shortest = period_[ch];
+    if (mode_ == "worst_case") shortest = ch == kSlow ? mati_s_ : mati_f_;
+    if (mode_ == "schedule") shortest = *std::min_element(intervals_[ch].begin(), intervals_[ch].end());
+    const double rate = 1e6 / static_cast<double>(shortest);
+    return ch == kFast ? rate + max_rate(kSlow) : rate;
 }
 
 void OutputSchedule::emit(int64_t t, Channel ch) {

@@ -34,18 +34,25 @@ class OutputSchedule {
     int64_t mati_s_us() const { return mati_s_; }
     int64_t miati_f_us() const { return miati_f_; }
     int64_t mati_f_us() const { return mati_f_; }
+    // Most instants per simulated second the timing mode can produce on a
+    // channel (from its shortest interval; the fast channel also gets the
+    // instant it may have to insert before each slow one).
+    double max_rate(Channel ch) const;
 
   private:
-    // The instant after `last` in the timing mode: `period`, the MATI, or uniform in [MIATI, MATI].
-    int64_t draw(int64_t last, int64_t period, int64_t miati, int64_t mati);
-    int64_t draw_slow() { return draw(last_s_, period_s_, miati_s_, mati_s_); }
-    int64_t draw_fast() { return draw(last_f_, period_f_, miati_f_, mati_f_); }
+    // The instant after `last` in the timing mode: `period`, the MATI,
+    // uniform in [MIATI, MATI], or the next interval of the channel's list.
+    int64_t draw(Channel ch, int64_t last);
+    int64_t draw_slow() { return draw(kSlow, last_s_); }
+    int64_t draw_fast() { return draw(kFast, last_f_); }
     void iterate();
     void emit(int64_t t, Channel ch);
 
     std::string mode_;
     int64_t miati_s_, mati_s_, miati_f_, mati_f_;
-    int64_t period_s_, period_f_;
+    int64_t period_[2];
+    std::vector<int64_t> intervals_[2];  // schedule mode, microseconds
+    size_t next_interval_[2] = {0, 0};
     Rng rng_;
     int64_t last_s_ = 0, last_f_ = 0, next_s_ = 0;
     int64_t prev_any_ = 0, prev_s_ = 0, prev_f_ = 0;

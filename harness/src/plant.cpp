@@ -25,56 +25,97 @@ Plant::Plant(const Design &d, std::vector<InputProfile> u, const Vec &x0, const 
         M_.block(0, off, n, gd) = B.col(static_cast<Eigen::Index>(j)) * u_[j].c();
         M_.block(off, off, gd, gd) = u_[j].S();
         off += gd;
-        for (double b : u_[j].breakpoints()) breaks_.push_back(b);
     }
-    std::sort(breaks_.begin(), breaks_.end());
     w_.resize(n);
     w_ << x0, z0;
+    s_.resize(n + ng);
 }
 
-const Mat &Plant::flow(double dt) {
+// exp(M a) exp(M b) = exp(M (a + b)): any whole number of microseconds from
+// a few matrix exponentials, so random timing (thousands of distinct
+// intervals) costs one or two products per new interval, not an exponential.
+const Mat &Plant::digit(int level, int d) {
+    if (static_cast<int>(digits_.size()) <= level) digits_.resize(static_cast<size_t>(level) + 1);
+    std::vector<Mat> &row = digits_[static_cast<size_t>(level)];
+    if (row.empty()) row.resize(64);
+    Mat &t = row[static_cast<size_t>(d)];
+    if (t.size() == 0) {
+        for (int b = 0; b < 6; ++b) {
+            if (((d >> b) & 1) == 0) continue;
+            const size_t k = static_cast<size_t>(6 * level + b);
+            while (pow2_.size() <= k) pow2_.push_back((M_ * (1e-6 * std::ldexp(1.0, static_cast<int>(pow2_.size())))).exp());
+            t = t.size() == 0 ? pow2_[k] : (pow2_[k] * t).eval();
+        }
+    }
+    return t;
+}
+
+const Mat &Plant::flow_us(int64_t dt_us) {
+    auto it = cache_us_.find(dt_us);
+    if (it != cache_us_.end()) return it->second;
+    if (cache_us_.size() >= 4096) cache_us_.clear();  // bounded memory
+    Mat e;
+    for (int level = 0; (dt_us >> (6 * level)) != 0; ++level) {
+        const int d = static_cast<int>((dt_us >> (6 * level)) & 63);
+        if (d == 0) continue;
+        const Mat &t = digit(level, d);
+        e = e.size() == 0 ? t : (t * e).eval();
+    }
+    return cache_us_.emplace(dt_us, std::move(e)).first->second;
+}
+
+const Mat &Plant::flow_s(double dt) {
     const long long key = std::llround(dt * 1e9);
-    auto it = cache_.find(key);
-    if (it != cache_.end()) return it->second;
-    if (cache_.size() > 4096) cache_.clear();  // random timing: bounded memory
+    auto it = cache_s_.find(key);
+    if (it != cache_s_.end()) return it->second;
+    if (cache_s_.size() >= 4096) cache_s_.clear();
     Mat e = (M_ * dt).exp();
-    return cache_.emplace(key, std::move(e)).first->second;
+    return cache_s_.emplace(key, std::move(e)).first->second;
 }
 
-void Plant::step(double dt) {
-    if (dt <= 0) return;
-    const int n = nx_ + nz_;
-    Vec s(M_.rows());
-    s.head(n) = w_;
-    int off = n;
-    for (const auto &p : u_) {
-        s.segment(off, p.gen_dim()) = p.g(t_);
-        off += p.gen_dim();
+// One exact step from t_ to t1 (= t_ + dt) inside a segment of every input;
+// dt_us >= 0 when dt is that whole number of microseconds.
+void Plant::step_to(double t1, double dt, int64_t dt_us) {
+    if (dt > 0) {
+        const int n = nx_ + nz_;
+        s_.head(n) = w_;
+        int off = n;
+        for (const auto &p : u_) {
+            p.g(t_, t1, s_.data() + off);
+            off += p.gen_dim();
+        }
+        const Mat &E = dt_us >= 0 ? flow_us(dt_us) : flow_s(dt);
+        w_.noalias() = E.topRows(n) * s_;
     }
-    const Mat &E = flow(dt);
-    w_ = E.topRows(n) * s;
-    t_ += dt;
+    t_ = t1;
 }
 
-void Plant::advance_to(double t) {
-    if (t < t_ - 1e-12) throw HarnessError("plant: cannot step back in time");
-    for (double b : breaks_) {
-        if (b > t_ && b < t) step(b - t_);
+void Plant::advance_to(int64_t t_us) {
+    if (t_us < t_us_) throw HarnessError("plant: cannot step back in time");
+    const double t = us_to_s(t_us);
+    bool split = false;
+    for (;;) {
+        double b = t;
+        for (const auto &p : u_) b = std::min(b, p.next_break(t_));
+        if (!(b < t)) break;
+        step_to(b, b - t_, -1);
+        split = true;
     }
-    step(t - t_);
-    t_ = t;
+    // Between whole microseconds the step is exact in integers, so equal
+    // intervals give the same exponential however long the run.
+    if (split) step_to(t, t - t_, -1);
+    else step_to(t, us_to_s(t_us - t_us_), t_us - t_us_);
+    t_us_ = t_us;
 }
 
-Vec Plant::u(double t) const {
-    Vec v(static_cast<Eigen::Index>(u_.size()));
-    for (size_t j = 0; j < u_.size(); ++j) v(static_cast<Eigen::Index>(j)) = u_[j].value(t);
-    return v;
+void Plant::u(double t, std::vector<double> &out) const {
+    out.resize(u_.size());
+    for (size_t j = 0; j < u_.size(); ++j) out[j] = u_[j].value(t);
 }
 
-Vec Plant::u_dot(double t) const {
-    Vec v(static_cast<Eigen::Index>(u_.size()));
-    for (size_t j = 0; j < u_.size(); ++j) v(static_cast<Eigen::Index>(j)) = u_[j].derivative(t);
-    return v;
+void Plant::u_dot(double t, std::vector<double> &out) const {
+    out.resize(u_.size());
+    for (size_t j = 0; j < u_.size(); ++j) out[j] = u_[j].derivative(t);
 }
 
 double Plant::u_dot_sup(double t) const {

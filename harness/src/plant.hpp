@@ -16,30 +16,46 @@ class Plant {
   public:
     Plant(const Design &d, std::vector<InputProfile> u, const Vec &x0, const Vec &z0);
 
-    // Advance from the current time to t (>= current), stepping exactly to every breakpoint of u.
-    void advance_to(double t);
+    // Advance from the current time to t_us (>= current), stepping exactly to
+    // every breakpoint of u.
+    void advance_to(int64_t t_us);
 
     double t() const { return t_; }
-    Vec x() const { return w_.head(nx_); }
-    Vec z() const { return w_.tail(nz_); }
-    Vec u(double t) const;
-    Vec u_dot(double t) const;
+    Eigen::VectorBlock<const Vec> x() const { return w_.head(nx_); }
+    Eigen::VectorBlock<const Vec> z() const { return w_.tail(nz_); }
+    void u(double t, std::vector<double> &out) const;
+    void u_dot(double t, std::vector<double> &out) const;
     double u_dot_sup(double t) const;  // sup_{s <= t} |du/ds| (Euclidean over inputs, per-component sups)
-    Vec y_s() const { return C1s_ * x(); }
-    Vec y_f() const { return C2s_ * x() + C2f_ * z(); }
+    // y_ps = C1s x_p and y_pf = C2s x_p + C2f z_p into preallocated vectors.
+    void y_s(Vec &out) const { out.noalias() = C1s_ * x(); }
+    void y_f(Vec &out) const {
+        out.noalias() = C2s_ * x();
+        out.noalias() += C2f_ * z();
+    }
+    bool finite() const { return w_.allFinite(); }
 
   private:
-    void step(double dt);
-    const Mat &flow(double dt);
+    void step_to(double t1, double dt, int64_t dt_us);
+    const Mat &flow_us(int64_t dt_us);
+    const Mat &digit(int level, int d);
+    const Mat &flow_s(double dt);
 
     int nx_, nz_;
     Mat C1s_, C2s_, C2f_;
     std::vector<InputProfile> u_;
     Mat M_;  // augmented generator [[A, B c], [0, S]]
-    std::vector<double> breaks_;
-    std::map<long long, Mat> cache_;  // exp(M dt), keyed by dt in nanoseconds
+    // exp(M dt) for whole microseconds dt = sum_l d_l 64^l: the product of
+    // exp(M d_l 64^l us) (each made once from the powers exp(M 2^k us)),
+    // cached per dt with a bounded cache whose content does not depend on
+    // its history.
+    std::vector<Mat> pow2_;
+    std::vector<std::vector<Mat>> digits_;
+    std::map<int64_t, Mat> cache_us_;
+    std::map<long long, Mat> cache_s_;  // steps to or from a breakpoint, keyed by dt in nanoseconds
     double t_ = 0;
+    int64_t t_us_ = 0;
     Vec w_;  // (x_p, z_p)
+    Vec s_;  // augmented state (w, g) at the start of a step
 };
 
 }  // namespace spoh

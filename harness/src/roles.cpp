@@ -2,9 +2,9 @@
 
 #include <algorithm>
 #include <chrono>
-#include <iterator>
 #include <cinttypes>
 #include <cmath>
+#include <iterator>
 #include <limits>
 #include <thread>
 
@@ -39,27 +39,49 @@ void check_counts(const spo_lcm::spo_estimate_t &e, const Design &d) {
     expect_count(e.n_nodes, static_cast<int>(d.nodes.size()), "SPO_ESTIMATE applied_seq");
 }
 
+// Copy into a vector that keeps its capacity from one message to the next.
+template <class V>
+void assign(std::vector<double> &out, const V &v) {
+    out.resize(static_cast<size_t>(v.size()));
+    for (Eigen::Index i = 0; i < v.size(); ++i) out[static_cast<size_t>(i)] = v(i);
+}
+
+bool all_finite(const std::vector<double> &v) {
+    for (double x : v) {
+        if (!std::isfinite(x)) return false;
+    }
+    return true;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- plant role
 
-PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, const RunInfo &info, Bus &bus,
-                     bool drain_after_publish, double speed, double peer_timeout_s)
+PlantRole::PlantRole(const Design &d, const CaseSpec &c, const RunInfo &info, PlantLink &link)
     : d_(d),
-      s_(s),
       c_(c),
       info_(info),
-      bus_(bus),
-      drain_(drain_after_publish),
-      speed_(speed),
-      plant_(d, case_inputs(c, d), init_state(s.x_p0, d.n_x(), "x_p"), init_state(s.z_p0, d.n_z(), "z_p")),
+      link_(link),
+      plant_(d, case_inputs(c, d), init_state(c.x_p0, d.n_x(), "x_p"), init_state(c.z_p0, d.n_z(), "z_p")),
       schedule_(d, c.network, info.seed),
       proto_s_(c.network.slow_protocol.value_or(d.protocol_slow), d.nodes_of(kSlow), "slow"),
       proto_f_(c.network.fast_protocol.value_or(d.protocol_fast), d.nodes_of(kFast), "fast"),
       input_nodes_(d.nodes_of(kInput)),
-      net_rng_(Rng::derive(info.seed, 0x2e7)),
-      watch_(bus, peer_timeout_s) {
+      net_rng_(Rng::derive(info.seed, 0x2e7)) {
     if (input_nodes_.empty()) throw HarnessError("design: no input node carries u_s");
+    // The packets per simulated second this timing can produce: each slow
+    // instant sends one slow and every input node's packet, each fast one
+    // packet; a duplicated packet arrives twice.
+    const double rate = (schedule_.max_rate(kSlow) * (1.0 + static_cast<double>(input_nodes_.size())) + schedule_.max_rate(kFast)) *
+                        (c.network.duplicate > 0 ? 2.0 : 1.0);
+    if (rate > c.network.max_packet_rate) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf,
+                      "network: this timing can produce %.6g packets per simulated second, more than max_packet_rate = %.6g "
+                      "(raise it in [network] or with --max-packet-rate if that is meant)",
+                      rate, c.network.max_packet_rate);
+        throw HarnessError(buf);
+    }
     noise_[kSlow] = expand(c.v1, d.n_ys(), "v1");
     noise_[kFast] = expand(c.v2, d.n_yf(), "v2");
     const int rows[2] = {d.n_ys(), d.n_yf()};
@@ -70,47 +92,10 @@ PlantRole::PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, cons
         v_cur_[ch] = Vec::Zero(rows[ch]);
         v_held_[ch] = Vec::Zero(rows[ch]);
         y_tx_[ch] = Vec::Zero(rows[ch]);
+        y_[ch] = Vec::Zero(rows[ch]);
     }
     seq_.assign(d.nodes.size(), 0);
     delivered_seq_.assign(d.nodes.size(), -1);
-    if (peer_timeout_s > 0) {
-        // Only heard, for the liveness of the peers (Bus::last_heard_us).
-        auto heard = [](const std::string &, const void *, size_t, int64_t) {};
-        bus_.subscribe(kChEstimate, heard);
-        bus_.subscribe(kChError, heard);
-    }
-}
-
-void PlantRole::check_peers(int64_t t_us) {
-    try {
-        watch_.check({kChEstimate}, "observer");
-        watch_.check({kChError}, "monitor");
-    } catch (const PeerLost &) {
-        publish_header(2, t_us);  // the other roles stop at once instead of timing out
-        throw;
-    }
-}
-
-void PlantRole::after_publish() {
-    if (drain_) bus_.drain();
-}
-
-void PlantRole::pace(int64_t t_us) {
-    if (speed_ <= 0) return;
-    const int64_t target = wall_start_us_ + static_cast<int64_t>(static_cast<double>(t_us) / speed_);
-    // Wait on the bus rather than sleep, so that the peers' messages are
-    // heard (and a dead peer noticed) while the plant keeps time.
-    for (;;) {
-        check_peers(t_us);
-        const int64_t left = target - steady_us();
-        if (left <= 0) break;
-        if (left < 1000) {
-            std::this_thread::sleep_for(std::chrono::microseconds(left));
-            break;
-        }
-        bus_.handle_timeout(static_cast<int>(std::min<int64_t>(left / 1000, 50)));
-    }
-    bus_.drain();
 }
 
 void PlantRole::publish_header(int8_t phase, int64_t utime) {
@@ -125,10 +110,11 @@ void PlantRole::publish_header(int8_t phase, int64_t utime) {
     h.seed = static_cast<int64_t>(info_.seed);
     h.build = info_.build;
     h.mode = info_.mode;
+    h.record_mode = info_.record_mode;
     h.duration_us = info_.duration_us;
     h.record_us = info_.record_us;
-    bus_.publish(kChRun, h);
-    after_publish();
+    h.t0_us = info_.t0_tick;
+    link_.header(h);
 }
 
 void PlantRole::update_noise_sup() {
@@ -148,13 +134,15 @@ void PlantRole::send_node(int node, int64_t t_us, bool initial) {
     p.values.resize(static_cast<size_t>(n.count));
     p.noise.resize(static_cast<size_t>(n.count));
     if (n.channel == kInput) {
-        const Vec u = plant_.u(us_to_s(t_us));
+        plant_.u(us_to_s(t_us), u_);
         for (int k = 0; k < n.count; ++k) {
-            p.values[static_cast<size_t>(k)] = u(n.first + k);
+            p.values[static_cast<size_t>(k)] = u_[static_cast<size_t>(n.first + k)];
             p.noise[static_cast<size_t>(k)] = 0;
         }
     } else {
-        const Vec y = n.channel == kSlow ? plant_.y_s() : plant_.y_f();
+        Vec &y = y_[n.channel];
+        if (n.channel == kSlow) plant_.y_s(y);
+        else plant_.y_f(y);
         for (int k = 0; k < n.count; ++k) {
             const int r = n.first + k;
             p.values[static_cast<size_t>(k)] = y(r) + v_cur_[n.channel](r);
@@ -176,13 +164,20 @@ void PlantRole::send_node(int node, int64_t t_us, bool initial) {
     }
     p.utime = arrival;
     p.arrival_utime = arrival;
-    pending_.push({arrival, order_++, p});
     if (!initial && c_.network.duplicate > 0 && net_rng_.uniform() < c_.network.duplicate) {
         spo_lcm::spo_packet_t q = p;
         q.utime = q.arrival_utime = arrival + std::max<int64_t>(1, s_to_us(c_.network.duplicate_gap_s));
-        pending_.push({q.utime, order_++, q});
+        schedule_delivery({arrival, order_++, std::move(p)});
+        schedule_delivery({q.utime, order_++, std::move(q)});
         counts_.duplicated++;
+        return;
     }
+    schedule_delivery({arrival, order_++, std::move(p)});
+}
+
+void PlantRole::schedule_delivery(Delivery &&dv) {
+    pending_.push_back(std::move(dv));
+    std::push_heap(pending_.begin(), pending_.end(), std::greater<Delivery>());
 }
 
 void PlantRole::transmit(int64_t t_us, Channel ch) {
@@ -194,13 +189,16 @@ void PlantRole::transmit(int64_t t_us, Channel ch) {
     }
     update_noise_sup();
     Protocol &proto = ch == kSlow ? proto_s_ : proto_f_;
-    const Vec y = (ch == kSlow ? plant_.y_s() : plant_.y_f()) + v_cur_[ch];
-    std::vector<double> err;
+    Vec &y = y_[ch];
+    if (ch == kSlow) plant_.y_s(y);
+    else plant_.y_f(y);
+    y += v_cur_[ch];
+    err_.clear();
     for (int node : proto.nodes()) {
         const NodeSpec &n = d_.nodes[static_cast<size_t>(node)];
-        err.push_back((y.segment(n.first, n.count) - y_tx_[ch].segment(n.first, n.count)).norm());
+        err_.push_back((y.segment(n.first, n.count) - y_tx_[ch].segment(n.first, n.count)).norm());
     }
-    send_node(proto.pick(err), t_us, false);
+    send_node(proto.pick(err_), t_us, false);
     if (ch == kSlow) {
         // The input node transmits at the slow instants (docs/harness.md).
         for (int node : input_nodes_) send_node(node, t_us, false);
@@ -215,8 +213,7 @@ void PlantRole::deliver(const Delivery &dv) {
     }
     counts_.delivered[n.channel]++;
     delivered_seq_[static_cast<size_t>(p.node)] = p.seq;
-    bus_.publish(kChPacket, p);
-    after_publish();
+    link_.packet(p);
 }
 
 void PlantRole::record(int64_t t_us) {
@@ -230,21 +227,21 @@ void PlantRole::record(int64_t t_us) {
         }
     }
     update_noise_sup();
-    spo_lcm::spo_truth_t m;
+    spo_lcm::spo_truth_t &m = truth_;
     m.utime = t_us;
     m.n_x = static_cast<int16_t>(d_.n_x());
-    m.x_p = to_std(plant_.x());
+    assign(m.x_p, plant_.x());
     m.n_z = static_cast<int16_t>(d_.n_z());
-    m.z_p = to_std(plant_.z());
+    assign(m.z_p, plant_.z());
     m.n_u = static_cast<int16_t>(d_.n_u());
-    m.u_s = to_std(plant_.u(t));
-    m.u_dot = to_std(plant_.u_dot(t));
+    plant_.u(t, m.u_s);
+    plant_.u_dot(t, m.u_dot);
     m.n_ys = static_cast<int16_t>(d_.n_ys());
-    m.v1 = to_std(v_cur_[kSlow]);
+    assign(m.v1, v_cur_[kSlow]);
     m.n_yf = static_cast<int16_t>(d_.n_yf());
-    m.v2 = to_std(v_cur_[kFast]);
-    m.v1_held = to_std(v_held_[kSlow]);
-    m.v2_held = to_std(v_held_[kFast]);
+    assign(m.v2, v_cur_[kFast]);
+    assign(m.v1_held, v_held_[kSlow]);
+    assign(m.v2_held, v_held_[kFast]);
     m.v1_sup = v_sup_[kSlow];
     m.v2_sup = v_sup_[kFast];
     m.u_dot_sup = plant_.u_dot_sup(t);
@@ -254,12 +251,10 @@ void PlantRole::record(int64_t t_us) {
     }
     m.n_nodes = static_cast<int16_t>(delivered_seq_.size());
     m.delivered_seq = delivered_seq_;
-    bus_.publish(kChTruth, m);
-    after_publish();
+    link_.truth(m);
 }
 
 void PlantRole::run() {
-    wall_start_us_ = steady_us();
     publish_header(0, 0);
     const int64_t dur = info_.duration_us, rec = info_.record_us;
     if (c_.network.initial_sync) {
@@ -273,20 +268,21 @@ void PlantRole::run() {
     for (;;) {
         int64_t t_rec = k_rec * rec;
         if (t_rec > dur) t_rec = (k_rec - 1) * rec < dur ? dur : kNever;
-        const int64_t t_del = pending_.empty() ? kNever : pending_.top().arrival_us;
+        const int64_t t_del = pending_.empty() ? kNever : pending_.front().arrival_us;
         const int64_t t = std::min({next.t_us, t_del, t_rec});
         if (t == kNever || t > dur) break;
-        plant_.advance_to(us_to_s(t));
+        plant_.advance_to(t);
         if (next.t_us == t) {  // order at one instant: transmit, deliver, record
             transmit(t, next.channel);
             next = schedule_.next();
         } else if (t_del == t) {
-            pace(t);
-            const Delivery dv = pending_.top();
-            pending_.pop();
+            link_.pace(t);
+            std::pop_heap(pending_.begin(), pending_.end(), std::greater<Delivery>());
+            const Delivery dv = std::move(pending_.back());
+            pending_.pop_back();
             deliver(dv);
         } else {
-            pace(t);
+            link_.pace(t);
             record(t);
             ++k_rec;
         }
@@ -294,99 +290,289 @@ void PlantRole::run() {
     publish_header(1, dur);
 }
 
-// ------------------------------------------------------------- observer role
+// ------------------------------------------------------------- live plant link
 
-ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival)
-    : d_(d), bus_(bus), fw_(firmware_info()), drain_on_arrival_(drain_on_arrival) {
-    obs_ = std::make_unique<FwObserver>(0);
-    applied_seq_.assign(d.nodes.size(), -1);
-    bus_.subscribe(kChPacket, [this](const std::string &, const void *data, size_t len, int64_t) { on_packet(data, len); });
-    bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
-    bus_.subscribe(kChRun, [this, exit_on_end](const std::string &ch, const void *data, size_t len, int64_t) {
-        try {
-            const auto h = decode<spo_lcm::spo_run_header_t>(data, len, ch);
-            if (h.phase == 0 && h.design_sha256 != fw_.design_sha256) {
-                reject("run header names design " + h.design_sha256.substr(0, 12) + ", this observer was built for " + fw_.design_sha256.substr(0, 12));
-            }
-            if (h.phase == 1 && exit_on_end) done_ = true;
-            if (h.phase == 2) done_ = aborted_ = true;
-        } catch (const HarnessError &e) {
-            reject(e.what());
-        }
-    });
+LivePlantLink::LivePlantLink(Bus &bus, double speed, double peer_timeout_s)
+    : BusPlantLink(bus, false), speed_(speed), watch_(bus, peer_timeout_s), wall_start_us_(steady_us()) {
+    if (peer_timeout_s > 0) {
+        // Only heard, for the liveness of the peers (Bus::last_heard_us).
+        auto heard = [](const std::string &, const void *, size_t, int64_t) {};
+        bus_.subscribe(kChEstimate, heard);
+        bus_.subscribe(kChError, heard);
+    }
 }
 
-void ObserverRole::reject(const std::string &why) {
+void LivePlantLink::check_peers(int64_t t_us) {
+    try {
+        watch_.check({kChEstimate}, "observer");
+        watch_.check({kChError}, "monitor");
+    } catch (const PeerLost &) {
+        if (plant_) plant_->publish_header(2, t_us);  // the other roles stop at once instead of timing out
+        throw;
+    }
+}
+
+void LivePlantLink::pace(int64_t t_us) {
+    const int64_t target = wall_start_us_ + static_cast<int64_t>(static_cast<double>(t_us) / speed_);
+    // Wait on the bus rather than sleep, so that the peers' messages are
+    // heard (and a dead peer noticed) while the plant keeps time.
+    for (;;) {
+        check_peers(t_us);
+        const int64_t left = target - steady_us();
+        if (left <= 0) break;
+        if (left < 1000) {
+            std::this_thread::sleep_for(std::chrono::microseconds(left));
+            break;
+        }
+        bus_.handle_timeout(static_cast<int>(std::min<int64_t>(left / 1000, 50)));
+    }
+    bus_.drain();
+}
+
+// ------------------------------------------------------------- observer core
+
+ObserverCore::ObserverCore(const Design &d, uint32_t t0_tick, bool drain_on_arrival)
+    : d_(d), fw_(firmware_info()), t0_(t0_tick), obs_(t0_tick), drain_on_arrival_(drain_on_arrival) {
+    applied_seq_.assign(d.nodes.size(), -1);
+    received_seq_.assign(d.nodes.size(), -1);
+    fate_.assign(d.nodes.size(), kFateNone);
+}
+
+void ObserverCore::refuse(const std::string &why, int node, int32_t seq) {
     ++rejected_;
-    // One line per rejected message, at most 20, so a flood cannot fill the terminal.
+    if (node >= 0 && static_cast<size_t>(node) < fate_.size()) {
+        received_seq_[static_cast<size_t>(node)] = seq;
+        fate_[static_cast<size_t>(node)] = kFateRefused;
+    }
+    // One line per refused message, at most 20, so a flood cannot fill the terminal.
     if (reject_reports_ < 20) {
         std::fprintf(stderr, "spo-harness observer: rejected: %s\n", why.c_str());
         ++reject_reports_;
     }
 }
 
-void ObserverRole::on_packet(const void *data, size_t len) {
-    try {
-        const auto p = decode<spo_lcm::spo_packet_t>(data, len, kChPacket);
-        if (p.node < 0 || p.node > 255) throw HarnessError("SPO_PACKET node " + std::to_string(p.node) + " outside 0..255");
-        if (p.num_values > 255) throw HarnessError("SPO_PACKET carries " + std::to_string(p.num_values) + " values (at most 255)");
-        if (p.arrival_utime < 0 || p.arrival_utime > static_cast<int64_t>(UINT32_MAX)) {
-            throw HarnessError("SPO_PACKET arrival_utime " + std::to_string(p.arrival_utime) + " outside the firmware's 32-bit clock");
-        }
-        if (fw_.build == "q") {
-            for (double v : p.values) {
-                if (!std::isfinite(v)) throw HarnessError("SPO_PACKET carries a non-finite value (fixed-point build)");
-            }
-        }
-        // Node index, block length, NaN (float build) and stale timestamps are
-        // the firmware's to reject: its counters show them in SPO_ESTIMATE.
-        const uint32_t t = static_cast<uint32_t>(p.arrival_utime);
-        const bool stale = p.arrival_utime < fw_t_us_;  // the firmware will reject it in spo_advance
-        if (obs_->receive(p.node, t, p.values) == 0 && !stale) queued_.push_back({p.arrival_utime, p.node, p.seq});
-        // Packets are applied at their own stamps either way; draining at once
-        // only keeps the firmware queue (SPO_QUEUE_LEN) from overflowing when
-        // many packets arrive between two recording instants.
-        if (drain_on_arrival_) advance_to(p.arrival_utime);
-    } catch (const HarnessError &e) {
-        reject(e.what());
+// The firmware's 32-bit clock tells instants apart only within 2^31 us of
+// its own time (wrap-safe differences).
+void ObserverCore::check_tick_span(int64_t t_us, const char *what) const {
+    if (t_us < 0) throw HarnessError(std::string(what) + " " + std::to_string(t_us) + " is before the start of the run");
+    if (t_us - fw_t_us_ > kMaxTickSpanUs || fw_t_us_ - t_us > kMaxTickSpanUs) {
+        throw HarnessError(std::string(what) + " " + std::to_string(t_us) + " us is more than 2^31 - 1 us from the observer's time " +
+                           std::to_string(fw_t_us_) + " us: the firmware's wrapping 32-bit clock cannot tell it apart");
     }
 }
 
-void ObserverRole::advance_to(int64_t t_us) {
-    obs_->advance(static_cast<uint32_t>(t_us));
+void ObserverCore::packet(const spo_lcm::spo_packet_t &p) {
+    if (p.node < 0 || p.node > 255) throw HarnessError("SPO_PACKET node " + std::to_string(p.node) + " outside 0..255");
+    if (p.num_values > 255) throw HarnessError("SPO_PACKET carries " + std::to_string(p.num_values) + " values (at most 255)");
+    check_tick_span(p.arrival_utime, "SPO_PACKET arrival_utime");
+    if (fw_.build == "q" && !all_finite(p.values)) throw HarnessError("SPO_PACKET carries a non-finite value (fixed-point build)");
+    // Node index, block length, NaN (float build) and stale timestamps are
+    // the firmware's to reject: its counters show them in SPO_ESTIMATE.
+    const int st = obs_.receive(p.node, fw_tick(t0_, p.arrival_utime), p.values);
+    Fate fate = fate_of_receive(st);
+    if (fate == kFatePending) {
+        if (p.arrival_utime < fw_t_us_) fate = kFateStale;  // spo_advance will reject it
+        else queued_.push_back({p.arrival_utime, p.node, p.seq});
+    }
+    if (static_cast<size_t>(p.node) < fate_.size()) {
+        received_seq_[static_cast<size_t>(p.node)] = p.seq;
+        fate_[static_cast<size_t>(p.node)] = fate;
+    }
+    // Packets are applied at their own stamps either way; draining at once
+    // only keeps the firmware queue (SPO_QUEUE_LEN) from overflowing when
+    // many packets arrive between two recording instants.
+    if (drain_on_arrival_) advance_to(p.arrival_utime);
+}
+
+void ObserverCore::advance_to(int64_t t_us) {
+    obs_.advance(fw_tick(t0_, t_us));
     if (t_us < fw_t_us_) return;  // refused by the firmware (it cannot flow backwards)
     fw_t_us_ = t_us;
+    if (queued_.empty()) return;
     std::stable_sort(queued_.begin(), queued_.end(), [](const Queued &a, const Queued &b) { return a.t_us < b.t_us; });
     size_t k = 0;
-    for (; k < queued_.size() && queued_[k].t_us <= t_us; ++k) applied_seq_[static_cast<size_t>(queued_[k].node)] = queued_[k].seq;
+    for (; k < queued_.size() && queued_[k].t_us <= t_us; ++k) {
+        const size_t node = static_cast<size_t>(queued_[k].node);
+        if (node >= applied_seq_.size()) continue;  // the firmware rejected it (unknown node)
+        applied_seq_[node] = queued_[k].seq;
+        if (received_seq_[node] == queued_[k].seq) fate_[node] = kFateApplied;
+    }
     queued_.erase(queued_.begin(), queued_.begin() + static_cast<std::ptrdiff_t>(k));
+}
+
+const spo_lcm::spo_estimate_t &ObserverCore::estimate(int64_t t_us) {
+    check_tick_span(t_us, "SPO_TRUTH utime");
+    // Only the recording instant is used: the observer never sees the plant state.
+    advance_to(t_us);
+    spo_lcm::spo_estimate_t &e = est_;
+    e.utime = t_us;
+    obs_.fill_estimate(e);
+    e.rejected_messages = rejected_;
+    e.n_nodes = static_cast<int16_t>(applied_seq_.size());
+    e.applied_seq = applied_seq_;
+    e.received_seq = received_seq_;
+    e.fate = fate_;
+    // A non-finite estimate stays meaningless until the observer is
+    // re-initialised: the flag is sticky.
+    diverged_ = diverged_ || !all_finite(e.x_o) || !all_finite(e.z_o);
+    e.diverged = diverged_ ? 1 : 0;
+    return e;
+}
+
+// ------------------------------------------------------------- observer role
+
+ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival, uint32_t t0_tick)
+    : d_(d), bus_(bus), fw_(firmware_info()), core_(std::make_unique<ObserverCore>(d, t0_tick, drain_on_arrival)) {
+    bus_.subscribe(kChPacket, [this](const std::string &, const void *data, size_t len, int64_t) { on_packet(data, len); });
+    bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
+    bus_.subscribe(kChRun, [this, exit_on_end](const std::string &ch, const void *data, size_t len, int64_t) {
+        try {
+            const auto h = decode<spo_lcm::spo_run_header_t>(data, len, ch);
+            if (h.phase == 0 && h.design_sha256 != fw_.design_sha256) {
+                core_->refuse("run header names design " + h.design_sha256.substr(0, 12) + ", this observer was built for " +
+                                  fw_.design_sha256.substr(0, 12),
+                              -1, 0);
+            }
+            if (h.phase == 1 && exit_on_end) done_ = true;
+            if (h.phase == 2) done_ = aborted_ = true;
+        } catch (const HarnessError &e) {
+            core_->refuse(e.what(), -1, 0);
+        }
+    });
+}
+
+void ObserverRole::on_packet(const void *data, size_t len) {
+    spo_lcm::spo_packet_t p;
+    try {
+        p = decode<spo_lcm::spo_packet_t>(data, len, kChPacket);
+    } catch (const HarnessError &e) {
+        core_->refuse(e.what(), -1, 0);
+        return;
+    }
+    try {
+        core_->packet(p);
+    } catch (const HarnessError &e) {
+        core_->refuse(e.what(), p.node, p.seq);
+    }
 }
 
 void ObserverRole::on_truth(const void *data, size_t len) {
     try {
         const auto tr = decode<spo_lcm::spo_truth_t>(data, len, kChTruth);
-        if (tr.utime < 0 || tr.utime > static_cast<int64_t>(UINT32_MAX)) throw HarnessError("SPO_TRUTH utime outside the firmware's 32-bit clock");
-        // Only the recording instant is used: the observer never sees the plant state.
-        advance_to(tr.utime);
-        spo_lcm::spo_estimate_t e;
-        e.utime = tr.utime;
-        obs_->fill_estimate(e);
-        e.rejected_messages = rejected_;
-        e.n_nodes = static_cast<int16_t>(applied_seq_.size());
-        e.applied_seq = applied_seq_;
-        bus_.publish(kChEstimate, e);
+        bus_.publish(kChEstimate, core_->estimate(tr.utime));
     } catch (const HarnessError &e) {
-        reject(e.what());
+        core_->refuse(e.what(), -1, 0);
     }
+}
+
+// -------------------------------------------------------------- monitor core
+
+const char *unwritten_key(Unwritten u) {
+    switch (u) {
+        case Unwritten::kDivergence: return "divergence";
+        case Unwritten::kLost: return "lost_datagram";
+        case Unwritten::kRefused: return "refused_by_observer";
+        case Unwritten::kNonFinite: return "nonfinite_rejection";
+        case Unwritten::kRange: return "range_rejection";
+        case Unwritten::kQueueOverflow: return "queue_overflow";
+        case Unwritten::kStale: return "stale_rejection";
+        case Unwritten::kMalformed: return "malformed_rejection";
+        case Unwritten::kPending: return "not_yet_applied";
+        case Unwritten::kCount: break;
+    }
+    return "?";
+}
+
+const char *unwritten_phrase(Unwritten u) {
+    switch (u) {
+        case Unwritten::kDivergence: return "the estimate was not finite (divergence)";
+        case Unwritten::kLost: return "a published packet did not reach the observer";
+        case Unwritten::kRefused: return "the observer node refused a packet";
+        case Unwritten::kNonFinite: return "the firmware rejected a non-finite packet value";
+        case Unwritten::kRange: return "the firmware rejected a packet outside its signal range";
+        case Unwritten::kQueueOverflow: return "the firmware's reception queue overflowed";
+        case Unwritten::kStale: return "the firmware rejected a stale packet";
+        case Unwritten::kMalformed: return "the firmware rejected a malformed packet";
+        case Unwritten::kPending: return "a packet was not yet applied";
+        case Unwritten::kCount: break;
+    }
+    return "?";
+}
+
+MonitorCore::MonitorCore(const Design &d, std::vector<RecordSink *> sinks) : d_(d), model_(d), sinks_(std::move(sinks)) {}
+
+int64_t MonitorCore::incomplete() const {
+    int64_t n = 0;
+    for (int64_t k : unwritten_) n += k;
+    return n;
+}
+
+// v1_held / v2_held are the noise inside the packets the plant published;
+// they are the observer's only if it applied the very packet of every output
+// node. The input node does not matter: e_us uses the firmware's own u_held.
+Unwritten MonitorCore::why_incomplete(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es) const {
+    if (es.diverged || !all_finite(es.x_o) || !all_finite(es.z_o)) return Unwritten::kDivergence;
+    for (size_t i = 0; i < d_.nodes.size(); ++i) {
+        if (d_.nodes[i].channel == kInput || tr.delivered_seq[i] == es.applied_seq[i]) continue;
+        if (es.received_seq[i] != tr.delivered_seq[i]) return Unwritten::kLost;
+        switch (es.fate[i]) {
+            case kFateRefused: return Unwritten::kRefused;
+            case kFateNonFinite: return Unwritten::kNonFinite;
+            case kFateRange: return Unwritten::kRange;
+            case kFateQueueFull: return Unwritten::kQueueOverflow;
+            case kFateStale: return Unwritten::kStale;
+            case kFateMalformed: return Unwritten::kMalformed;
+            default: return Unwritten::kPending;
+        }
+    }
+    return Unwritten::kCount;  // complete
+}
+
+void MonitorCore::pair(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es) {
+    const Unwritten why = why_incomplete(tr, es);
+    if (why != Unwritten::kCount) {
+        ++unwritten_[static_cast<int>(why)];
+        const Record r{tr.utime, tr, es, false, why, nullptr, std::numeric_limits<double>::quiet_NaN()};
+        for (RecordSink *s : sinks_) s->record(r);
+        return;
+    }
+    auto put = [](Vec &v, const std::vector<double> &x) { v = Eigen::Map<const Vec>(x.data(), static_cast<Eigen::Index>(x.size())); };
+    put(in_.x_p, tr.x_p);
+    put(in_.z_p, tr.z_p);
+    put(in_.u_s, tr.u_s);
+    put(in_.x_o, es.x_o);
+    put(in_.z_o, es.z_o);
+    put(in_.ys_held, es.ys_held);
+    put(in_.yos_held, es.yos_held);
+    put(in_.yf_held, es.yf_held);
+    put(in_.yof_held, es.yof_held);
+    put(in_.u_held, es.u_held);
+    put(in_.v1_held, tr.v1_held);
+    put(in_.v2_held, tr.v2_held);
+    model_.compute(in_, out_);
+    const ErrorCoords &c = out_;
+    if (!have_xi0_ && tr.utime == 0) {
+        xi0_ = c.xi_norm;
+        have_xi0_ = true;
+    }
+    // eqn: DISS with design.json's constants (the rate applies to t); not
+    // known (NaN) if the record at t = 0 never arrived.
+    const double t = us_to_s(tr.utime);
+    const double bound = !have_xi0_ ? std::numeric_limits<double>::quiet_NaN()
+                                    : d_.diss_k * xi0_ * std::exp(-d_.diss_rate * t) + d_.gamma_v1 * tr.v1_sup +
+                                          d_.gamma_v2 * tr.v2_sup + d_.gamma_udot * tr.u_dot_sup;
+    const Record r{tr.utime, tr, es, true, Unwritten::kCount, &c, bound};
+    for (RecordSink *s : sinks_) s->record(r);
+    ++rows_;
+}
+
+void MonitorCore::finish() {
+    for (RecordSink *s : sinks_) s->finish();
 }
 
 // -------------------------------------------------------------- monitor role
 
-MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_path, bool log_received)
-    : d_(d), bus_(bus), model_(d) {
-    trace_.reset(std::fopen(trace_path.c_str(), "w"));
-    if (!trace_) throw HarnessError("cannot write " + trace_path);
-    write_header();
+MonitorRole::MonitorRole(const Design &d, Bus &bus, MonitorCore &core, bool log_received) : d_(d), bus_(bus), core_(core) {
     if (log_received) {
         bus_.subscribe("SPO_.*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) {
             try {
@@ -409,29 +595,6 @@ MonitorRole::MonitorRole(const Design &d, Bus &bus, const std::string &trace_pat
     });
 }
 
-void MonitorRole::write_header() {
-    std::string h = "t,xi_norm,diss_bound";
-    auto cols = [&h](const char *name, int n) {
-        for (int i = 0; i < n; ++i) h += std::string(",") + name + "_" + std::to_string(i);
-    };
-    cols("delta_x", d_.n_x());
-    cols("delta_z", d_.n_z());
-    cols("e_ys", d_.n_ys());
-    cols("e_us", d_.n_u());
-    cols("e_f", d_.n_yf());
-    cols("delta_y", d_.n_z());
-    cols("x_p", d_.n_x());
-    cols("z_p", d_.n_z());
-    cols("x_o", d_.n_x());
-    cols("z_o", d_.n_z());
-    cols("u_s", d_.n_u());
-    cols("u_held", d_.n_u());
-    cols("v1", d_.n_ys());
-    cols("v2", d_.n_yf());
-    h += ",sent_slow,sent_fast,sent_input,delivered_slow,delivered_fast,delivered_input,accepted,rejected,saturations\n";
-    std::fputs(h.c_str(), trace_.get());
-}
-
 template <class T>
 void MonitorRole::on_message(const void *data, size_t len, const char *channel, std::map<int64_t, T> &into) {
     try {
@@ -451,91 +614,40 @@ void MonitorRole::try_pair(int64_t utime) {
     if (ti == truths_.end() || ei == estimates_.end()) return;
     // Older entries without a partner stay unpaired for good (records are published in time order).
     unpaired_ += std::distance(truths_.begin(), ti) + std::distance(estimates_.begin(), ei);
-    const auto &tr = ti->second;
-    const auto &es = ei->second;
-    auto consume = [&] {
-        truths_.erase(truths_.begin(), std::next(ti));
-        estimates_.erase(estimates_.begin(), std::next(ei));
-    };
-    // v1_held / v2_held are the noise inside the packets the plant published;
-    // they are the observer's only if it applied the same packet of every
-    // output node. The input node does not matter: e_us uses the firmware's
-    // own u_held.
-    for (size_t i = 0; i < d_.nodes.size(); ++i) {
-        if (d_.nodes[i].channel != kInput && tr.delivered_seq[i] != es.applied_seq[i]) {
-            ++incomplete_;
-            consume();
-            return;
-        }
-    }
-    ErrorInputs in{to_vec(tr.x_p), to_vec(tr.z_p), to_vec(tr.u_s), to_vec(es.x_o), to_vec(es.z_o),
-                   to_vec(es.ys_held), to_vec(es.yos_held), to_vec(es.yf_held), to_vec(es.yof_held),
-                   to_vec(es.u_held), to_vec(tr.v1_held), to_vec(tr.v2_held)};
-    const ErrorCoords c = model_.compute(in);
-    if (!have_xi0_ && utime == 0) {
-        xi0_ = c.xi_norm;
-        have_xi0_ = true;
-    }
-    const double t = us_to_s(utime);
-    // eqn: DISS with design.json's constants (the rate applies to t); not
-    // known (NaN) if the record at t = 0 never arrived.
-    const double bound = !have_xi0_ ? std::numeric_limits<double>::quiet_NaN() : d_.diss_k * xi0_ * std::exp(-d_.diss_rate * t) + d_.gamma_v1 * tr.v1_sup +
-                         d_.gamma_v2 * tr.v2_sup + d_.gamma_udot * tr.u_dot_sup;
+    core_.pair(ti->second, ei->second);
+    truths_.erase(truths_.begin(), std::next(ti));
+    estimates_.erase(estimates_.begin(), std::next(ei));
+}
+
+void ErrorPublisher::record(const Record &r) {
+    if (!r.written) return;
+    const ErrorCoords &c = *r.c;
     spo_lcm::spo_error_t m;
-    m.utime = utime;
-    m.n_x = static_cast<int16_t>(d_.n_x());
+    m.utime = r.t_us;
+    m.n_x = static_cast<int16_t>(c.delta_x.size());
     m.delta_x = to_std(c.delta_x);
-    m.n_z = static_cast<int16_t>(d_.n_z());
+    m.n_z = static_cast<int16_t>(c.delta_z.size());
     m.delta_z = to_std(c.delta_z);
-    m.n_ys = static_cast<int16_t>(d_.n_ys());
+    m.n_ys = static_cast<int16_t>(c.e_ys.size());
     m.e_ys = to_std(c.e_ys);
-    m.n_u = static_cast<int16_t>(d_.n_u());
+    m.n_u = static_cast<int16_t>(c.e_us.size());
     m.e_us = to_std(c.e_us);
-    m.n_yf = static_cast<int16_t>(d_.n_yf());
+    m.n_yf = static_cast<int16_t>(c.e_f.size());
     m.e_f = to_std(c.e_f);
     m.delta_y = to_std(c.delta_y);
     m.xi_norm = c.xi_norm;
-    m.diss_bound = bound;
+    m.diss_bound = r.bound;
     bus_.publish(kChError, m);
+}
 
-    std::string row;
-    char buf[40];
-    auto put = [&row, &buf](double v) {
-        std::snprintf(buf, sizeof buf, ",%.9e", v);
-        row += buf;
-    };
-    auto putv = [&put](const std::vector<double> &v) {
-        for (double x : v) put(x);
-    };
-    std::snprintf(buf, sizeof buf, "%.6f", t);
-    row += buf;
-    put(c.xi_norm);
-    put(bound);
-    putv(m.delta_x);
-    putv(m.delta_z);
-    putv(m.e_ys);
-    putv(m.e_us);
-    putv(m.e_f);
-    putv(m.delta_y);
-    putv(tr.x_p);
-    putv(tr.z_p);
-    putv(es.x_o);
-    putv(es.z_o);
-    putv(tr.u_s);
-    putv(es.u_held);
-    putv(tr.v1);
-    putv(tr.v2);
-    const long long rejected = static_cast<long long>(es.rejected_node) + es.rejected_length + es.rejected_nonfinite +
-                               es.rejected_stale + es.queue_overflows + es.rejected_messages;
-    std::snprintf(buf, sizeof buf, ",%d,%d,%d", tr.sent[0], tr.sent[1], tr.sent[2]);
-    row += buf;
-    std::snprintf(buf, sizeof buf, ",%d,%d,%d", tr.delivered[0], tr.delivered[1], tr.delivered[2]);
-    row += buf;
-    std::snprintf(buf, sizeof buf, ",%d,%lld,%d\n", es.accepted, rejected, es.saturations + es.harness_saturations);
-    row += buf;
-    std::fputs(row.c_str(), trace_.get());
-    ++rows_;
-    consume();
+// ---------------------------------------------------------------- direct link
+
+void DirectLink::packet(const spo_lcm::spo_packet_t &p) {
+    try {
+        obs_.packet(p);
+    } catch (const HarnessError &e) {
+        obs_.refuse(e.what(), p.node, p.seq);
+    }
 }
 
 }  // namespace spoh

@@ -1,24 +1,30 @@
-// The three roles of a run. In a deterministic run they share one memq://
-// bus in one process; in a live run each is its own process on udpm://.
+// The three roles of a run and the links between them.
 //
-//   plant    plant simulation, sensors, network; publishes SPO_PACKET (at
-//            arrival instants), SPO_TRUTH (at recording instants), SPO_RUN
-//   observer the firmware observer; spo_receive on every SPO_PACKET,
-//            spo_advance to every SPO_TRUTH instant; publishes SPO_ESTIMATE
-//   monitor  pairs SPO_TRUTH and SPO_ESTIMATE, publishes SPO_ERROR, writes
-//            trace.csv (and, live, run.lcmlog)
+//   plant    plant simulation, sensors, network: emits packets (at arrival
+//            instants), truths (at recording instants) and run headers
+//   observer the firmware observer: spo_receive on every packet, spo_advance
+//            to every recording instant; emits the estimate
+//   monitor  pairs truth and estimate of one instant, computes the error
+//            coordinates and hands each record to its sinks (trace.csv,
+//            windows, SPO_ERROR, the run's figures)
+//
+// Each role is a core that works on the decoded message structs. A
+// PlantLink carries the plant's output to the others: over an LCM bus
+// (deterministic runs on memq://, live runs on udpm://, each message
+// encoded and decoded), or by direct calls (decimated and summary records:
+// the same plant, network, firmware and monitor code without encoding).
 #pragma once
 
 #include <cstdio>
 #include <map>
 #include <memory>
-#include <queue>
 #include <string>
 #include <vector>
 
 #include "design.hpp"
 #include "errors.hpp"
 #include "fw_binding.hpp"
+#include "fw_status.hpp"
 #include "lcm_io.hpp"
 #include "network.hpp"
 #include "plant.hpp"
@@ -38,26 +44,35 @@ inline const char *kChError = "SPO_ERROR";
 inline const char *kChRun = "SPO_RUN";
 
 struct RunInfo {
-    std::string scenario, case_name, scenario_file, design_name, design_sha256, build, mode;
+    std::string scenario, case_name, slug, scenario_file, design_name, design_sha256, build, mode, record_mode;
     uint64_t seed = 0;
     int64_t duration_us = 0, record_us = 0;
+    uint32_t t0_tick = 0;  // the firmware's timer at t = 0
 };
 
 struct RunCounts {
-    int32_t sent[3] = {0, 0, 0};
-    int32_t delivered[3] = {0, 0, 0};
-    int32_t lost = 0, duplicated = 0;
+    int64_t sent[3] = {0, 0, 0};
+    int64_t delivered[3] = {0, 0, 0};
+    int64_t lost = 0, duplicated = 0;
+};
+
+// Where the plant's messages go.
+class PlantLink {
+  public:
+    virtual ~PlantLink() = default;
+    virtual void header(const spo_lcm::spo_run_header_t &h) = 0;
+    virtual void packet(const spo_lcm::spo_packet_t &p) = 0;
+    virtual void truth(const spo_lcm::spo_truth_t &t) = 0;
+    // Before each delivery and record: a live plant waits for the wall clock.
+    virtual void pace(int64_t /*t_us*/) {}
 };
 
 class PlantRole {
   public:
-    // speed <= 0: as fast as possible (deterministic); else simulated seconds per wall second.
-    // peer_timeout_s > 0 (live): give up (SPO_RUN phase 2, then PeerLost)
-    // when the observer's SPO_ESTIMATE or the monitor's SPO_ERROR stop.
-    PlantRole(const Design &d, const Scenario &s, const CaseSpec &c, const RunInfo &info, Bus &bus,
-              bool drain_after_publish, double speed, double peer_timeout_s = 0);
+    PlantRole(const Design &d, const CaseSpec &c, const RunInfo &info, PlantLink &link);
     void run();
     const RunCounts &counts() const { return counts_; }
+    void publish_header(int8_t phase, int64_t utime);
 
   private:
     struct Delivery {
@@ -71,20 +86,14 @@ class PlantRole {
     void transmit(int64_t t_us, Channel ch);
     void send_node(int node, int64_t t_us, bool initial);
     void deliver(const Delivery &dv);
+    void schedule_delivery(Delivery &&dv);
     void record(int64_t t_us);
-    void pace(int64_t t_us);
-    void publish_header(int8_t phase, int64_t utime);
-    void after_publish();
     void update_noise_sup();
-    void check_peers(int64_t t_us);
 
     const Design &d_;
-    const Scenario &s_;
     CaseSpec c_;
     RunInfo info_;
-    Bus &bus_;
-    bool drain_;
-    double speed_;
+    PlantLink &link_;
     Plant plant_;
     OutputSchedule schedule_;
     Protocol proto_s_, proto_f_;
@@ -95,25 +104,33 @@ class PlantRole {
     Vec v_cur_[2];     // noise now on the sensors (last draw for random kinds)
     Vec v_held_[2];    // noise inside the values the observer holds
     Vec y_tx_[2];      // last transmitted noisy values (what a node believes the observer holds)
+    Vec y_[2];         // plant outputs now (scratch)
+    std::vector<double> err_;  // per-node network-induced error (scratch, try-once-discard)
+    std::vector<double> u_;    // input now (scratch)
     double v_sup_[2] = {0, 0};
     std::vector<int32_t> seq_;
     std::vector<int32_t> delivered_seq_;  // last seq published per node (-1: none)
-    std::priority_queue<Delivery, std::vector<Delivery>, std::greater<Delivery>> pending_;
+    // Deliveries by arrival (a min-heap with std::greater; a plain vector so
+    // that the earliest can be moved out rather than copied).
+    std::vector<Delivery> pending_;
     uint64_t order_ = 0;
     RunCounts counts_;
-    int64_t wall_start_us_ = 0;
-    PeerWatch watch_;
+    spo_lcm::spo_truth_t truth_;  // reused: its vectors keep their capacity
 };
 
-class ObserverRole {
+// The observer node: the firmware and what the harness knows of it.
+class ObserverCore {
   public:
-    // drain_on_arrival: call spo_advance right after each spo_receive (a main
-    // loop that drains the reception queue at once); otherwise packets wait in
-    // the firmware queue until the next recording instant.
-    ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival = true);
-    bool done() const { return done_; }
-    bool aborted() const { return aborted_; }
+    ObserverCore(const Design &d, uint32_t t0_tick, bool drain_on_arrival);
+    // Hand a packet to the firmware (spo_receive, stamped with its arrival
+    // time). Throws HarnessError for a message the observer node refuses
+    // (the caller counts it with refuse()).
+    void packet(const spo_lcm::spo_packet_t &p);
+    void refuse(const std::string &why, int node, int32_t seq);
+    // spo_advance to t_us, then the estimate, held values and diagnostics.
+    const spo_lcm::spo_estimate_t &estimate(int64_t t_us);
     int32_t rejected_messages() const { return rejected_; }
+    uint32_t t0_tick() const { return t0_; }
 
   private:
     struct Queued {
@@ -121,38 +138,148 @@ class ObserverRole {
         int node;
         int32_t seq;
     };
-    void on_packet(const void *data, size_t len);
-    void on_truth(const void *data, size_t len);
     void advance_to(int64_t t_us);
-    void reject(const std::string &why);
+    void check_tick_span(int64_t t_us, const char *what) const;
 
     const Design &d_;
-    Bus &bus_;
     FwInfo fw_;
-    std::unique_ptr<FwObserver> obs_;
+    uint32_t t0_;
+    FwObserver obs_;
     bool drain_on_arrival_;
-    bool done_ = false, aborted_ = false;
     int32_t rejected_ = 0;
+    int32_t reject_reports_ = 0;
     // Which packet of each node the firmware holds, mirrored from its rules:
     // spo_receive queues (unless the queue is full), spo_advance applies the
     // queued packets stamped up to its instant in time order and rejects
     // those stamped before the time already processed.
     int64_t fw_t_us_ = 0;
     std::vector<Queued> queued_;
-    std::vector<int32_t> applied_seq_;
-    int32_t reject_reports_ = 0;
+    std::vector<int32_t> applied_seq_, received_seq_;
+    std::vector<int8_t> fate_;
+    bool diverged_ = false;
+    spo_lcm::spo_estimate_t est_;
+};
+
+// Why the monitor did not write a record (the first cause that applies).
+enum class Unwritten : int {
+    kDivergence,     // the estimate is not finite
+    kLost,           // a published packet never reached the observer node (live)
+    kRefused,        // the observer node refused the packet
+    kNonFinite,      // the firmware rejected the packet: NaN or infinity
+    kRange,          // the firmware rejected the packet: outside its signal range
+    kQueueOverflow,  // the firmware's reception queue was full
+    kStale,          // the firmware rejected the packet as stale
+    kMalformed,      // the firmware rejected the packet: node index or length
+    kPending,        // the packet was still queued (not yet applied)
+    kCount
+};
+const char *unwritten_key(Unwritten u);     // run.json / summary key
+const char *unwritten_phrase(Unwritten u);  // for the line a run prints
+
+// One recording instant as the monitor sees it.
+struct Record {
+    int64_t t_us;
+    const spo_lcm::spo_truth_t &truth;
+    const spo_lcm::spo_estimate_t &est;
+    bool written;
+    Unwritten why;       // when !written
+    const ErrorCoords *c;  // when written
+    double bound;        // right-hand side of eqn: DISS (NaN without the record at t = 0)
+};
+
+class RecordSink {
+  public:
+    virtual ~RecordSink() = default;
+    virtual void record(const Record &r) = 0;
+    virtual void finish() {}
+};
+
+class MonitorCore {
+  public:
+    MonitorCore(const Design &d, std::vector<RecordSink *> sinks);
+    // The truth and the estimate of one recording instant.
+    void pair(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es);
+    void finish();
+    int64_t rows() const { return rows_; }
+    int64_t incomplete() const;
+    const int64_t *unwritten() const { return unwritten_; }
+
+  private:
+    Unwritten why_incomplete(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es) const;
+
+    const Design &d_;
+    ErrorModel model_;
+    std::vector<RecordSink *> sinks_;
+    ErrorInputs in_;   // reused: same sizes every record, so no allocation
+    ErrorCoords out_;
+    bool have_xi0_ = false;
+    double xi0_ = 0;
+    int64_t rows_ = 0;
+    int64_t unwritten_[static_cast<int>(Unwritten::kCount)] = {};
+};
+
+// Deterministic and live runs over an LCM bus.
+
+class BusPlantLink : public PlantLink {
+  public:
+    // drain: dispatch every publication at once (memq://, one process).
+    BusPlantLink(Bus &bus, bool drain) : bus_(bus), drain_(drain) {}
+    void header(const spo_lcm::spo_run_header_t &h) override { publish(kChRun, h); }
+    // Packets wait on the bus until the next truth: the observer takes them
+    // in the same order either way, and one dispatch per instant is cheaper.
+    void packet(const spo_lcm::spo_packet_t &p) override { bus_.publish(kChPacket, p); }
+    void truth(const spo_lcm::spo_truth_t &t) override { publish(kChTruth, t); }
+
+  protected:
+    template <class T>
+    void publish(const char *ch, const T &m) {
+        bus_.publish(ch, m);
+        if (drain_) bus_.drain();
+    }
+    Bus &bus_;
+    bool drain_;
+};
+
+// A live plant: paced to the wall clock times `speed`, and giving up (SPO_RUN
+// phase 2, then PeerLost) when the observer's SPO_ESTIMATE or the monitor's
+// SPO_ERROR stop for peer_timeout_s.
+class LivePlantLink : public BusPlantLink {
+  public:
+    LivePlantLink(Bus &bus, double speed, double peer_timeout_s);
+    void set_plant(PlantRole *p) { plant_ = p; }
+    void pace(int64_t t_us) override;
+
+  private:
+    void check_peers(int64_t t_us);
+    double speed_;
+    PeerWatch watch_;
+    int64_t wall_start_us_;
+    PlantRole *plant_ = nullptr;
+};
+
+class ObserverRole {
+  public:
+    ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival, uint32_t t0_tick);
+    bool done() const { return done_; }
+    bool aborted() const { return aborted_; }
+    int32_t rejected_messages() const { return core_->rejected_messages(); }
+
+  private:
+    void on_packet(const void *data, size_t len);
+    void on_truth(const void *data, size_t len);
+
+    const Design &d_;
+    Bus &bus_;
+    FwInfo fw_;
+    std::unique_ptr<ObserverCore> core_;
+    bool done_ = false, aborted_ = false;
 };
 
 class MonitorRole {
   public:
-    MonitorRole(const Design &d, Bus &bus, const std::string &trace_path, bool log_received);
+    MonitorRole(const Design &d, Bus &bus, MonitorCore &core, bool log_received);
     bool done() const { return done_; }
     bool aborted() const { return aborted_; }
-    int64_t rows() const { return rows_; }
-    // Paired records not written because a packet the plant published had
-    // not been applied by the observer (a lost datagram, a full queue): their
-    // held noise v1_held / v2_held would not be the observer's.
-    int64_t incomplete() const { return incomplete_; }
     // Truths and estimates that never found their partner (a lost datagram).
     int64_t unpaired() const { return unpaired_ + static_cast<int64_t>(truths_.size() + estimates_.size()); }
 
@@ -160,21 +287,37 @@ class MonitorRole {
     template <class T>
     void on_message(const void *data, size_t len, const char *channel, std::map<int64_t, T> &into);
     void try_pair(int64_t utime);
-    void write_header();
 
     const Design &d_;
     Bus &bus_;
-    ErrorModel model_;
-    struct Closer {
-        void operator()(std::FILE *f) const { std::fclose(f); }
-    };
-    std::unique_ptr<std::FILE, Closer> trace_;
+    MonitorCore &core_;
     std::map<int64_t, spo_lcm::spo_truth_t> truths_;
     std::map<int64_t, spo_lcm::spo_estimate_t> estimates_;
-    bool have_xi0_ = false;
-    double xi0_ = 0;
     bool done_ = false, aborted_ = false;
-    int64_t rows_ = 0, incomplete_ = 0, unpaired_ = 0;
+    int64_t unpaired_ = 0;
+};
+
+// Publishes each written record on SPO_ERROR.
+class ErrorPublisher : public RecordSink {
+  public:
+    explicit ErrorPublisher(Bus &bus) : bus_(bus) {}
+    void record(const Record &r) override;
+
+  private:
+    Bus &bus_;
+};
+
+// Decimated and summary records: the roles called directly.
+class DirectLink : public PlantLink {
+  public:
+    DirectLink(ObserverCore &obs, MonitorCore &mon) : obs_(obs), mon_(mon) {}
+    void header(const spo_lcm::spo_run_header_t &) override {}
+    void packet(const spo_lcm::spo_packet_t &p) override;
+    void truth(const spo_lcm::spo_truth_t &t) override { mon_.pair(t, obs_.estimate(t.utime)); }
+
+  private:
+    ObserverCore &obs_;
+    MonitorCore &mon_;
 };
 
 }  // namespace spoh

@@ -6,6 +6,11 @@
 #include <toml++/toml.h>
 
 namespace spoh {
+
+bool is_slug(const std::string &s) {
+    return !s.empty() && s.size() <= 64 && s.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_-") == std::string::npos;
+}
+
 namespace {
 
 [[noreturn]] void fail(const std::string &path, const std::string &msg) {
@@ -17,6 +22,8 @@ std::string fmt(double v) {
     std::snprintf(buf, sizeof buf, "%g", v);
     return buf;
 }
+
+const std::string kMaxTime = fmt(kMaxTimeS);
 
 void check_keys(const toml::table &t, const std::set<std::string> &allowed, const std::string &path,
                 const std::string &where) {
@@ -39,12 +46,38 @@ double get_num(const toml::table &t, const std::string &key, const std::string &
     return *v;
 }
 
-// A time in seconds the simulated clock can hold (32-bit microseconds: 4000 s covers every run).
+// A time in seconds the simulated clock holds exactly (kMaxTimeS).
 double get_time(const toml::table &t, const std::string &key, const std::string &path, const std::string &where,
                 std::optional<double> dflt = std::nullopt) {
     const double v = get_num(t, key, path, where, dflt);
-    if (std::fabs(v) > 4000) fail(path, "'" + where + key + "' = " + fmt(v) + " s is beyond the 4000 s the firmware clock covers");
+    if (std::fabs(v) > kMaxTimeS) fail(path, "'" + where + key + "' = " + fmt(v) + " s is beyond the " + kMaxTime + " s a run may last");
     return v;
+}
+
+// A probability, in [0, 1) (1 would lose or duplicate every packet).
+double get_probability(const toml::table &t, const std::string &key, const std::string &path, const std::string &where,
+                       double dflt) {
+    const double v = get_num(t, key, path, where, dflt);
+    if (!(v >= 0 && v < 1)) fail(path, "'" + where + key + "' must be in [0, 1), got " + fmt(v));
+    return v;
+}
+
+bool get_bool(const toml::table &t, const std::string &key, const std::string &path, const std::string &where, bool dflt) {
+    const toml::node *b = t.get(key);
+    if (!b) return dflt;
+    auto v = b->value<bool>();
+    if (!v) fail(path, "'" + where + key + "' must be true or false");
+    return *v;
+}
+
+uint64_t get_seed(const toml::table &t, const std::string &path, const std::string &where, uint64_t dflt) {
+    if (!t.get("seed")) return dflt;
+    const double seed = get_num(t, "seed", path, where);
+    // Below 2^53 every integer is exact in the double toml++ hands over.
+    if (!(seed >= 0 && seed <= 9007199254740992.0) || seed != std::floor(seed)) {
+        fail(path, "'" + where + "seed' must be an integer in [0, 2^53]");
+    }
+    return static_cast<uint64_t>(seed);
 }
 
 // A sub-table that may be absent; present with another type is an error, not ignored.
@@ -109,8 +142,16 @@ InputProfile parse_input(const toml::table &t, const std::string &path, const st
         p.rate = get_num(t, "rate", path, w);
         if (!(p.rate > 0)) fail(path, "'" + w + "rate' must be > 0");
         if (p.t_step < 0) fail(path, "'" + w + "t_step' must be >= 0");
+    } else if (kind == "triangle") {
+        check_keys(t, {"kind", "amplitude", "period", "offset"}, path, w);
+        p.kind = InputProfile::kTriangle;
+        p.amplitude = get_num(t, "amplitude", path, w);
+        p.period = get_time(t, "period", path, w);
+        p.offset = get_num(t, "offset", path, w, 0.0);
+        // Each ramp is a segment the plant steps to exactly: at least 2 us long.
+        if (!(p.period >= 4e-6)) fail(path, "'" + w + "period' must be >= 4e-06 s");
     } else {
-        fail(path, "'" + w + "kind' is '" + kind + "', expected constant, ramp, sinusoid or rate_limited_step");
+        fail(path, "'" + w + "kind' is '" + kind + "', expected constant, ramp, sinusoid, rate_limited_step or triangle");
     }
     return p;
 }
@@ -163,17 +204,28 @@ std::vector<T> parse_list(const toml::node *n, const std::string &path, const st
     return out;
 }
 
+std::vector<double> get_intervals(const toml::table &t, const std::string &key, const std::string &path, const std::string &w) {
+    std::vector<double> v = get_vec(t, key, path, w);
+    if (t.get(key) && v.empty()) fail(path, "'" + w + key + "' is an empty list");
+    for (size_t i = 0; i < v.size(); ++i) {
+        if (!(v[i] > 0) || v[i] > kMaxTimeS) fail(path, "'" + w + key + "[" + std::to_string(i) + "]' = " + fmt(v[i]) + " s must be > 0");
+    }
+    return v;
+}
+
 void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path, const std::string &w) {
-    check_keys(t, {"timing", "slow_period_s", "fast_period_s", "slow_protocol", "fast_protocol", "loss",
-                   "duplicate", "delay_s", "jitter_s", "duplicate_gap_s", "initial_sync", "tau_mati_s", "tau_miati_s",
-                   "tau_mati_f", "tau_miati_f"},
+    check_keys(t, {"timing", "slow_period_s", "fast_period_s", "slow_intervals_s", "fast_intervals_s", "slow_protocol",
+                   "fast_protocol", "loss", "duplicate", "delay_s", "jitter_s", "duplicate_gap_s", "initial_sync",
+                   "tau_mati_s", "tau_miati_s", "tau_mati_f", "tau_miati_f", "beyond_certificate", "max_packet_rate"},
                path, w);
     n.timing = get_str(t, "timing", path, w, n.timing);
-    if (n.timing != "periodic" && n.timing != "uniform" && n.timing != "worst_case") {
-        fail(path, "'" + w + "timing' is '" + n.timing + "', expected periodic, uniform or worst_case");
+    if (n.timing != "periodic" && n.timing != "uniform" && n.timing != "worst_case" && n.timing != "schedule") {
+        fail(path, "'" + w + "timing' is '" + n.timing + "', expected periodic, uniform, worst_case or schedule");
     }
     if (t.get("slow_period_s")) n.slow_period_s = get_time(t, "slow_period_s", path, w);
     if (t.get("fast_period_s")) n.fast_period_s = get_time(t, "fast_period_s", path, w);
+    if (t.get("slow_intervals_s")) n.slow_intervals_s = get_intervals(t, "slow_intervals_s", path, w);
+    if (t.get("fast_intervals_s")) n.fast_intervals_s = get_intervals(t, "fast_intervals_s", path, w);
     for (const char *k : {"slow_protocol", "fast_protocol"}) {
         if (!t.get(k)) continue;
         const std::string v = get_str(t, k, path, w);
@@ -182,25 +234,75 @@ void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path
         }
         (std::string(k) == "slow_protocol" ? n.slow_protocol : n.fast_protocol) = v;
     }
-    n.loss = get_num(t, "loss", path, w, n.loss);
-    n.duplicate = get_num(t, "duplicate", path, w, n.duplicate);
+    n.loss = get_probability(t, "loss", path, w, n.loss);
+    n.duplicate = get_probability(t, "duplicate", path, w, n.duplicate);
     n.delay_s = get_time(t, "delay_s", path, w, n.delay_s);
     n.jitter_s = get_time(t, "jitter_s", path, w, n.jitter_s);
     n.duplicate_gap_s = get_time(t, "duplicate_gap_s", path, w, n.duplicate_gap_s);
-    if (const toml::node *b = t.get("initial_sync")) {
-        auto v = b->value<bool>();
-        if (!v) fail(path, "'" + w + "initial_sync' must be true or false");
-        n.initial_sync = *v;
-    }
+    n.initial_sync = get_bool(t, "initial_sync", path, w, n.initial_sync);
+    n.beyond_certificate = get_bool(t, "beyond_certificate", path, w, n.beyond_certificate);
     if (t.get("tau_mati_s")) n.tau_mati_s = get_time(t, "tau_mati_s", path, w);
     if (t.get("tau_miati_s")) n.tau_miati_s = get_time(t, "tau_miati_s", path, w);
     if (t.get("tau_mati_f")) n.tau_mati_f = get_time(t, "tau_mati_f", path, w);
     if (t.get("tau_miati_f")) n.tau_miati_f = get_time(t, "tau_miati_f", path, w);
-    if (n.loss < 0 || n.loss >= 1 || n.duplicate < 0 || n.duplicate > 1) {
-        fail(path, "'" + w + "loss' must be in [0, 1) and 'duplicate' in [0, 1]");
-    }
     if (n.delay_s < 0 || n.jitter_s < 0 || n.duplicate_gap_s <= 0) {
         fail(path, "'" + w + "delay_s' and 'jitter_s' must be >= 0, 'duplicate_gap_s' > 0");
+    }
+    n.max_packet_rate = get_num(t, "max_packet_rate", path, w, n.max_packet_rate);
+    if (!(n.max_packet_rate > 0)) fail(path, "'" + w + "max_packet_rate' must be > 0 (packets per simulated second)");
+}
+
+void parse_initial(const toml::table &t, CaseSpec &c, const std::string &path, const std::string &w) {
+    check_keys(t, {"x_p", "z_p"}, path, w);
+    if (t.get("x_p")) c.x_p0 = get_vec(t, "x_p", path, w);
+    if (t.get("z_p")) c.z_p0 = get_vec(t, "z_p", path, w);
+}
+
+void parse_record(const toml::table &t, RecordSpec &r, const std::string &path, const std::string &w) {
+    check_keys(t, {"mode", "window_s"}, path, w);
+    r.mode = get_str(t, "mode", path, w, r.mode);
+    if (r.mode != "full" && r.mode != "decimated" && r.mode != "summary") {
+        fail(path, "'" + w + "mode' is '" + r.mode + "', expected full, decimated or summary");
+    }
+    r.window_s = get_time(t, "window_s", path, w, r.window_s);
+}
+
+// The settings a case shares with the scenario's top level (where they are
+// the defaults of every case).
+void parse_settings(const toml::table &t, CaseSpec &c, const std::string &path, const std::string &w) {
+    if (t.get("duration_s")) c.duration_s = get_time(t, "duration_s", path, w);
+    if (t.get("record_dt_s")) c.record_dt_s = get_num(t, "record_dt_s", path, w);
+    c.seed = get_seed(t, path, w, c.seed);
+    if (const toml::table *init = get_table(t, "initial", path, w)) parse_initial(*init, c, path, w + "initial.");
+    if (const toml::table *n = get_table(t, "network", path, w)) parse_network(*n, c.network, path, w + "network.");
+    if (const toml::table *r = get_table(t, "record", path, w)) parse_record(*r, c.record, path, w + "record.");
+    if (const toml::node *n = t.get("u")) c.u = parse_list<InputProfile>(n, path, w + "u", parse_input);
+    if (const toml::node *n = t.get("v1")) c.v1 = parse_list<NoiseModel>(n, path, w + "v1", parse_noise);
+    if (const toml::node *n = t.get("v2")) c.v2 = parse_list<NoiseModel>(n, path, w + "v2", parse_noise);
+}
+
+// What only the combination of a case's settings decides.
+void check_case(const CaseSpec &c, const std::string &path, const std::string &w) {
+    if (!(c.duration_s > 0)) fail(path, "'" + w + "duration_s' must be in (0, " + kMaxTime + "] s");
+    if (!(c.record_dt_s >= 1e-4) || c.record_dt_s > c.duration_s || s_to_us(c.record_dt_s) > kMaxTickSpanUs) {
+        fail(path, "'" + w + "record_dt_s' must be in [1e-4, duration_s] and at most 2147.483647 s (the observer is advanced at "
+                   "least at every record; the firmware's wrap-safe time differences span 2^31 - 1 us)");
+    }
+    const NetworkSpec &n = c.network;
+    if ((n.slow_period_s || n.fast_period_s) && n.timing != "periodic") {
+        fail(path, "'" + w + "network': slow_period_s / fast_period_s apply only to timing = \"periodic\", this case's timing is \"" +
+                       n.timing + "\"");
+    }
+    const bool lists = !n.slow_intervals_s.empty() || !n.fast_intervals_s.empty();
+    if (lists && n.timing != "schedule") {
+        fail(path, "'" + w + "network': slow_intervals_s / fast_intervals_s apply only to timing = \"schedule\", this case's timing is \"" +
+                       n.timing + "\"");
+    }
+    if (n.timing == "schedule" && (n.slow_intervals_s.empty() || n.fast_intervals_s.empty())) {
+        fail(path, "'" + w + "network': timing = \"schedule\" needs slow_intervals_s and fast_intervals_s (lists of intervals, s, used cyclically)");
+    }
+    if (c.record.mode == "decimated" && !(c.record.window_s >= c.record_dt_s)) {
+        fail(path, "'" + w + "record.window_s' must be >= record_dt_s (a window holds at least one record)");
     }
 }
 
@@ -215,41 +317,30 @@ Scenario load_scenario(const std::string &path) {
     }
     // "baseline" (a case slug) is for the analysis side: the demo plots every
     // other case's difference from it.
-    check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network",
+    check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network", "record",
                       "defaults", "cases", "baseline"},
                path, "");
     Scenario s;
     s.path = path;
     s.name = get_str(root, "name", path, "");
+    if (!is_slug(s.name)) fail(path, "'name' is '" + s.name + "': it names the results folder, so it must be 1 to 64 of a-z, 0-9, _ and -");
     s.title = get_str(root, "title", path, "", s.name);
     s.design = get_str(root, "design", path, "");
-    s.duration_s = get_num(root, "duration_s", path, "");
-    s.record_dt_s = get_num(root, "record_dt_s", path, "", 0.005);
-    const double seed = get_num(root, "seed", path, "", 1.0);
-    // Below 2^53 every integer is exact in the double toml++ hands over.
-    if (!(seed >= 0 && seed <= 9007199254740992.0) || seed != std::floor(seed)) {
-        fail(path, "'seed' must be an integer in [0, 2^53]");
-    }
-    s.seed = static_cast<uint64_t>(seed);
-    if (!(s.duration_s > 0) || s.duration_s > 4000) fail(path, "'duration_s' must be in (0, 4000] (the firmware clock is 32-bit microseconds)");
-    if (!(s.record_dt_s >= 1e-4) || s.record_dt_s > s.duration_s) fail(path, "'record_dt_s' must be in [1e-4, duration_s]");
-    if (const toml::table *init = get_table(root, "initial", path, "")) {
-        check_keys(*init, {"x_p", "z_p"}, path, "initial.");
-        s.x_p0 = get_vec(*init, "x_p", path, "initial.");
-        s.z_p0 = get_vec(*init, "z_p", path, "initial.");
-    }
-    NetworkSpec net;
-    if (const toml::table *n = get_table(root, "network", path, "")) parse_network(*n, net, path, "network.");
-    CaseSpec defaults;
-    defaults.u = {InputProfile{}};
-    defaults.v1 = {NoiseModel{}};
-    defaults.v2 = {NoiseModel{}};
+    CaseSpec base;
+    base.duration_s = get_time(root, "duration_s", path, "");
+    base.u = {InputProfile{}};
+    base.v1 = {NoiseModel{}};
+    base.v2 = {NoiseModel{}};
+    // The top level holds no u, v1, v2 (check_keys refused them): those are [defaults].
+    parse_settings(root, base, path, "");
     if (const toml::table *d = get_table(root, "defaults", path, "")) {
         check_keys(*d, {"u", "v1", "v2"}, path, "defaults.");
-        if (const toml::node *n = d->get("u")) defaults.u = parse_list<InputProfile>(n, path, "defaults.u", parse_input);
-        if (const toml::node *n = d->get("v1")) defaults.v1 = parse_list<NoiseModel>(n, path, "defaults.v1", parse_noise);
-        if (const toml::node *n = d->get("v2")) defaults.v2 = parse_list<NoiseModel>(n, path, "defaults.v2", parse_noise);
+        if (const toml::node *n = d->get("u")) base.u = parse_list<InputProfile>(n, path, "defaults.u", parse_input);
+        if (const toml::node *n = d->get("v1")) base.v1 = parse_list<NoiseModel>(n, path, "defaults.v1", parse_noise);
+        if (const toml::node *n = d->get("v2")) base.v2 = parse_list<NoiseModel>(n, path, "defaults.v2", parse_noise);
     }
+    if (!(base.duration_s > 0)) fail(path, "'duration_s' must be in (0, " + kMaxTime + "] s");
+    if (!(base.record_dt_s >= 1e-4) || base.record_dt_s > base.duration_s) fail(path, "'record_dt_s' must be in [1e-4, duration_s]");
     const toml::array *cases = root["cases"].as_array();
     if (!cases || cases->empty()) fail(path, "needs at least one [[cases]] table");
     std::set<std::string> slugs;
@@ -258,27 +349,14 @@ Scenario load_scenario(const std::string &path) {
         const std::string w = "cases[" + std::to_string(i++) + "].";
         const toml::table *t = e.as_table();
         if (!t) fail(path, "'cases' must be an array of tables");
-        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s"}, path, w);
-        CaseSpec c = defaults;
-        c.network = net;
+        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial", "record"}, path, w);
+        CaseSpec c = base;
         c.name = get_str(*t, "name", path, w);
         c.slug = get_str(*t, "slug", path, w);
-        if (c.slug.empty() || c.slug.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_-") != std::string::npos) {
-            fail(path, "'" + w + "slug' must be non-empty and use only a-z, 0-9, _ and -");
-        }
+        if (!is_slug(c.slug)) fail(path, "'" + w + "slug' must be non-empty and use only a-z, 0-9, _ and - (at most 64)");
         if (!slugs.insert(c.slug).second) fail(path, "two cases have the slug '" + c.slug + "'");
-        if (const toml::node *n = t->get("u")) c.u = parse_list<InputProfile>(n, path, w + "u", parse_input);
-        if (const toml::node *n = t->get("v1")) c.v1 = parse_list<NoiseModel>(n, path, w + "v1", parse_noise);
-        if (const toml::node *n = t->get("v2")) c.v2 = parse_list<NoiseModel>(n, path, w + "v2", parse_noise);
-        if (const toml::table *n = get_table(*t, "network", path, w)) parse_network(*n, c.network, path, w + "network.");
-        if ((c.network.slow_period_s || c.network.fast_period_s) && c.network.timing != "periodic") {
-            fail(path, "'" + w + "network': slow_period_s / fast_period_s apply only to timing = \"periodic\", this case's timing is \"" +
-                           c.network.timing + "\"");
-        }
-        if (t->get("duration_s")) {
-            c.duration_s = get_num(*t, "duration_s", path, w);
-            if (!(*c.duration_s > 0) || *c.duration_s > 4000) fail(path, "'" + w + "duration_s' must be in (0, 4000]");
-        }
+        parse_settings(*t, c, path, w);
+        check_case(c, path, w);
         s.cases.push_back(c);
     }
     if (root.get("baseline")) {

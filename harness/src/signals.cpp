@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace spoh {
 namespace {
@@ -54,6 +55,10 @@ double InputProfile::value(double t) const {
             const double u = initial + dir * rate * (t - t_step);
             return dir > 0 ? std::min(u, final_) : std::max(u, final_);
         }
+        case kTriangle: {
+            const double p = t / period - std::floor(t / period);
+            return offset + amplitude * (p < 0.5 ? 2 * p : 2 - 2 * p);
+        }
     }
     return 0;
 }
@@ -67,6 +72,10 @@ double InputProfile::derivative(double t) const {
             const double t_end = t_step + std::fabs(final_ - initial) / rate;
             if (t < t_step || t >= t_end) return 0;
             return final_ >= initial ? rate : -rate;
+        }
+        case kTriangle: {
+            const double p = t / period - std::floor(t / period);
+            return (p < 0.5 ? 2 : -2) * amplitude / period;
         }
     }
     return 0;
@@ -86,6 +95,7 @@ double InputProfile::derivative_sup(double t) const {
             return m;
         }
         case kRateLimitedStep: return (t >= t_step && final_ != initial) ? rate : 0;
+        case kTriangle: return 2 * std::fabs(amplitude) / period;
     }
     return 0;
 }
@@ -102,15 +112,16 @@ Mat InputProfile::S() const {
     return s;
 }
 
-Vec InputProfile::g(double t) const {
+void InputProfile::g(double t0, double t1, double *out) const {
     if (kind == kSinusoid) {
-        Vec v(3);
-        v << offset, amplitude * std::sin(omega * t + phase), amplitude * std::cos(omega * t + phase);
-        return v;
+        out[0] = offset;
+        out[1] = amplitude * std::sin(omega * t0 + phase);
+        out[2] = amplitude * std::cos(omega * t0 + phase);
+        return;
     }
-    Vec v(2);
-    v << value(t), derivative(t);
-    return v;
+    out[0] = value(t0);
+    // A triangle's slope is read inside the segment: t0 may sit on a corner.
+    out[1] = derivative(kind == kTriangle ? 0.5 * (t0 + t1) : t0);
 }
 
 Eigen::RowVectorXd InputProfile::c() const {
@@ -120,9 +131,22 @@ Eigen::RowVectorXd InputProfile::c() const {
     return r;
 }
 
-std::vector<double> InputProfile::breakpoints() const {
-    if (kind != kRateLimitedStep) return {};
-    return {t_step, t_step + std::fabs(final_ - initial) / rate};
+double InputProfile::next_break(double t) const {
+    constexpr double kNone = std::numeric_limits<double>::infinity();
+    if (kind == kRateLimitedStep) {
+        const double t_end = t_step + std::fabs(final_ - initial) / rate;
+        if (t_step > t) return t_step;
+        return t_end > t ? t_end : kNone;
+    }
+    if (kind == kTriangle) {
+        // Corners every half period; one within 0.1 us of t (rounding: the
+        // plant's instants are whole microseconds) is t itself.
+        const double h = 0.5 * period;
+        double corner = h * (std::floor(t / h) + 1);
+        while (corner <= t + 1e-7) corner += h;
+        return corner;
+    }
+    return kNone;
 }
 
 double NoiseModel::sample(double t, Rng &rng) const {

@@ -29,20 +29,25 @@ class Rng {
 // the output u = c g of a linear generator g' = S g, so the plant can be
 // discretised exactly with the augmented state (w, g).
 struct InputProfile {
-    enum Kind { kConstant, kRamp, kSinusoid, kRateLimitedStep } kind = kConstant;
+    enum Kind { kConstant, kRamp, kSinusoid, kRateLimitedStep, kTriangle } kind = kConstant;
     double value_ = 0;                                    // constant
     double a = 0, b = 0;                                  // ramp a t + b
     double amplitude = 0, omega = 0, phase = 0, offset = 0;  // offset + amplitude sin(omega t + phase)
     double initial = 0, final_ = 0, t_step = 0, rate = 1;    // rate-limited step
+    double period = 1;  // triangle: offset + amplitude tri(t / period), tri rising 0 -> 1 -> 0
 
     double value(double t) const;
     double derivative(double t) const;
     int gen_dim() const { return kind == kSinusoid ? 3 : 2; }
     Mat S() const;                 // generator matrix on a segment
-    Vec g(double t) const;         // generator state at t
+    // Generator state at t0 for the segment [t0, t1] between breakpoints (the
+    // slope of a piecewise-linear profile is the one inside the segment, so a
+    // t0 on a breakpoint is never read on the wrong side of it).
+    void g(double t0, double t1, double *out) const;
     Eigen::RowVectorXd c() const;  // u = c g
-    // Instants where the derivative jumps (the plant steps to them exactly).
-    std::vector<double> breakpoints() const;
+    // The first instant after t where the derivative jumps (the plant steps to
+    // it exactly); +inf if none.
+    double next_break(double t) const;
     // sup over t >= 0 of |du/dt| up to time t.
     double derivative_sup(double t) const;
 };

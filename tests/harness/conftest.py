@@ -36,11 +36,15 @@ class Harness:
         return load_design(DESIGNS / name / "design.json")
 
     def cmd(
-        self, *args: str, design: str = "paper", build: str = "f32"
+        self, *args: str, design: str = "paper", build: str = "f32", cwd: Path | None = None
     ) -> subprocess.CompletedProcess[str]:
         """Run the harness binary of a design and build with these arguments (no check)."""
         return subprocess.run(
-            [str(self.exe(design, build)), *args], capture_output=True, text=True, check=False
+            [str(self.exe(design, build)), *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            cwd=cwd,
         )
 
     def run_case(

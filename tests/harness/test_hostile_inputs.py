@@ -59,7 +59,7 @@ SCENARIO_ERRORS = {
     "negative case duration": (CASE0, CASE0 + "duration_s = -1.0\n", "'cases[0].duration_s'"),
     "record period 0": ("record_dt_s = 0.01", "record_dt_s = 0.0", "'record_dt_s' must be in"),
     "negative t_step": ("t_step = 1.0", "t_step = -1.0", "'cases[0].u.t_step' must be >= 0"),
-    "delay beyond the clock": ("delay_s = 0.0005", "delay_s = 1e300", "beyond the 4000 s"),
+    "delay beyond any run": ("delay_s = 0.0005", "delay_s = 1e300", "beyond the 1e+09 s a run may"),
     "zero duplicate gap": (TIMING, TIMING + "duplicate_gap_s = 0.0\n", "'duplicate_gap_s' > 0"),
     # non-finite numbers (TOML has nan and inf)
     "nan duration": ("duration_s = 6.0", "duration_s = nan", "'duration_s' must be a finite"),
@@ -70,7 +70,7 @@ SCENARIO_ERRORS = {
     "infinite omega": ("omega = 3.0", "omega = inf", "'cases[1].u.omega' must be a finite"),
     # probabilities and noise parameters out of range
     "loss 1": (TIMING, TIMING + "loss = 1.0\n", "'network.loss' must be in [0, 1)"),
-    "duplicate 2": (TIMING, TIMING + "duplicate = 2.0\n", "'duplicate' in [0, 1]"),
+    "duplicate 2": (TIMING, TIMING + "duplicate = 2.0\n", "'network.duplicate' must be in [0, 1)"),
     "negative bound": ("bound = 0.01", "bound = -0.01", "'cases[0].v1.bound' must be >= 0"),
     "infinite bound": ("bound = 0.01", "bound = inf", "'cases[0].v1.bound' must be a finite"),
     "negative sigma": ("sigma = 0.01, clip = 0.02", "sigma = -0.01", "'cases[1].v1.sigma'"),
@@ -150,7 +150,7 @@ def test_the_shipped_scenarios_pass_the_same_checks(harness):
 @pytest.mark.parametrize(
     ("args", "expect"),
     [
-        (["--duration", "-1"], "run length must be in (0, 4000]"),
+        (["--duration", "-1"], "--duration must be in (0, 1e+09]"),
         (["--duration", "nan"], "--duration must be a number"),
         (["--seed", "1e30"], "--seed must be an integer"),
         (["--seed", "x"], "--seed must be a number"),
@@ -172,7 +172,7 @@ def test_bad_run_arguments(harness, tmp_path, args, expect):
         (["--peer-timeout", "-1"], "--peer-timeout must be >= 0"),
         (["--speed", "0"], "--speed must be > 0"),
         (["--case", "nope"], "no case 'nope'"),
-        (["--role", "referee"], "live needs --role plant, observer or monitor"),
+        (["--role", "referee"], "--role must be plant, observer or monitor"),
         (["--url", "udpm://239.255.76.67:7667"], "must carry ?ttl=0"),
         (["--url", "udpm://239.255.76.67:7667?ttl=1"], "must carry ?ttl=0"),
         (["--url", "udpm://239.255.76.67:7667?ttl=01"], "must carry ?ttl=0"),

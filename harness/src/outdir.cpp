@@ -1,0 +1,66 @@
+#include "outdir.hpp"
+
+#include <cerrno>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fcntl.h>
+#include <vector>
+
+#include "common.hpp"
+
+namespace fs = std::filesystem;
+
+namespace spoh {
+
+StagedDir::StagedDir(const fs::path &dest) : dest_(dest) {
+    if (dest_.filename().empty() || dest_.filename() == "." || dest_.filename() == "..") {
+        throw HarnessError("results folder " + dest_.string() + " must name a folder");
+    }
+    const fs::path parent = dest_.parent_path().empty() ? fs::path(".") : dest_.parent_path();
+    std::error_code ec;
+    fs::create_directories(parent, ec);
+    if (ec) throw HarnessError("cannot create " + parent.string() + ": " + ec.message());
+    std::string tmpl = (parent / ("." + dest_.filename().string() + ".tmp-XXXXXX")).string();
+    std::vector<char> buf(tmpl.begin(), tmpl.end());
+    buf.push_back('\0');
+    if (!::mkdtemp(buf.data())) throw HarnessError("cannot create a folder in " + parent.string() + ": " + std::strerror(errno));
+    tmp_ = buf.data();
+}
+
+StagedDir::~StagedDir() {
+    if (committed_) return;
+    std::error_code ec;
+    fs::remove_all(tmp_, ec);  // never follows symlinks
+}
+
+void StagedDir::commit() {
+    if (committed_) return;
+    std::error_code ec;
+    const bool exists = fs::exists(fs::symlink_status(dest_, ec));
+    if (exists) {
+        // Swap atomically: the old destination (whatever it is, a symlink is
+        // moved as a link) ends up at the temporary name and is removed.
+        if (::renameat2(AT_FDCWD, tmp_.c_str(), AT_FDCWD, dest_.c_str(), RENAME_EXCHANGE) != 0) {
+            // A file system without RENAME_EXCHANGE: move the old one aside first.
+            const fs::path old = tmp_.string() + ".old";
+            fs::rename(dest_, old, ec);
+            if (ec) throw HarnessError("cannot replace " + dest_.string() + ": " + ec.message());
+            fs::rename(tmp_, dest_, ec);
+            if (ec) {
+                std::error_code back;
+                fs::rename(old, dest_, back);
+                throw HarnessError("cannot move the results into " + dest_.string() + ": " + ec.message());
+            }
+            fs::remove_all(old, ec);
+        } else {
+            fs::remove_all(tmp_, ec);
+        }
+    } else {
+        fs::rename(tmp_, dest_, ec);
+        if (ec) throw HarnessError("cannot move the results into " + dest_.string() + ": " + ec.message());
+    }
+    committed_ = true;
+}
+
+}  // namespace spoh
