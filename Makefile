@@ -21,7 +21,7 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
-        bench fuzz lint live spy clean help
+        bench soak fuzz lint live spy clean help
 
 all: firmware
 
@@ -31,6 +31,7 @@ help:
 	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool"
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
+	@echo "make soak    24 h simulated on both designs across 21 timer wraps -> build/soak/soak.json"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
 	@echo "make fuzz    libFuzzer run over the firmware API (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
@@ -105,6 +106,11 @@ bench: deps designs
 	$(MAKE) -C firmware bench
 	$(PY) -m host_design.bench
 	$(MAKE) -C harness bench
+
+# 24 h of simulated time per design and build (several minutes); not part of `make test`.
+soak: designs
+	$(MAKE) -j$(JOBS) -C harness all
+	$(MAKE) -C harness soak
 
 # Fuzzing needs clang's libFuzzer runtime; it is not part of `make test`.
 FUZZ_PACKAGES := clang libclang-rt-14-dev

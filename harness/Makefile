@@ -4,7 +4,8 @@
 #   make -C harness demo   the paper's two scenarios -> build/demo/
 #   make -C harness live   a live run over UDP multicast (ttl=0), wall-clock paced
 #   make -C harness spy    lcm-spy with the generated Java types
-#   make -C harness bench  real-time factor of deterministic runs (target >= 100x)
+#   make -C harness bench  real-time factors of full-record and summary runs
+#   make -C harness soak   24 h simulated on both designs across 21 timer wraps -> build/soak/
 # Needs the designs first: `make designs` at the top level.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -58,7 +59,7 @@ LIVE_CASE   ?= u_ramp
 
 export PYTHONPATH := $(GEN)/python:$(HARNESS_DIR)$(if $(PYTHONPATH),:$(PYTHONPATH))
 
-.PHONY: all lcmtypes firmware bins demo live spy jar bench clean
+.PHONY: all lcmtypes firmware bins demo live spy jar bench soak clean
 all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
 
 firmware:
@@ -133,6 +134,9 @@ live: all
 bench: all
 	$(PY) -m spo_harness.bench --bin-dir $(BIN)
 
+soak: all
+	$(PY) -m spo_harness.soak --bin-dir $(BIN) --out $(BUILD)/soak
+
 jar: $(JAR)
 $(JAR): $(STAMP)
 	@command -v javac >/dev/null || $(MAKE) --no-print-directory -C $(ROOT) deps-apt \
@@ -151,4 +155,4 @@ spy: $(JAR)
 	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
 clean:
-	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live
+	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live $(BUILD)/soak
