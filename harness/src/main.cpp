@@ -105,7 +105,9 @@ std::string usage() {
 
 std::string fmt_num(double v) {
     char buf[32];
-    std::snprintf(buf, sizeof buf, "%g", v);
+    // Whole numbers in full (a 32-bit tick limit reads 4294967295, not 4.29497e+09).
+    if (v == std::floor(v) && std::fabs(v) < 1e15) std::snprintf(buf, sizeof buf, "%.0f", v);
+    else std::snprintf(buf, sizeof buf, "%g", v);
     return buf;
 }
 
@@ -310,6 +312,17 @@ std::vector<CaseSpec> validate_cases(const Scenario &s, const std::vector<const 
     return out;
 }
 
+// Peak resident memory of this process so far, KiB (Linux VmHWM; -1 where
+// /proc is not there): what a long run's memory bound is checked against.
+long long peak_rss_kib() {
+    std::ifstream f("/proc/self/status");
+    std::string line;
+    while (std::getline(f, line)) {
+        if (line.rfind("VmHWM:", 0) == 0) return std::atoll(line.c_str() + 6);
+    }
+    return -1;
+}
+
 nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunInfo &info, const RunCounts &k,
                                 const MonitorCore &m, int64_t unpaired, double wall_s, const nlohmann::ordered_json &figures) {
     nlohmann::ordered_json j;
@@ -337,6 +350,7 @@ nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunI
     j["unwritten_records"] = figures["unwritten"];
     j["status"] = figures["status"];
     j["wall_s"] = wall_s;
+    j["peak_rss_kib"] = peak_rss_kib();
     j["figures"] = figures;
     return j;
 }

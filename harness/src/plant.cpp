@@ -6,19 +6,26 @@
 
 namespace spoh {
 
-Plant::Plant(const Design &d, std::vector<InputProfile> u, const Vec &x0, const Vec &z0)
+Plant::Plant(const Design &d, std::vector<InputProfile> u, const Vec &x0, const Vec &z0, const Mat &K)
     : nx_(d.n_x()), nz_(d.n_z()), C1s_(d.C1s), C2s_(d.C2s), C2f_(d.C2f), u_(std::move(u)) {
     if (static_cast<int>(u_.size()) != d.n_u()) throw HarnessError("plant: wrong number of input profiles");
     if (x0.size() != nx_ || z0.size() != nz_) throw HarnessError("plant: initial state has the wrong size");
     const int n = nx_ + nz_;
+    if (K.size() != 0 && (K.rows() != d.n_u() || K.cols() != n)) {
+        throw HarnessError("feedback is " + std::to_string(K.rows()) + "x" + std::to_string(K.cols()) + ", the design needs " +
+                           std::to_string(d.n_u()) + "x" + std::to_string(n) + " (one row per input, one column per state x_p, z_p)");
+    }
     // eqn: plant with the fast rows divided by epsilon.
     Mat A(n, n), B(n, d.n_u());
     A << d.A11, d.A12, d.A21 / d.epsilon, d.A22 / d.epsilon;
     B << d.B1, d.B2 / d.epsilon;
+    B_ = B;
+    K_ = K;
+    A_cl_ = K.size() != 0 ? Mat(A - B * K) : A;
     int ng = 0;
     for (const auto &p : u_) ng += p.gen_dim();
     M_ = Mat::Zero(n + ng, n + ng);
-    M_.topLeftCorner(n, n) = A;
+    M_.topLeftCorner(n, n) = A_cl_;
     int off = n;
     for (size_t j = 0; j < u_.size(); ++j) {
         const int gd = u_[j].gen_dim();
@@ -29,6 +36,7 @@ Plant::Plant(const Design &d, std::vector<InputProfile> u, const Vec &x0, const 
     w_.resize(n);
     w_ << x0, z0;
     s_.resize(n + ng);
+    track_u_dot();
 }
 
 // exp(M a) exp(M b) = exp(M (a + b)): any whole number of microseconds from
@@ -106,19 +114,36 @@ void Plant::advance_to(int64_t t_us) {
     if (split) step_to(t, t - t_, -1);
     else step_to(t, us_to_s(t_us - t_us_), t_us - t_us_);
     t_us_ = t_us;
+    track_u_dot();
+}
+
+void Plant::track_u_dot() {
+    if (K_.size() == 0) return;
+    u_dot(t_, r_dot_);
+    double s = 0;
+    for (double v : r_dot_) s += v * v;
+    u_dot_max_ = std::max(u_dot_max_, std::sqrt(s));
 }
 
 void Plant::u(double t, std::vector<double> &out) const {
     out.resize(u_.size());
     for (size_t j = 0; j < u_.size(); ++j) out[j] = u_[j].value(t);
+    if (K_.size() == 0) return;
+    for (size_t j = 0; j < u_.size(); ++j) out[j] -= K_.row(static_cast<Eigen::Index>(j)).dot(w_);
 }
 
 void Plant::u_dot(double t, std::vector<double> &out) const {
     out.resize(u_.size());
     for (size_t j = 0; j < u_.size(); ++j) out[j] = u_[j].derivative(t);
+    if (K_.size() == 0) return;
+    // u = r - K w, w' = A w + B u: u' = r' - K (A w + B u).
+    u(t, r_);
+    const Vec wdot = A_cl_ * w_ + B_ * (Eigen::Map<const Vec>(r_.data(), static_cast<Eigen::Index>(r_.size())) + K_ * w_);
+    for (size_t j = 0; j < u_.size(); ++j) out[j] -= K_.row(static_cast<Eigen::Index>(j)).dot(wdot);
 }
 
 double Plant::u_dot_sup(double t) const {
+    if (K_.size() != 0) return u_dot_max_;
     double s = 0;
     for (const auto &p : u_) s += p.derivative_sup(t) * p.derivative_sup(t);
     return std::sqrt(s);

@@ -21,6 +21,15 @@ Vec init_state(const std::vector<double> &v, int n, const std::string &what) {
 
 std::vector<InputProfile> case_inputs(const CaseSpec &c, const Design &d) { return expand(c.u, d.n_u(), "u"); }
 
+Mat feedback_of(const CaseSpec &c) {
+    if (c.feedback.empty()) return Mat();
+    Mat K(static_cast<Eigen::Index>(c.feedback.size()), static_cast<Eigen::Index>(c.feedback[0].size()));
+    for (Eigen::Index i = 0; i < K.rows(); ++i) {
+        for (Eigen::Index j = 0; j < K.cols(); ++j) K(i, j) = c.feedback[static_cast<size_t>(i)][static_cast<size_t>(j)];
+    }
+    return K;
+}
+
 void check_counts(const spo_lcm::spo_truth_t &t, const Design &d) {
     expect_count(t.n_x, d.n_x(), "SPO_TRUTH x_p");
     expect_count(t.n_z, d.n_z(), "SPO_TRUTH z_p");
@@ -62,7 +71,7 @@ PlantRole::PlantRole(const Design &d, const CaseSpec &c, const RunInfo &info, Pl
       c_(c),
       info_(info),
       link_(link),
-      plant_(d, case_inputs(c, d), init_state(c.x_p0, d.n_x(), "x_p"), init_state(c.z_p0, d.n_z(), "z_p")),
+      plant_(d, case_inputs(c, d), init_state(c.x_p0, d.n_x(), "x_p"), init_state(c.z_p0, d.n_z(), "z_p"), feedback_of(c)),
       schedule_(d, c.network, info.seed),
       proto_s_(c.network.slow_protocol.value_or(d.protocol_slow), d.nodes_of(kSlow), "slow"),
       proto_f_(c.network.fast_protocol.value_or(d.protocol_fast), d.nodes_of(kFast), "fast"),

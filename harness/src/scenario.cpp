@@ -114,6 +114,26 @@ std::vector<double> get_vec(const toml::table &t, const std::string &key, const 
     return out;
 }
 
+std::vector<std::vector<double>> get_matrix(const toml::table &t, const std::string &key, const std::string &path,
+                                            const std::string &where) {
+    const toml::array *a = t.get(key) ? t.get(key)->as_array() : nullptr;
+    if (!a || a->empty()) fail(path, "'" + where + key + "' must be a non-empty list of rows (lists of numbers)");
+    std::vector<std::vector<double>> out;
+    for (size_t i = 0; i < a->size(); ++i) {
+        const toml::array *row = (*a)[i].as_array();
+        if (!row || row->empty()) fail(path, "'" + where + key + "' must be a non-empty list of rows (lists of numbers)");
+        std::vector<double> r;
+        for (const auto &e : *row) {
+            auto v = e.value<double>();
+            if (!v || !std::isfinite(*v)) fail(path, "'" + where + key + "[" + std::to_string(i) + "]' must hold finite numbers");
+            r.push_back(*v);
+        }
+        if (!out.empty() && r.size() != out[0].size()) fail(path, "'" + where + key + "' has rows of different lengths");
+        out.push_back(r);
+    }
+    return out;
+}
+
 InputProfile parse_input(const toml::table &t, const std::string &path, const std::string &w) {
     InputProfile p;
     const std::string kind = get_str(t, "kind", path, w);
@@ -273,6 +293,7 @@ void parse_settings(const toml::table &t, CaseSpec &c, const std::string &path, 
     if (t.get("duration_s")) c.duration_s = get_time(t, "duration_s", path, w);
     if (t.get("record_dt_s")) c.record_dt_s = get_num(t, "record_dt_s", path, w);
     c.seed = get_seed(t, path, w, c.seed);
+    if (t.get("feedback")) c.feedback = get_matrix(t, "feedback", path, w);
     if (const toml::table *init = get_table(t, "initial", path, w)) parse_initial(*init, c, path, w + "initial.");
     if (const toml::table *n = get_table(t, "network", path, w)) parse_network(*n, c.network, path, w + "network.");
     if (const toml::table *r = get_table(t, "record", path, w)) parse_record(*r, c.record, path, w + "record.");
@@ -318,7 +339,7 @@ Scenario load_scenario(const std::string &path) {
     // "baseline" (a case slug) is for the analysis side: the demo plots every
     // other case's difference from it.
     check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network", "record",
-                      "defaults", "cases", "baseline"},
+                      "feedback", "defaults", "cases", "baseline"},
                path, "");
     Scenario s;
     s.path = path;
@@ -349,7 +370,8 @@ Scenario load_scenario(const std::string &path) {
         const std::string w = "cases[" + std::to_string(i++) + "].";
         const toml::table *t = e.as_table();
         if (!t) fail(path, "'cases' must be an array of tables");
-        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial", "record"}, path, w);
+        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial", "record", "feedback"},
+                   path, w);
         CaseSpec c = base;
         c.name = get_str(*t, "name", path, w);
         c.slug = get_str(*t, "slug", path, w);

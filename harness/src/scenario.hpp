@@ -52,6 +52,9 @@ struct CaseSpec {
     double record_dt_s = 0.005;
     uint64_t seed = 1;
     std::vector<double> x_p0, z_p0;  // default: zeros
+    // State feedback K, n_u rows of n_x + n_z: u_s = u(t) - K (x_p, z_p)
+    // (empty: open loop).
+    std::vector<std::vector<double>> feedback;
     RecordSpec record;
 };
 
