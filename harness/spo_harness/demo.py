@@ -25,6 +25,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from .atomic import write_atomic, write_text_atomic
 from .certified import Certificate, case_coverage, certificate_of_binary, check_diss
 from .paths import BIN_DIR, ROOT, SCENARIOS, HarnessToolError, binary
 from .trace import Run, load_run
@@ -67,6 +68,14 @@ def run_scenario(
     return [load_run(folder / slug) for slug in slugs]
 
 
+def save_figure(fig: plt.Figure, path: Path) -> None:
+    """A PNG written through a fresh file renamed into place (never through a symlink)."""
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
+    finally:
+        plt.close(fig)
+
+
 PARTS = ("delta_x", "e_ys", "e_us", "delta_y", "e_f")
 XI = r"$|\xi|_{\mathcal{E}}$"
 
@@ -103,8 +112,7 @@ def plot(runs: list[Run], title: str, path: Path, baseline: str | None = None) -
         ax2.grid(True, which="both", alpha=0.3)
         ax2.legend()
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_diss(runs: list[Run], cert: Certificate, title: str, path: Path) -> None:
@@ -131,8 +139,7 @@ def plot_diss(runs: list[Run], cert: Certificate, title: str, path: Path) -> Non
     ax2.grid(True, which="both", alpha=0.3)
     ax2.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _shown(path: Path) -> str:
@@ -246,7 +253,7 @@ def write_markdown(
                 f"{r['run_folder']} |"
             )
     lines += ["", "Figures:", ""] + [f"- {f.name}" for f in figures] + [""]
-    path.write_text("\n".join(lines))
+    write_text_atomic(path, "\n".join(lines))
 
 
 def _certificate(
@@ -319,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
             plot_diss(runs, cert, f"{spec['name']}: |xi|_E against the bound of eqn: DISS", fig)
             figures.append(fig)
             rows += summarize(runs, None, cert, spec)
-        (args.out / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+        write_text_atomic(args.out / "summary.json", json.dumps(rows, indent=2) + "\n")
         write_markdown(rows, figures, list(certs.values()), args.out / "summary.md")
     except HarnessToolError as e:
         print(f"spo_harness.demo: error: {e}", file=sys.stderr)

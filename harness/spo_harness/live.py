@@ -120,7 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         if r.returncode != 0:
             # 3: a role lost a peer; anything else (bad input, killed): 2.
             status = max(status, 3 if r.returncode == 3 else 2)
-    print(f"live: run.lcmlog and trace.csv in {args.out / args.case}")
+    # The monitor writes its folder when it ends or loses a peer (3), not on bad input.
+    if results["monitor"].returncode in (0, 3):
+        print(f"live: run.lcmlog and trace.csv in {args.out / args.case}")
     return status
 
 

@@ -363,14 +363,7 @@ void write_json(const std::string &path, const nlohmann::ordered_json &j) {
 
 // "N records not written: a because ..., b because ..." (the true causes, each counted).
 std::string unwritten_line(const MonitorCore &m) {
-    std::string s = std::to_string(m.incomplete()) + " records not written:";
-    const char *sep = " ";
-    for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) {
-        if (m.unwritten()[i] == 0) continue;
-        s += sep + std::to_string(m.unwritten()[i]) + " because " + unwritten_phrase(static_cast<Unwritten>(i));
-        sep = ", ";
-    }
-    return s;
+    return std::to_string(m.incomplete()) + " records not written: " + m.unwritten_causes();
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -384,7 +377,8 @@ double cpu_seconds() {
     return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// One case of `run`. Returns whether its status is "ok".
+// One case of `run`. Returns false if the run failed (RunFigures::failed, or
+// an error during a summary batch).
 bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args &a, const fs::path &out) {
     const auto wall0 = std::chrono::steady_clock::now();
     const double cpu0 = cpu_seconds();
@@ -396,6 +390,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         // The same plant, network, firmware and monitor, called directly: no
         // encoding, no files; the figures as one JSON line.
         nlohmann::ordered_json j;
+        bool failed = true;
         try {
             ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
             MonitorCore mon(d, {&figures});
@@ -404,6 +399,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
             plant.run();
             mon.finish();
             j = figures.json(c, plant.counts(), mon, 0, cov);
+            failed = figures.failed(mon);
         } catch (const HarnessError &e) {
             // A batch goes on: the case's line says what went wrong.
             j["scenario"] = s.name;
@@ -415,7 +411,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         j["wall_s"] = seconds_since(wall0);
         j["cpu_s"] = cpu_seconds() - cpu0;
         std::printf("%s\n", j.dump().c_str());
-        return j["status"] == "ok";
+        return !failed;
     }
     StagedDir dir(out / c.slug);
     RunCounts counts;
@@ -460,8 +456,9 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
                 dir.dest().string().c_str());
     if (mon.incomplete() > 0) std::printf("%s/%s: %s\n", s.name.c_str(), c.slug.c_str(), unwritten_line(mon).c_str());
     const std::string status = fig["status"];
-    if (status != "ok") std::printf("%s/%s: run failed: %s\n", s.name.c_str(), c.slug.c_str(), status.c_str());
-    return status == "ok";
+    const bool failed = figures.failed(mon);
+    if (failed) std::printf("%s/%s: run failed: %s\n", s.name.c_str(), c.slug.c_str(), status.c_str());
+    return !failed;
 }
 
 int cmd_run(const Args &a) {

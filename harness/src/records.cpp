@@ -288,22 +288,22 @@ std::string RunFigures::status(const MonitorCore &m) const {
         std::snprintf(buf, sizeof buf, "diverged at t = %.6f s: the estimate is not finite", us_to_s(diverged_us_));
         return buf;
     }
-    if (all_.written == 0) {
-        std::string s = "no record written:";
-        const char *sep = " ";
-        for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) {
-            if (m.unwritten()[i] == 0) continue;
-            s += sep + std::to_string(m.unwritten()[i]) + " because " + unwritten_phrase(static_cast<Unwritten>(i));
-            sep = ", ";
-        }
-        return s;
-    }
+    if (all_.written == 0) return "no record written: " + m.unwritten_causes();
     if (!std::isfinite(all_.xi_max)) {
         std::snprintf(buf, sizeof buf, "|xi|_E is not finite at t = %.6f s (the plant state or a held value overflowed)",
                       us_to_s(all_.xi_max_us));
         return buf;
     }
+    if (all_.written < all_.records) {
+        return "incomplete: " + std::to_string(all_.records - all_.written) + " of " + std::to_string(all_.records) +
+               " records not written (" + m.unwritten_causes() + ")";
+    }
     return "ok";
+}
+
+bool RunFigures::failed(const MonitorCore &m) const {
+    const std::string s = status(m);
+    return s != "ok" && s.rfind("incomplete: ", 0) != 0;
 }
 
 namespace {

@@ -146,11 +146,13 @@ class RunFigures : public RecordSink {
   public:
     RunFigures(const Design &d, const RunInfo &info) : d_(d), info_(info) {}
     void record(const Record &r) override;
-    // "ok", or why the run's figures do not stand for the run.
+    // "ok"; "incomplete: ..." (some records not written, the figures are
+    // over the others); or why the run failed: its figures are undefined or
+    // meaningless (diverged, no record written, |xi|_E not finite).
     std::string status(const MonitorCore &m) const;
+    bool failed(const MonitorCore &m) const;
     nlohmann::ordered_json json(const CaseSpec &c, const RunCounts &k, const MonitorCore &m, int64_t unpaired,
                                 const Coverage &cov) const;
-    bool ok(const MonitorCore &m) const { return status(m) == "ok"; }
 
   private:
     const Design &d_;

@@ -575,6 +575,15 @@ void MonitorCore::pair(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estima
     ++rows_;
 }
 
+std::string MonitorCore::unwritten_causes() const {
+    std::string s;
+    for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) {
+        if (unwritten_[i] == 0) continue;
+        s += (s.empty() ? "" : ", ") + std::to_string(unwritten_[i]) + " because " + unwritten_phrase(static_cast<Unwritten>(i));
+    }
+    return s;
+}
+
 void MonitorCore::finish() {
     for (RecordSink *s : sinks_) s->finish();
 }

@@ -203,6 +203,8 @@ class MonitorCore {
     int64_t rows() const { return rows_; }
     int64_t incomplete() const;
     const int64_t *unwritten() const { return unwritten_; }
+    // "a because ..., b because ..." for every cause that left records unwritten.
+    std::string unwritten_causes() const;
 
   private:
     Unwritten why_incomplete(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es) const;

@@ -71,6 +71,7 @@ SCENARIO_ERRORS = {
     # probabilities and noise parameters out of range
     "loss 1": (TIMING, TIMING + "loss = 1.0\n", "'network.loss' must be in [0, 1)"),
     "duplicate 2": (TIMING, TIMING + "duplicate = 2.0\n", "'network.duplicate' must be in [0, 1)"),
+    "duplicate 1": (TIMING, TIMING + "duplicate = 1.0\n", "'network.duplicate' must be in [0, 1)"),
     "negative bound": ("bound = 0.01", "bound = -0.01", "'cases[0].v1.bound' must be >= 0"),
     "infinite bound": ("bound = 0.01", "bound = inf", "'cases[0].v1.bound' must be a finite"),
     "negative sigma": ("sigma = 0.01, clip = 0.02", "sigma = -0.01", "'cases[1].v1.sigma'"),
@@ -150,7 +151,7 @@ def test_the_shipped_scenarios_pass_the_same_checks(harness):
 @pytest.mark.parametrize(
     ("args", "expect"),
     [
-        (["--duration", "-1"], "--duration must be in (0, 1e+09]"),
+        (["--duration", "-1"], "--duration must be in (0, 1000000000]"),
         (["--duration", "nan"], "--duration must be a number"),
         (["--seed", "1e30"], "--seed must be an integer"),
         (["--seed", "x"], "--seed must be a number"),

@@ -245,4 +245,9 @@ def test_lost_datagrams_are_detected_and_their_records_skipped(harness, netns, t
     paired = set(truths) & estimates
     assert meta["records"] + meta["incomplete_records"] == len(paired)
     assert meta["incomplete_records"] >= len(wrong & paired)
+    # Their true cause: datagrams that never reached the observer (or, on a
+    # loaded machine, one that reached it after the truth of its instant).
+    un = meta["unwritten_records"]
+    assert un["lost_datagram"] > 0
+    assert un["lost_datagram"] + un["not_yet_applied"] == meta["incomplete_records"]
     assert np.all(tr["xi_norm"] <= tr["diss_bound"])
