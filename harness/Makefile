@@ -6,6 +6,7 @@
 #   make -C harness spy    lcm-spy with the generated Java types
 #   make -C harness bench  real-time factors of full-record and summary runs
 #   make -C harness soak   24 h simulated on both designs across 21 timer wraps -> build/soak/
+#   make -C harness fuzz-replay / fuzz   the datagram fuzz target (harness/fuzz.mk)
 # Needs the designs first: `make designs` at the top level.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -120,6 +121,8 @@ $(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c:
 # The firmware archives come from the firmware Makefile (always asked, it
 # knows when they are up to date).
 $(SPO_LIB_F32) $(SPO_LIB_Q): firmware
+
+include $(HARNESS_DIR)/fuzz.mk
 
 # --- demo, live, spy ------------------------------------------------------
 demo: all

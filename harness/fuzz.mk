@@ -1,0 +1,83 @@
+# Fuzzing the observer node's datagram decoding (included by harness/Makefile):
+#   make -C harness fuzz-replay   the target through a plain driver under
+#                                 ASan+UBSan (g++), over tests/harness/corpus/fuzz
+#                                 and seeded mutations of it; part of make test
+#   make -C harness fuzz          coverage-guided libFuzzer runs (clang; `make fuzz`
+#                                 at the top level installs it), FUZZ_SECONDS each
+#                                 (default 120)
+# Variants: the paper design (float and fixed point) and the multinode design
+# (float). Crashing inputs land in build/harness/fuzz/artifacts-<variant>/;
+# add each to tests/harness/corpus/fuzz/ (generate.py --fuzz-seed) to keep it
+# replayed.
+FUZZ_DIR      := $(HB)/fuzz
+FUZZ_SEEDS    := $(ROOT)/tests/harness/corpus/fuzz
+FUZZ_SECONDS  ?= 120
+FUZZ_VARIANTS := paper-f32 paper-q multinode-f32
+CLANGXX       ?= clang++
+CLANG         ?= clang
+SAN           := -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+# The replay build (in make test) at -O0: it compiles four times faster and
+# runs only a few thousand inputs; libFuzzer at -O1.
+SAN_replay    := -O0 $(SAN)
+SAN_libfuzzer := -O1 $(SAN)
+FUZZ_CXXFLAGS := -std=c++17 -Wall -Wextra -Wpedantic -Wshadow -Werror
+FUZZ_HDRS     := $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
+
+.PHONY: fuzz fuzz-build fuzz-replay
+
+# $(1) tool (replay: g++, libfuzzer: clang), $(2) C++ compiler, $(3) C
+# compiler, $(4) extra flags for the harness objects, $(5) link flags
+define fuzztool
+$(FUZZ_DIR)/$(1)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(FUZZ_HDRS)
+	@mkdir -p $$(@D)
+	$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(4) -c $$< -o $$@
+endef
+
+# $(1) tool, $(2) design, $(3) build, $(4) -DSPO_FIXED=1 or empty, $(5) C++,
+# $(6) C compiler, $(7) flags of the target object, $(8) link flags, $(9) driver object
+define fuzzvariant
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(FUZZ_HDRS) $(DESIGN_ROOT)/$(2)/firmware/spo_design.h $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(4) $(10) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp $(FUZZ_HDRS)
+	@mkdir -p $$(@D)
+	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(7) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(2)/design.json"' -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo_design.o: $(DESIGN_ROOT)/$(2)/firmware/spo_design.c $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(6) $(SPO_STD) $(SAN_$(1)) $(10) -Wall -Wextra -Werror $(4) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(6) $(SPO_STD) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(addprefix $(FUZZ_DIR)/$(1)/common/,$(addsuffix .o,$(COMMON_SRCS))) \
+    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) fuzz_datagram.o spo_design.o spo.o) $(9)
+	$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
+endef
+
+# The plain driver (in make test).
+$(FUZZ_DIR)/replay/replay_main.o: $(HARNESS_DIR)/src/fuzz/replay_main.cpp
+	@mkdir -p $(@D)
+	$(CXX) $(FUZZ_CXXFLAGS) $(SAN_replay) -c $< -o $@
+$(eval $(call fuzztool,replay,$(CXX),$(CC),))
+$(foreach v,$(FUZZ_VARIANTS),$(eval $(call fuzzvariant,replay,$(word 1,$(subst -, ,$(v))),$(word 2,$(subst -, ,$(v))),$(if $(findstring -q,$(v)),-DSPO_FIXED=1,),$(CXX),$(CC),,,$(FUZZ_DIR)/replay/replay_main.o,)))
+
+fuzz-replay: $(foreach v,$(FUZZ_VARIANTS),$(FUZZ_DIR)/replay/fuzz-$(v))
+	@for v in $(FUZZ_VARIANTS); do echo "fuzz-replay $$v"; $(FUZZ_DIR)/replay/fuzz-$$v $(FUZZ_SEEDS); done
+
+# libFuzzer (clang): the target object with -fsanitize=fuzzer, the rest
+# instrumented for coverage without libFuzzer's main.
+$(eval $(call fuzztool,libfuzzer,$(CLANGXX),$(CLANG),-fsanitize=fuzzer-no-link))
+$(foreach v,$(FUZZ_VARIANTS),$(eval $(call fuzzvariant,libfuzzer,$(word 1,$(subst -, ,$(v))),$(word 2,$(subst -, ,$(v))),$(if $(findstring -q,$(v)),-DSPO_FIXED=1,),$(CLANGXX),$(CLANG),-fsanitize=fuzzer,-fsanitize=fuzzer,,-fsanitize=fuzzer-no-link)))
+
+fuzz-build:
+	@command -v $(CLANGXX) >/dev/null || { echo "harness fuzz: $(CLANGXX) not found; \`make fuzz\` at the top level installs it" >&2; exit 2; }
+	$(MAKE) $(foreach v,$(FUZZ_VARIANTS),$(FUZZ_DIR)/libfuzzer/fuzz-$(v))
+
+fuzz: fuzz-build
+	@for v in $(FUZZ_VARIANTS); do \
+	  mkdir -p $(FUZZ_DIR)/corpus-$$v $(FUZZ_DIR)/artifacts-$$v; \
+	  echo "== harness fuzz-$$v for $(FUZZ_SECONDS) s"; \
+	  $(FUZZ_DIR)/libfuzzer/fuzz-$$v -max_total_time=$(FUZZ_SECONDS) -max_len=8192 -timeout=20 \
+	    -print_final_stats=1 -artifact_prefix=$(FUZZ_DIR)/artifacts-$$v/ \
+	    $(FUZZ_DIR)/corpus-$$v $(FUZZ_SEEDS) 2>&1 | grep -E 'DONE|INITED|stat::|ERROR|SUMMARY|artifact|Test unit written' ; \
+	  st=$${PIPESTATUS[0]}; [ $$st -eq 0 ] || { echo "harness fuzz-$$v: failure (exit $$st)" >&2; exit 1; }; \
+	done
