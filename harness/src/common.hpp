@@ -23,7 +23,8 @@ class HarnessError : public std::runtime_error {
 // firmware's timestamps, so that every instant the network produces is
 // exactly representable for spo_receive / spo_advance. The firmware itself
 // sees the target's wrapping 32-bit tick: (t0_us + t) mod 2^32 (FwClock).
-inline double us_to_s(int64_t us) { return static_cast<double>(us) * 1e-6; }
+// Division, not a multiplication by 1e-6: correctly rounded (0.2 s prints as 0.2).
+inline double us_to_s(int64_t us) { return static_cast<double>(us) / 1e6; }
 inline int64_t s_to_us(double s) { return static_cast<int64_t>(s * 1e6 + (s >= 0 ? 0.5 : -0.5)); }
 
 // Largest time a scenario may name, seconds: 1e9 s keeps every instant an

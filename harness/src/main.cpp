@@ -385,7 +385,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
     const RunInfo info = make_info(s, c, d, a, "deterministic");
     const std::string &mode = c.record.mode;
     const Coverage cov = coverage(d, c);
-    RunFigures figures(d, info);
+    RunFigures figures(info);
     if (mode == "summary") {
         // The same plant, network, firmware and monitor, called directly: no
         // encoding, no files; the figures as one JSON line.

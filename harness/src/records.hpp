@@ -144,7 +144,7 @@ Coverage coverage(const Design &d, const CaseSpec &c);
 // The run's figures (summary line, run.json "figures").
 class RunFigures : public RecordSink {
   public:
-    RunFigures(const Design &d, const RunInfo &info) : d_(d), info_(info) {}
+    explicit RunFigures(const RunInfo &info) : info_(info) {}
     void record(const Record &r) override;
     // "ok"; "incomplete: ..." (some records not written, the figures are
     // over the others); or why the run failed: its figures are undefined or
@@ -155,7 +155,6 @@ class RunFigures : public RecordSink {
                                 const Coverage &cov) const;
 
   private:
-    const Design &d_;
     const RunInfo &info_;
     Extremes all_, last_fifth_;
     Tally tally_;

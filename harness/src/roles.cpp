@@ -341,7 +341,7 @@ void LivePlantLink::pace(int64_t t_us) {
 // ------------------------------------------------------------- observer core
 
 ObserverCore::ObserverCore(const Design &d, uint32_t t0_tick, bool drain_on_arrival)
-    : d_(d), fw_(firmware_info()), t0_(t0_tick), obs_(t0_tick), drain_on_arrival_(drain_on_arrival) {
+    : fw_(firmware_info()), t0_(t0_tick), obs_(t0_tick), drain_on_arrival_(drain_on_arrival) {
     applied_seq_.assign(d.nodes.size(), -1);
     received_seq_.assign(d.nodes.size(), -1);
     fate_.assign(d.nodes.size(), kFateNone);
@@ -354,7 +354,7 @@ void ObserverCore::refuse(const std::string &why, int node, int32_t seq) {
         fate_[static_cast<size_t>(node)] = kFateRefused;
     }
     // One line per refused message, at most 20, so a flood cannot fill the terminal.
-    if (reject_reports_ < 20) {
+    if (reject_reports_ < kMaxRejectReports) {
         std::fprintf(stderr, "spo-harness observer: rejected: %s\n", why.c_str());
         ++reject_reports_;
     }
@@ -391,6 +391,14 @@ void ObserverCore::packet(const spo_lcm::spo_packet_t &p) {
     // only keeps the firmware queue (SPO_QUEUE_LEN) from overflowing when
     // many packets arrive between two recording instants.
     if (drain_on_arrival_) advance_to(p.arrival_utime);
+}
+
+void ObserverCore::offer(const spo_lcm::spo_packet_t &p) {
+    try {
+        packet(p);
+    } catch (const HarnessError &e) {
+        refuse(e.what(), p.node, p.seq);
+    }
 }
 
 void ObserverCore::advance_to(int64_t t_us) {
@@ -431,9 +439,12 @@ const spo_lcm::spo_estimate_t &ObserverCore::estimate(int64_t t_us) {
 // ------------------------------------------------------------- observer role
 
 ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival, uint32_t t0_tick)
-    : d_(d), bus_(bus), fw_(firmware_info()), core_(std::make_unique<ObserverCore>(d, t0_tick, drain_on_arrival)) {
-    bus_.subscribe(kChPacket, [this](const std::string &, const void *data, size_t len, int64_t) { on_packet(data, len); });
-    bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_truth(data, len); });
+    : bus_(bus), fw_(firmware_info()), core_(std::make_unique<ObserverCore>(d, t0_tick, drain_on_arrival)) {
+    auto datagram = [this](const std::string &ch, const void *data, size_t len, int64_t) {
+        if (const spo_lcm::spo_estimate_t *e = observe_datagram(*core_, ch, data, len)) bus_.publish(kChEstimate, *e);
+    };
+    bus_.subscribe(kChPacket, datagram);
+    bus_.subscribe(kChTruth, datagram);
     bus_.subscribe(kChRun, [this, exit_on_end](const std::string &ch, const void *data, size_t len, int64_t) {
         try {
             const auto h = decode<spo_lcm::spo_run_header_t>(data, len, ch);
@@ -450,27 +461,24 @@ ObserverRole::ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool dra
     });
 }
 
-void ObserverRole::on_packet(const void *data, size_t len) {
-    spo_lcm::spo_packet_t p;
-    try {
-        p = decode<spo_lcm::spo_packet_t>(data, len, kChPacket);
-    } catch (const HarnessError &e) {
-        core_->refuse(e.what(), -1, 0);
-        return;
+const spo_lcm::spo_estimate_t *observe_datagram(ObserverCore &core, const std::string &channel, const void *data, size_t len) {
+    if (channel == kChPacket) {
+        spo_lcm::spo_packet_t p;
+        try {
+            p = decode<spo_lcm::spo_packet_t>(data, len, kChPacket);
+        } catch (const HarnessError &e) {
+            core.refuse(e.what(), -1, 0);
+            return nullptr;
+        }
+        core.offer(p);
+        return nullptr;
     }
-    try {
-        core_->packet(p);
-    } catch (const HarnessError &e) {
-        core_->refuse(e.what(), p.node, p.seq);
-    }
-}
-
-void ObserverRole::on_truth(const void *data, size_t len) {
     try {
         const auto tr = decode<spo_lcm::spo_truth_t>(data, len, kChTruth);
-        bus_.publish(kChEstimate, core_->estimate(tr.utime));
+        return &core.estimate(tr.utime);
     } catch (const HarnessError &e) {
-        core_->refuse(e.what(), -1, 0);
+        core.refuse(e.what(), -1, 0);
+        return nullptr;
     }
 }
 
@@ -660,12 +668,6 @@ void ErrorPublisher::record(const Record &r) {
 
 // ---------------------------------------------------------------- direct link
 
-void DirectLink::packet(const spo_lcm::spo_packet_t &p) {
-    try {
-        obs_.packet(p);
-    } catch (const HarnessError &e) {
-        obs_.refuse(e.what(), p.node, p.seq);
-    }
-}
+void DirectLink::packet(const spo_lcm::spo_packet_t &p) { obs_.offer(p); }
 
 }  // namespace spoh

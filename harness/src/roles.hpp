@@ -127,10 +127,14 @@ class ObserverCore {
     // (the caller counts it with refuse()).
     void packet(const spo_lcm::spo_packet_t &p);
     void refuse(const std::string &why, int node, int32_t seq);
+    // packet(), a refusal counted rather than thrown.
+    void offer(const spo_lcm::spo_packet_t &p);
     // spo_advance to t_us, then the estimate, held values and diagnostics.
     const spo_lcm::spo_estimate_t &estimate(int64_t t_us);
     int32_t rejected_messages() const { return rejected_; }
     uint32_t t0_tick() const { return t0_; }
+    // No stderr line for refused messages (the fuzz target sends thousands).
+    void quiet() { reject_reports_ = kMaxRejectReports; }
 
   private:
     struct Queued {
@@ -141,11 +145,11 @@ class ObserverCore {
     void advance_to(int64_t t_us);
     void check_tick_span(int64_t t_us, const char *what) const;
 
-    const Design &d_;
     FwInfo fw_;
     uint32_t t0_;
     FwObserver obs_;
     bool drain_on_arrival_;
+    static constexpr int32_t kMaxRejectReports = 20;
     int32_t rejected_ = 0;
     int32_t reject_reports_ = 0;
     // Which packet of each node the firmware holds, mirrored from its rules:
@@ -259,6 +263,13 @@ class LivePlantLink : public BusPlantLink {
     PlantRole *plant_ = nullptr;
 };
 
+// What the observer node does with one datagram received on `channel`
+// (SPO_PACKET or SPO_TRUTH): decode it, check it, hand it to the firmware,
+// or refuse and count it. Returns the estimate to publish after a truth,
+// nullptr otherwise. Never throws for bad input (the live observer's and the
+// fuzz target's entry point).
+const spo_lcm::spo_estimate_t *observe_datagram(ObserverCore &core, const std::string &channel, const void *data, size_t len);
+
 class ObserverRole {
   public:
     ObserverRole(const Design &d, Bus &bus, bool exit_on_end, bool drain_on_arrival, uint32_t t0_tick);
@@ -267,10 +278,6 @@ class ObserverRole {
     int32_t rejected_messages() const { return core_->rejected_messages(); }
 
   private:
-    void on_packet(const void *data, size_t len);
-    void on_truth(const void *data, size_t len);
-
-    const Design &d_;
     Bus &bus_;
     FwInfo fw_;
     std::unique_ptr<ObserverCore> core_;
