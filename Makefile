@@ -33,7 +33,7 @@ help:
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make soak    24 h simulated on both designs across 21 timer wraps -> build/soak/soak.json"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
-	@echo "make fuzz    libFuzzer run over the firmware API (FUZZ_SECONDS=n; installs clang)"
+	@echo "make fuzz    libFuzzer runs over the firmware API and the harness's datagram decoding (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
 
 deps: deps-apt deps-venv
@@ -93,6 +93,7 @@ test: deps
 	$(PY) -m pytest -q tests/host_design
 	$(MAKE) designs
 	$(MAKE) -j$(JOBS) -C harness all
+	$(MAKE) -j$(JOBS) -C harness fuzz-replay
 	$(PY) -m pytest -q tests/harness
 
 demo: designs
@@ -115,9 +116,10 @@ soak: designs
 # Fuzzing needs clang's libFuzzer runtime; it is not part of `make test`.
 FUZZ_PACKAGES := clang libclang-rt-14-dev
 
-fuzz: deps
+fuzz: deps designs
 	@$(MAKE) --no-print-directory deps-apt APT_PACKAGES="$(FUZZ_PACKAGES)"
 	$(MAKE) -C firmware fuzz
+	$(MAKE) -C harness fuzz
 
 live: designs
 	$(MAKE) -j$(JOBS) -C harness all
