@@ -138,7 +138,8 @@ def test_bad_scenario_gives_one_line_naming_the_problem(harness, tmp_path, name)
 def test_the_shipped_scenarios_pass_the_same_checks(harness):
     for scenario, design in [
         ("paper_inputs", "paper"), ("paper_noise", "paper"), ("profiles", "paper"),
-        ("live", "paper"), ("multinode", "multinode"),
+        ("live", "paper"), ("multinode", "multinode"), ("soak", "paper"),
+        ("soak_multinode", "multinode"),
     ]:  # fmt: skip
         proc = harness.cmd(
             "run", "--scenario", str(SCENARIOS / f"{scenario}.toml"),

@@ -1,6 +1,6 @@
 """The paper's simulation section (scenarios (i) and (ii)) reproduced by the harness.
 
-The paper design's slowest error mode is near -0.0022 (NOTES.md), so every
+The paper design's slowest error mode is near -0.0022 /s (docs/harness.md), so every
 comparison is made between cases of the same 40 s run, not against an
 absolute final value."""
 
