@@ -21,7 +21,7 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
-        bench fuzz lint live spy clean help
+        bench soak fuzz lint live spy clean help
 
 all: firmware
 
@@ -32,8 +32,9 @@ help:
 	@echo "make designs the example designs the harness uses (rebuilt when their inputs change)"
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
+	@echo "make soak    24 h simulated on both designs across 21 timer wraps -> build/soak/soak.json"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
-	@echo "make fuzz    libFuzzer run over the firmware API (FUZZ_SECONDS=n; installs clang)"
+	@echo "make fuzz    libFuzzer runs over the firmware API and the harness's datagram decoding (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
 
 deps: deps-apt deps-venv
@@ -107,6 +108,7 @@ test: deps
 	$(PY) -m pytest -q tests/host_design
 	$(MAKE) designs
 	$(MAKE) -j$(JOBS) -C harness all
+	$(MAKE) -j$(JOBS) -C harness fuzz-replay
 	$(PY) -m pytest -q tests/harness
 
 demo: deps
@@ -122,12 +124,18 @@ bench: deps designs
 	$(PY) -m host_design.bench
 	$(MAKE) -C harness bench
 
+# 24 h of simulated time per design and build (several minutes); not part of `make test`.
+soak: designs
+	$(MAKE) -j$(JOBS) -C harness all
+	$(MAKE) -C harness soak
+
 # Fuzzing needs clang's libFuzzer runtime; it is not part of `make test`.
 FUZZ_PACKAGES := clang libclang-rt-14-dev
 
-fuzz: deps
+fuzz: deps designs
 	@$(MAKE) --no-print-directory deps-apt APT_PACKAGES="$(FUZZ_PACKAGES)"
 	$(MAKE) -C firmware fuzz
+	$(MAKE) -C harness fuzz
 
 live: deps
 	@$(LOCKED) $(MAKE) --no-print-directory designs

@@ -4,7 +4,9 @@
 #   make -C harness demo   the paper's two scenarios -> build/demo/
 #   make -C harness live   a live run over UDP multicast (ttl=0), wall-clock paced
 #   make -C harness spy    lcm-spy with the generated Java types
-#   make -C harness bench  real-time factor of deterministic runs (target >= 100x)
+#   make -C harness bench  real-time factors of full-record and summary runs
+#   make -C harness soak   24 h simulated on both designs across 21 timer wraps -> build/soak/
+#   make -C harness fuzz-replay / fuzz   the datagram fuzz target (harness/fuzz.mk)
 # Needs the designs first: `make designs` at the top level.
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
@@ -41,9 +43,12 @@ CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
 LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
 
-# design.cpp (the compiled-in design, spo_model.h) and main.cpp (the default
-# design.json path) are built per design; everything else once.
-COMMON_SRCS := sha256 scenario signals plant network errors lcm_io roles
+# Every source in src/ is built once, except main.cpp and design.cpp (per
+# design: the default design.json path, the compiled-in design spo_model.h)
+# and the fw_*.cpp files that include spo.h (per design and firmware build).
+ALL_SRCS    := $(basename $(notdir $(wildcard $(HARNESS_DIR)/src/*.cpp)))
+FW_SRCS     := $(filter fw_%,$(ALL_SRCS))
+COMMON_SRCS := $(filter-out main design fw_%,$(ALL_SRCS))
 COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
 VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
 BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
@@ -54,7 +59,7 @@ SPEED       ?= 1
 LIVE_SCENARIO ?= $(HARNESS_DIR)/scenarios/live.toml
 LIVE_CASE   ?= u_ramp
 
-.PHONY: all lcmtypes firmware bins demo live spy jar bench clean
+.PHONY: all lcmtypes firmware bins demo live spy jar bench soak clean
 all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
 
 firmware:
@@ -106,7 +111,7 @@ $(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/s
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
 
-$(OBJ)/$(1)-$(2)/fw_binding.o: $(HARNESS_DIR)/src/fw_binding.cpp $(HARNESS_DIR)/src/fw_binding.hpp $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS)
+$(OBJ)/$(1)-$(2)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS) $(STAMP)
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
@@ -114,7 +119,7 @@ $(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIG
 	@mkdir -p $$(@D)
 	$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(OBJ)/$(1)-$(2)/main.o $(OBJ)/$(1)-$(2)/fw_binding.o $(OBJ)/$(1)-$(2)/spo_design.o $(4)
+$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(OBJ)/$(1)-$(2)/main.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4)
 	@mkdir -p $$(@D)
 	$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
 endef
@@ -131,6 +136,8 @@ $(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c $(
 $(SPO_LIB_F32) $(SPO_LIB_Q) &: $(SPO_SRCS) $(SPO_HDRS) $(ROOT)/firmware/Makefile $(ROOT)/firmware/spo.mk
 	$(MAKE) -C $(ROOT)/firmware lib
 
+include $(HARNESS_DIR)/fuzz.mk
+
 # --- demo, live, spy ------------------------------------------------------
 demo: all
 	$(PY) -m spo_harness.demo --bin-dir $(BIN) --out $(BUILD)/demo \
@@ -143,6 +150,9 @@ live: $(BIN)/spo-harness-paper-f32
 
 bench: all
 	$(PY) -m spo_harness.bench --bin-dir $(BIN)
+
+soak: all
+	$(PY) -m spo_harness.soak --bin-dir $(BIN) --out $(BUILD)/soak
 
 jar: $(JAR)
 $(JAR): $(STAMP)
@@ -162,4 +172,4 @@ spy: $(JAR)
 	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
 clean:
-	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live
+	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live $(BUILD)/soak

@@ -98,6 +98,13 @@ static const double spo_model_epsilon = {c_double(plant.epsilon)};
     for k, v in scalars.items():
         parts.append(f"static const double spo_model_{k} = {c_double(v)};\n")
     parts.append(
+        "\n/* The certificate: it holds for this eps (eps_certified), so does eqn: DISS\n"
+        " * (diss_certified), possibly for v2 = 0 only (diss_assumes_v2_zero). */\n"
+        f"static const int spo_model_eps_certified = {int(cert.certified)};\n"
+        f"static const int spo_model_diss_certified = {int(cert.certified)};\n"
+        f"static const int spo_model_diss_assumes_v2_zero = {int(cert.assumes_v2_zero)};\n"
+    )
+    parts.append(
         f"\nstatic const int spo_model_q_sig = {d.fixed.q_sig};\n"
         f"static const int spo_model_q_coef = {d.fixed.q_coef};\n\n#endif /* SPO_MODEL_H */\n"
     )

@@ -78,6 +78,9 @@ Design compiled_design() {
     d.gamma_udot = spo_model_gamma_udot;
     d.diss_k = spo_model_diss_k;
     d.diss_rate = spo_model_diss_rate;
+    d.eps_certified = spo_model_eps_certified != 0;
+    d.diss_certified = spo_model_diss_certified != 0;
+    d.diss_assumes_v2_zero = spo_model_diss_assumes_v2_zero != 0;
     d.q_sig = spo_model_q_sig;
     d.q_coef = spo_model_q_coef;
     return d;
