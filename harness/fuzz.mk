@@ -39,6 +39,9 @@ define fuzzvariant
 $(FUZZ_DIR)/$(1)/$(2)-$(3)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(FUZZ_HDRS) $(DESIGN_ROOT)/$(2)/firmware/spo_design.h $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(4) $(10) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/design.o: $(HARNESS_DIR)/src/design.cpp $(FUZZ_HDRS) $(DESIGN_ROOT)/$(2)/harness/spo_model.h
+	@mkdir -p $$(@D)
+	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(10) -I$(DESIGN_ROOT)/$(2)/harness -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/$(2)-$(3)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp $(FUZZ_HDRS)
 	@mkdir -p $$(@D)
 	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(7) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(2)/design.json"' -c $$< -o $$@
@@ -49,7 +52,7 @@ $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(6) $(SPO_STD) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(addprefix $(FUZZ_DIR)/$(1)/common/,$(addsuffix .o,$(COMMON_SRCS))) \
-    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) fuzz_datagram.o spo_design.o spo.o) $(9)
+    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9)
 	$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef
 
