@@ -48,12 +48,27 @@ def test_the_stored_corpus_is_what_the_generator_writes(tmp_path):
             assert {k: len(v) for k, v in fresh.items()} == {k: len(v) for k, v in stored.items()}
 
 
+@pytest.fixture(scope="module")
+def fresh_corpus(tmp_path_factory, harness):
+    """The corpus as the generator writes it for the designs built now: the stored
+    logs carry the design's SHA-256 in their run header, and any change of a design
+    (its note, a certificate) makes a replay of them a design mismatch instead of
+    the hostile case they are for."""
+    out = tmp_path_factory.mktemp("corpus")
+    proc = subprocess.run(
+        [sys.executable, str(CORPUS / "generate.py"), "--out", str(out)],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c["name"] for c in CASES])
-def test_corpus_case(harness, case):
+def test_corpus_case(harness, fresh_corpus, case):
     exe = harness.exe(case.get("design", "paper"), case.get("build", "f32"))
-    before = sorted(p.name for p in CORPUS.iterdir())
+    before = sorted(p.name for p in fresh_corpus.iterdir())
     proc = subprocess.run([str(exe), *case["args"]], capture_output=True, text=True,
-                          check=False, cwd=CORPUS)  # fmt: skip
+                          check=False, cwd=fresh_corpus)  # fmt: skip
     assert proc.returncode == case["exit"], proc.stdout + proc.stderr
     if "stderr" in case:
         assert proc.stderr.strip().splitlines() == [case["stderr"]]
@@ -63,7 +78,7 @@ def test_corpus_case(harness, case):
         assert json.loads(line)["status"] == case["status"]
     if "stdout" in case:
         assert proc.stdout == case["stdout"] and proc.stderr == ""
-    assert sorted(p.name for p in CORPUS.iterdir()) == before  # nothing written
+    assert sorted(p.name for p in fresh_corpus.iterdir()) == before  # nothing written
 
 
 def test_the_fuzz_seeds_are_replayed(harness):
