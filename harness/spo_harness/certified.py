@@ -27,6 +27,8 @@ from .trace import Run
 OUTSIDE_MODEL = ("loss", "duplicate", "delay_s", "jitter_s")
 # A MIATI below the design's widens the interval set the certificate is for.
 MIATI_KEYS = {"tau_miati_s": "tau_miati_s", "tau_miati_f": "tau_miati_f"}
+# The certified (tau_miati, tau_mati) box of each channel (design.json `timing`).
+BOX_KEYS = ("tau_miati_s", "tau_mati_s", "tau_miati_f", "tau_mati_f")
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,12 @@ class Certificate:
     diss_certified: bool
     assumes_v2_zero: bool
     protocols: dict[str, str]  # channel ("slow", "fast") -> protocol kind
-    timing: dict[str, float]
+    timing: dict[str, float]  # BOX_KEYS -> seconds
+
+    def box(self, channel: str) -> tuple[float, float]:
+        """The certified (tau_miati, tau_mati) of a channel ("slow" or "fast"), seconds."""
+        c = channel[0]
+        return self.timing[f"tau_miati_{c}"], self.timing[f"tau_mati_{c}"]
 
     @property
     def certified(self) -> bool:
@@ -96,7 +103,7 @@ def read_certificate(path: Path) -> Certificate:
         diss_certified=_flag(raw, "diss.certified"),
         assumes_v2_zero=_flag(raw, "diss.assumes_v2_zero"),
         protocols=protocols,
-        timing={k: _number(raw, f"timing.{k}") for k in MIATI_KEYS.values()},
+        timing={k: _number(raw, f"timing.{k}") for k in BOX_KEYS},
     )
 
 
