@@ -84,12 +84,13 @@ $(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
 
 # main.cpp bakes in the default design.json path, so it is built per design,
-# and again whenever DESIGN_ROOT changes (the stamp file holds its value).
-DESIGN_STAMP := $(OBJ)/design_root
-$(shell mkdir -p $(OBJ); [ "$$(cat $(DESIGN_STAMP) 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $(DESIGN_STAMP))
+# and again whenever DESIGN_ROOT changes for that design (one stamp file per
+# design holds its value, so that building another design from another
+# DESIGN_ROOT, as campaigns do, leaves the others' objects alone).
+$(foreach d,$(DESIGNS),$(shell mkdir -p $(OBJ); [ "$$(cat $(OBJ)/design_root-$(d) 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $(OBJ)/design_root-$(d)))
 
 define variant
-$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP) $(DESIGN_STAMP)
+$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP) $(OBJ)/design_root-$(1)
 	@mkdir -p $$(@D)
 	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
 
