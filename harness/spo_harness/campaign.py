@@ -1,0 +1,207 @@
+"""spo-campaign: thousands of firmware-in-the-loop runs on Dask, from one machine to a cluster.
+
+    python -m spo_harness.campaign CAMPAIGN.toml [--out DIR] [--scheduler tcp://host:port]
+                                   [--workers N] [--cache DIR] [--quiet]
+
+Reads a campaign file (docs/harness.md, "Campaigns"), makes and builds the
+designs it needs (cached), runs every combination of its axes with the
+harness in summary mode on a Dask LocalCluster (default: one worker per core)
+or the scheduler named, streams each finished task into
+DIR/parts/*.parquet and writes DIR/results.parquet, one figure per axis and
+DIR/summary.md. A campaign with an [adversarial] section searches for the
+worst transmission schedule instead (spo_harness.adversarial). Run again, it
+runs only the tasks whose inputs changed. Exit status: 0 done, 1 a certified
+run broke its bound, 2 bad input (nothing run), 130 interrupted (every
+finished task kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from .campaign_designs import DEFAULT_CACHE, Variant, prepare
+from .campaign_engine import Engine, stderr_progress
+from .campaign_file import DESIGN_AXES, Campaign, CampaignError, load_campaign
+from .campaign_store import ResultStore, write_atomic
+from .campaign_tasks import Task, build_runs, build_tasks
+from .paths import BUILD, HarnessToolError
+
+
+@dataclass
+class Outcome:
+    """What one invocation did."""
+
+    out: Path
+    table: pa.Table
+    tasks: int
+    tasks_run: int
+    runs_run: int
+    wall_s: float
+    interrupted: bool = False
+    violations: int = 0  # certified runs whose |xi|_E exceeded the bound of eqn: DISS
+
+
+def violations(table: pa.Table) -> int:
+    """Runs the theorem covers whose largest |xi|_E / DISS bound exceeded 1."""
+    if table.num_rows == 0 or "max_ratio_diss" not in table.column_names:
+        return 0
+    cov = table.column("covered").to_pylist()
+    ratio = table.column("max_ratio_diss").to_pylist()
+    return sum(1 for c, r in zip(cov, ratio, strict=True) if c and r is not None and r > 1)
+
+
+def _describe(variants: dict[Any, Variant]) -> list[dict[str, Any]]:
+    return [
+        {
+            "key": v.key,
+            "design": v.name,
+            "plant": str(v.plant) if v.plant else None,
+            "eps": v.cert.eps,
+            "eps_star": v.cert.eps_star,
+            "flow": v.flow,
+            "certified": v.cert.certified,
+            "verdict": v.cert.verdict(),
+            "box": {ch: list(v.cert.box(ch)) for ch in ("slow", "fast")},
+            "design_json": str(v.cert.path),
+            "binaries": {b: str(p) for b, p in v.binaries.items()},
+        }
+        for v in variants.values()
+    ]
+
+
+def run_grid(
+    campaign: Campaign,
+    engine: Engine,
+    variants: dict[Any, Variant],
+    store: ResultStore,
+    quiet: bool = False,
+) -> tuple[list[Task], int, int]:
+    """Every task of the campaign's axes that has no stored result; (tasks, run, runs run)."""
+    tasks = build_tasks(build_runs(campaign, variants), campaign.batch)
+    pending = [t for t in tasks if not store.done(t.key, t.size)]
+    progress = stderr_progress(campaign.name, sum(t.size for t in pending), quiet)
+    engine.run(pending, lambda t, rows: store.write(t.key, rows), progress)
+    return tasks, len(pending), sum(t.size for t in pending)
+
+
+def run_campaign(
+    path: Path,
+    out: Path | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    cache: Path = DEFAULT_CACHE,
+    quiet: bool = False,
+) -> Outcome:
+    """Run a campaign file; see the module docstring. KeyboardInterrupt propagates after the
+    table of everything finished so far has been written."""
+    from . import adversarial, campaign_report  # matplotlib only where figures are made
+
+    t0 = time.perf_counter()
+    campaign = load_campaign(path)
+    if campaign.adversarial is not None:
+        for a in campaign.axes:
+            if a.name not in (*DESIGN_AXES, "build"):
+                raise CampaignError(
+                    f"campaign {path}: an [adversarial] campaign takes only the axes eps, flow "
+                    f"and build (it searches the schedule itself), not {a.name}"
+                )
+    store = ResultStore(out or BUILD / "campaigns" / campaign.name)
+    tasks: list[Task] = []
+    n_run = runs_run = 0
+    interrupted = False
+    with Engine(scheduler, workers) as engine:
+        variants = prepare(campaign, cache)
+        write_atomic(
+            store.out / "campaign.json",
+            (
+                json.dumps(
+                    {
+                        "campaign": str(campaign.path),
+                        "name": campaign.name,
+                        "designs": _describe(variants),
+                    },
+                    indent=2,
+                )
+                + "\n"
+            ).encode(),
+        )
+        try:
+            if campaign.adversarial is None:
+                tasks, n_run, runs_run = run_grid(campaign, engine, variants, store, quiet)
+            else:
+                tasks, n_run, runs_run = adversarial.run_search(
+                    campaign, engine, variants, store, quiet
+                )
+        except KeyboardInterrupt:
+            interrupted = True
+    table = store.write_table([t.key for t in tasks])
+    outcome = Outcome(
+        store.out,
+        table,
+        len(tasks),
+        n_run,
+        runs_run,
+        time.perf_counter() - t0,
+        interrupted,
+        violations(table),
+    )
+    if interrupted:
+        raise KeyboardInterrupt(outcome)
+    campaign_report.write_report(campaign, variants, table, store.out)
+    if campaign.adversarial is not None:
+        adversarial.replay_worst(campaign, variants, table, store.out)
+    return outcome
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="spo-campaign",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("campaign", type=Path, help="campaign file (TOML)")
+    ap.add_argument("--out", type=Path, help="output folder (default: build/campaigns/<name>)")
+    ap.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:port)")
+    ap.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="design and binary cache")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    args = ap.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        print("spo-campaign: error: --workers must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        o = run_campaign(
+            args.campaign, args.out, args.scheduler, args.workers, args.cache, args.quiet
+        )
+    except HarnessToolError as e:
+        print(f"spo-campaign: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as e:
+        o = e.args[0] if e.args and isinstance(e.args[0], Outcome) else None
+        kept = f"{o.table.num_rows} finished runs kept in {o.out}" if o else "nothing kept"
+        print(f"spo-campaign: interrupted: {kept}", file=sys.stderr)
+        return 130
+    print(
+        f"spo-campaign: {o.table.num_rows} runs in {o.tasks} tasks ({o.runs_run} run now, "
+        f"{o.table.num_rows - o.runs_run} kept from before) in {o.wall_s:.1f} s -> {o.out}"
+    )
+    if o.violations:
+        print(
+            f"spo-campaign: {o.violations} runs of a certified design exceeded the bound of "
+            "eqn: DISS (see summary.md)",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

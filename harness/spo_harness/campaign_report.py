@@ -1,0 +1,267 @@
+"""Figures and summary.md of a campaign, from its result table.
+
+For each axis with more than one value, ``axis_<name>.png``: the ultimate
+bound (largest |xi|_E over the last fifth of each run) against the axis value,
+median with the 10-90 % and min-max spread over every other axis and seed; and,
+where the theorem covers runs, the largest |xi|_E / DISS bound against the
+line 1. For the seed axis, a histogram over seeds instead. ``summary.md``
+lists the designs and their certificates, run counts, a table per axis, the
+worst run and every failure reason.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+import pyarrow as pa
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from .campaign_designs import Variant
+from .campaign_file import Campaign
+from .campaign_store import write_atomic
+
+XI = r"$|\xi|_{\mathcal{E}}$"
+UB = "ub_last_fifth"
+
+
+def _col(table: pa.Table, name: str) -> list[Any]:
+    return table.column(name).to_pylist() if name in table.column_names else [None] * len(table)
+
+
+def _ok(table: pa.Table) -> np.ndarray:
+    st = _col(table, "status")
+    ub = _col(table, UB)
+    return np.array(
+        [s == "ok" and u is not None and math.isfinite(u) for s, u in zip(st, ub, strict=True)],
+        dtype=bool,
+    )
+
+
+def _label(v: Any) -> str:
+    if isinstance(v, str) and v.startswith("{"):
+        d = json.loads(v)
+        return ", ".join(f"{k}={d[k]}" for k in sorted(d))
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _save(fig: plt.Figure, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    write_atomic(path, tmp.read_bytes())
+    tmp.unlink()
+
+
+def _groups(values: list[Any], y: np.ndarray, ok: np.ndarray) -> tuple[list[Any], list[np.ndarray]]:
+    keys = list(dict.fromkeys(v for v, o in zip(values, ok, strict=True) if o))
+    return keys, [y[ok & np.array([v == k for v in values])] for k in keys]
+
+
+def plot_axis(table: pa.Table, axis: str, title: str, path: Path) -> None:
+    """Ultimate bound against one axis (spread bands), and the DISS ratio where covered."""
+    ok = _ok(table)
+    values = _col(table, f"axis_{axis}")
+    ub = np.array([u if u is not None else np.nan for u in _col(table, UB)], dtype=float)
+    keys, groups = _groups(values, ub, ok)
+    numeric = all(isinstance(k, int | float) for k in keys)
+    order = np.argsort(keys) if numeric else np.arange(len(keys))
+    keys = [keys[i] for i in order]
+    groups = [groups[i] for i in order]
+    x = np.array(keys, dtype=float) if numeric else np.arange(len(keys), dtype=float)
+    ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
+    covered = np.array([bool(c) for c in _col(table, "covered")]) & ok & np.isfinite(ratio)
+    rows = 2 if covered.any() else 1
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 4.2 * rows), dpi=110, squeeze=False, sharex=True)
+    ax = axes[0, 0]
+    q = np.array([np.percentile(g, [0, 10, 50, 90, 100]) for g in groups])
+    ax.fill_between(x, q[:, 0], q[:, 4], alpha=0.18, color="C0", label="min - max")
+    ax.fill_between(x, q[:, 1], q[:, 3], alpha=0.35, color="C0", label="10 - 90 %")
+    ax.plot(x, q[:, 2], "o-", color="C0", lw=1.4, ms=3, label="median")
+    ax.set_yscale("log")
+    ax.set_ylabel(f"ultimate bound (max {XI}, last fifth)")
+    ax.set_title(f"{title}\n{len(ub[ok])} runs; spread over every other axis and seed")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    if numeric and len(x) > 1 and x.min() > 0 and x.max() / x.min() >= 20:
+        for a in axes[:, 0]:
+            a.set_xscale("log")
+    if rows == 2:
+        ax2 = axes[1, 0]
+        rk, rg = _groups(values, ratio, covered)
+        idx = [keys.index(k) for k in rk if k in keys]
+        ax2.semilogy(
+            x[idx],
+            [g.max() for g in rg],
+            "s-",
+            color="C3",
+            ms=3,
+            label=f"worst case: max {XI} / DISS bound",
+        )
+        ax2.axhline(1.0, color="k", ls=":", lw=1, label="certified bound (ratio 1)")
+        ax2.set_ylabel(f"{XI} / bound of eqn: DISS")
+        ax2.grid(True, which="both", alpha=0.3)
+        ax2.legend(fontsize=8)
+    bottom = axes[-1, 0]
+    bottom.set_xlabel(axis)
+    if not numeric:
+        bottom.set_xticks(x, [_label(k) for k in keys], rotation=20, fontsize=7, ha="right")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_seeds(table: pa.Table, title: str, path: Path) -> None:
+    """Histogram of the ultimate bound over seeds, one per base case; the DISS ratio beside it."""
+    ok = _ok(table)
+    ub = np.array([u if u is not None else np.nan for u in _col(table, UB)], dtype=float)
+    bases = _col(table, "base")
+    ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
+    covered = np.array([bool(c) for c in _col(table, "covered")]) & ok & np.isfinite(ratio)
+    cols = 2 if covered.any() else 1
+    fig, axes = plt.subplots(1, cols, figsize=(7 * cols, 4.2), dpi=110, squeeze=False)
+    ax = axes[0, 0]
+    for k, b in enumerate(dict.fromkeys(bases)):
+        sel = ok & np.array([x == b for x in bases])
+        if sel.any():
+            ax.hist(ub[sel], bins=30, alpha=0.55, color=f"C{k}", label=f"{b} ({sel.sum()} runs)")
+    ax.set_xlabel(f"ultimate bound (max {XI}, last fifth)")
+    ax.set_ylabel("runs")
+    ax.set_title(f"{title}\nover seeds")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    if cols == 2:
+        ax2 = axes[0, 1]
+        ax2.hist(ratio[covered], bins=30, color="C3", alpha=0.7)
+        ax2.axvline(1.0, color="k", ls=":", label="certified bound (ratio 1)")
+        ax2.axvline(
+            float(ratio[covered].max()),
+            color="C3",
+            ls="--",
+            label=f"worst case {ratio[covered].max():.3g}",
+        )
+        ax2.set_xlabel(f"max {XI} / bound of eqn: DISS")
+        ax2.set_title("worst case against the certified bound")
+        ax2.legend(fontsize=8)
+        ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return _label(v)
+
+
+def write_report(
+    campaign: Campaign, variants: dict[Any, Variant], table: pa.Table, out: Path
+) -> list[Path]:
+    """Figures per axis and summary.md into `out`; the figure paths."""
+    figures: list[Path] = []
+    ok = _ok(table)
+    if ok.any():
+        for a in campaign.axes:
+            if a.name in ("build", "eps", "flow"):
+                column = a.name
+                table_a = table.append_column(f"axis_{a.name}", table.column(column))
+            else:
+                table_a = table
+            if len(a.values) < 2 and a.name != "seed":
+                continue
+            path = out / f"axis_{a.name}.png"
+            if a.name == "seed":
+                plot_seeds(table_a, campaign.title, path)
+            else:
+                plot_axis(table_a, a.name, campaign.title, path)
+            figures.append(path)
+    lines = [
+        f"# Campaign {campaign.name}",
+        "",
+        campaign.title,
+        "",
+        "## Designs",
+        "",
+        "| design | key | ε | ε* | certificate | slow box [s] | fast box [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v in variants.values():
+        s, f = v.cert.box("slow"), v.cert.box("fast")
+        lines.append(
+            f"| {v.name} | {v.key} | {v.cert.eps:.4g} | {v.cert.eps_star:.3g} | "
+            f"{v.cert.verdict()} | [{s[0]:.4g}, {s[1]:.4g}] | [{f[0]:.4g}, {f[1]:.4g}] |"
+        )
+    status = _col(table, "status")
+    diverged = sum(1 for d in _col(table, "diverged") if d)
+    covered = [bool(c) for c in _col(table, "covered")]
+    ratio = _col(table, "max_ratio_diss")
+    cov_ratio = [r for c, r, o in zip(covered, ratio, ok, strict=True) if c and o and r is not None]
+    broken = sum(1 for r in cov_ratio if r > 1)
+    lines += [
+        "",
+        "## Runs",
+        "",
+        f"- runs: {table.num_rows}; ok: {int(ok.sum())}; failed: "
+        f"{sum(1 for s in status if s != 'ok')}; diverged: {diverged}",
+        f"- runs the theorem covers (certified design, its protocols, no loss, delay "
+        f"or duplication, every interval in the certified box): {sum(covered)}",
+    ]
+    if cov_ratio:
+        verdict = f"**{broken} BROKE THE BOUND**" if broken else "none broke the bound"
+        lines.append(
+            f"- largest |xi|_E / bound of eqn: DISS over the covered runs: {max(cov_ratio):.4g} "
+            f"({verdict})"
+        )
+    ub = [u if o else None for u, o in zip(_col(table, UB), ok, strict=True)]
+    if ok.any():
+        worst = int(np.nanargmax(np.array([np.nan if u is None else u for u in ub], float)))
+        row = {k: table.column(k)[worst].as_py() for k in table.column_names}
+        keys = ["run", "base", "design_key", "build"] + [k for k in row if k.startswith("axis_")]
+        keys += [UB, "ub_whole", "max_xi", "max_ratio_diss", "diverged", "mati_flag_time_s"]
+        lines += [
+            "",
+            "## Worst run (largest ultimate bound)",
+            "",
+            "| column | value |",
+            "|---|---|",
+        ] + [f"| {k} | {_fmt(row.get(k))} |" for k in keys if k in row]
+    for a in campaign.axes:
+        col = f"axis_{a.name}" if a.name not in ("build", "eps", "flow") else a.name
+        values = _col(table, col)
+        lines += [
+            "",
+            f"## Axis {a.name}",
+            "",
+            "| value | runs ok | median ultimate bound | max ultimate bound | "
+            "max \\|xi\\|/DISS bound (covered) | failed |",
+            "|---|---|---|---|---|---|",
+        ]
+        for val in dict.fromkeys(values):
+            sel = [v == val for v in values]
+            u = [x for x, s in zip(ub, sel, strict=True) if s and x is not None]
+            r = [
+                x
+                for x, c, s, o in zip(ratio, covered, sel, ok, strict=True)
+                if s and c and o and x is not None
+            ]
+            nf = sum(1 for st, s in zip(status, sel, strict=True) if s and st != "ok")
+            lines.append(
+                f"| {_fmt(val)} | {len(u)} | {_fmt(float(np.median(u))) if u else ''} | "
+                f"{_fmt(max(u)) if u else ''} | {_fmt(max(r)) if r else ''} | {nf} |"
+            )
+    reasons = Counter(s for s in status if s != "ok")
+    if reasons:
+        lines += ["", "## Failed runs", "", "| runs | reason |", "|---|---|"]
+        lines += [f"| {n} | {r} |" for r, n in reasons.most_common()]
+    lines += ["", "## Files", "", "- results.parquet: one row per run (parts/: one per task)"]
+    lines += [f"- {p.name}" for p in figures]
+    write_atomic(out / "summary.md", ("\n".join(lines) + "\n").encode())
+    return figures

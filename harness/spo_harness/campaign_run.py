@@ -1,0 +1,120 @@
+"""Running one campaign task on a worker: the harness in summary mode over a batch of cases.
+
+This module is what a Dask worker imports (it must be importable there: docs/
+harness.md, "Campaigns", says how workers get the project). A task never
+raises for a failing run: a case the harness refuses or that crashes is
+recorded with its reason in `status`, and the other cases of the batch still
+run.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from .campaign_designs import file_sha256
+from .campaign_tasks import Task
+
+# Longest one harness invocation may take before its runs are recorded as failed.
+TIMEOUT_S = 600.0
+
+
+def flatten(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested tables of a summary line as flat columns (`packets.slow` -> `packets_slow`)."""
+    out: dict[str, Any] = {}
+    for k, v in obj.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "_"))
+        elif isinstance(v, list):
+            out[name] = json.dumps(v)
+        else:
+            out[name] = v
+    return out
+
+
+def _failed(reason: str) -> dict[str, Any]:
+    return {"status": f"failed: {reason}"}
+
+
+def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, str, str]:
+    select = [a for s in slugs for a in ("--case", s)] if slugs else []
+    try:
+        proc = subprocess.run(
+            [binary, "run", "--scenario", str(scenario), "--summary", *select],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=TIMEOUT_S,
+        )
+    except subprocess.TimeoutExpired:
+        return -1, "", f"no answer within {TIMEOUT_S:.0f} s"
+    except OSError as e:
+        return -1, "", f"cannot start {binary}: {e}"
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def _parse(stdout: str, n: int) -> list[dict[str, Any]] | None:
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    if len(lines) != n:
+        return None
+    try:
+        rows = [json.loads(ln) for ln in lines]
+    except ValueError:
+        return None
+    return rows if all(isinstance(r, dict) for r in rows) else None
+
+
+def _reason(rc: int, stderr: str) -> str:
+    last = (stderr.strip().splitlines() or [f"exit status {rc}"])[-1]
+    return last.removeprefix("spo-harness: error: ")
+
+
+def run_task(task: Task) -> list[dict[str, Any]]:
+    """One row per run of the task: what the run was, then its summary line (or its failure)."""
+    summaries: list[dict[str, Any]]
+    if not Path(task.binary).is_file():
+        summaries = [_failed(f"{task.binary} does not exist on this worker")] * task.size
+    elif file_sha256(Path(task.binary)) != task.binary_sha256:
+        summaries = [_failed(f"{task.binary} on this worker is not the binary the campaign built")]
+        summaries *= task.size
+    else:
+        with tempfile.TemporaryDirectory(prefix="spo_campaign_") as tmp:
+            scenario = Path(tmp) / "task.toml"
+            scenario.write_text(task.scenario_text)
+            rc, out, err = _invoke(task.binary, scenario, None)
+            parsed = _parse(out, task.size) if rc == 0 else None
+            if parsed is not None:
+                summaries = [flatten(s) for s in parsed]
+            elif task.size == 1:
+                summaries = [_failed(_reason(rc, err) if rc != 0 else "unreadable summary line")]
+            else:
+                # One bad case stops the whole batch (the harness checks every
+                # case first): run them one by one to find it and keep the rest.
+                summaries = []
+                for slug in task.slugs:
+                    rc, out, err = _invoke(task.binary, scenario, [slug])
+                    one = _parse(out, 1) if rc == 0 else None
+                    summaries.append(
+                        flatten(one[0])
+                        if one
+                        else _failed(_reason(rc, err) if rc != 0 else "unreadable summary line")
+                    )
+    rows = []
+    for cols, summary in zip(task.runs, summaries, strict=True):
+        row = dict(cols)
+        row["task"] = task.key
+        for k, v in summary.items():
+            row.setdefault(k, v)
+        asked = {"build": cols["build"], "seed": cols.get("axis_seed", summary.get("seed"))}
+        for k, want in asked.items():
+            if k in summary and summary[k] != want:
+                row["status"] = (
+                    f"failed: the harness ran {k} {summary[k]}, the campaign asked {want}"
+                )
+        row.setdefault("status", "ok")
+        rows.append(row)
+    return rows
