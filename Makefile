@@ -21,7 +21,7 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
-        bench fuzz lint live spy clean help
+        bench fuzz lint live spy campaign clean help
 
 all: firmware
 
@@ -32,6 +32,7 @@ help:
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
+	@echo "make campaign CAMPAIGN=<file.toml>   Dask campaign of harness runs (default: every example)"
 	@echo "make fuzz    libFuzzer run over the firmware API (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
 
@@ -105,6 +106,15 @@ bench: deps designs
 	$(MAKE) -C firmware bench
 	$(PY) -m host_design.bench
 	$(MAKE) -C harness bench
+	$(PY) -m spo_harness.campaign_bench
+
+# Campaigns of harness runs on Dask (docs/harness.md, "Campaigns"); results in
+# build/campaigns/<name>/.
+CAMPAIGN ?= $(sort $(wildcard harness/campaigns/*.toml))
+
+campaign: designs
+	$(MAKE) -j$(JOBS) -C harness all
+	@for c in $(CAMPAIGN); do echo "campaign: $$c"; $(PY) -m spo_harness.campaign "$$c"; done
 
 # Fuzzing needs clang's libFuzzer runtime; it is not part of `make test`.
 FUZZ_PACKAGES := clang libclang-rt-14-dev
