@@ -99,6 +99,7 @@ def run_campaign(
     workers: int | None = None,
     cache: Path = DEFAULT_CACHE,
     quiet: bool = False,
+    connect_timeout_s: float = 10.0,
 ) -> Outcome:
     """Run a campaign file; see the module docstring. KeyboardInterrupt propagates after the
     table of everything finished so far has been written."""
@@ -113,12 +114,13 @@ def run_campaign(
                     f"campaign {path}: an [adversarial] campaign takes only the axes eps, flow "
                     f"and build (it searches the schedule itself), not {a.name}"
                 )
-    store = ResultStore(out or BUILD / "campaigns" / campaign.name)
+    out = out or BUILD / "campaigns" / campaign.name
     tasks: list[Task] = []
     n_run = runs_run = 0
     interrupted = False
-    with Engine(scheduler, workers) as engine:
+    with Engine(scheduler, workers, connect_timeout_s) as engine:
         variants = prepare(campaign, cache)
+        store = ResultStore(out)
         write_atomic(
             store.out / "campaign.json",
             (
@@ -161,8 +163,14 @@ def run_campaign(
     return outcome
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"spo-campaign: error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="spo-campaign",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -173,13 +181,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, help="LocalCluster workers (default: one per core)")
     ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="design and binary cache")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument(
+        "--connect-timeout", type=float, default=10.0, metavar="S",
+        help="seconds to wait for the scheduler (default 10)",
+    )
     args = ap.parse_args(argv)
     if args.workers is not None and args.workers < 1:
         print("spo-campaign: error: --workers must be >= 1", file=sys.stderr)
         return 2
+    if not args.connect_timeout > 0:
+        print("spo-campaign: error: --connect-timeout must be > 0", file=sys.stderr)
+        return 2
     try:
         o = run_campaign(
-            args.campaign, args.out, args.scheduler, args.workers, args.cache, args.quiet
+            args.campaign, args.out, args.scheduler, args.workers, args.cache, args.quiet,
+            args.connect_timeout,
         )
     except HarnessToolError as e:
         print(f"spo-campaign: error: {e}", file=sys.stderr)
