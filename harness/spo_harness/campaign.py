@@ -46,7 +46,9 @@ class Outcome:
     runs_run: int
     wall_s: float
     interrupted: bool = False
-    violations: int = 0  # certified runs whose |xi|_E exceeded the bound of eqn: DISS
+    violations: int = 0  # covered runs whose |xi|_E exceeded the bound of eqn: DISS
+    ready_s: float = 0.0  # from the start to the cluster up and the designs ready
+    run_s: float = 0.0  # running the tasks (streaming included)
 
 
 def violations(table: pa.Table) -> int:
@@ -121,6 +123,7 @@ def run_campaign(
     with Engine(scheduler, workers, connect_timeout_s) as engine:
         variants = prepare(campaign, cache)
         store = ResultStore(out)
+        t_ready = time.perf_counter()
         write_atomic(
             store.out / "campaign.json",
             (
@@ -144,6 +147,7 @@ def run_campaign(
                 )
         except KeyboardInterrupt:
             interrupted = True
+        t_ran = time.perf_counter()
     table = store.write_table([t.key for t in tasks])
     outcome = Outcome(
         store.out,
@@ -154,6 +158,8 @@ def run_campaign(
         time.perf_counter() - t0,
         interrupted,
         violations(table),
+        t_ready - t0,
+        t_ran - t_ready,
     )
     if interrupted:
         raise KeyboardInterrupt(outcome)
@@ -182,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="design and binary cache")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument(
-        "--connect-timeout", type=float, default=10.0, metavar="S",
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
         help="seconds to wait for the scheduler (default 10)",
     )
     args = ap.parse_args(argv)
@@ -194,7 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         o = run_campaign(
-            args.campaign, args.out, args.scheduler, args.workers, args.cache, args.quiet,
+            args.campaign,
+            args.out,
+            args.scheduler,
+            args.workers,
+            args.cache,
+            args.quiet,
             args.connect_timeout,
         )
     except HarnessToolError as e:
