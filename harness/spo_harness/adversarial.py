@@ -27,6 +27,7 @@ import json
 import math
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,11 @@ import pyarrow as pa
 from scipy.optimize import differential_evolution
 
 from .campaign_designs import Variant
-from .campaign_engine import Engine, stderr_progress
+from .campaign_engine import Engine
 from .campaign_file import Adversarial, BaseCase, Campaign
 from .campaign_store import ResultStore, write_atomic
 from .campaign_tasks import Run as CampaignRun
-from .campaign_tasks import Task, build_tasks, case_for
+from .campaign_tasks import build_tasks, case_for, make_run
 from .certified import check_diss
 from .trace import load_run
 
@@ -109,69 +110,62 @@ class Search:
         variant: Variant,
         build: str,
         base: BaseCase,
-        first_index: int,
+        columns: list[dict[str, Any]],
     ) -> None:
         self.campaign, self.engine, self.store = campaign, engine, store
         self.variant, self.build, self.base = variant, build, base
-        self.spec = campaign.adversarial
-        assert self.spec is not None
-        self.next_index = first_index
-        self.tasks: list[Task] = []
+        spec = campaign.adversarial
+        assert spec is not None
+        self.spec: Adversarial = spec
+        self.columns = columns  # every evaluation's columns, shared by the campaign's searches
+        self.runs: dict[str, CampaignRun] = {}
+        self.tasks_run = self.runs_run = 0
         self.generation = 0
 
-    def _runs(self, xs: list[np.ndarray], tag: str) -> list[CampaignRun]:
-        runs = []
-        for x in xs:
-            point: dict[str, Any] = {}
-            case = case_for(self.base, self.variant, point, f"r{self.next_index}")
-            sched = schedule(self.variant, self.spec, x)
-            case["network"] = {
-                **case.get("network", {}),
-                **network_for(self.variant, self.spec, sched),
-            }
-            for k in (
-                "tau_mati_s",
-                "tau_miati_s",
-                "tau_mati_f",
-                "tau_miati_f",
-                "slow_period_s",
-                "fast_period_s",
-            ):
-                if self.spec.box == "certified":
-                    case["network"].pop(k, None)
-            run = CampaignRun(self.next_index, self.base, self.variant, self.build, {}, case)
-            runs.append(run)
-            self.next_index += 1
-        for r, x in zip(runs, xs, strict=True):
-            r.point["search"] = tag
-            r.point["x"] = json.dumps([round(float(v), 12) for v in x])
-        return runs
+    def _run(self, x: np.ndarray, tag: str) -> CampaignRun:
+        case = case_for(self.base, self.variant, {}, "")
+        net = case.setdefault("network", {})
+        # The scenario's own bounds and periods give way to the searched box.
+        for k in (
+            "tau_mati_s",
+            "tau_miati_s",
+            "tau_mati_f",
+            "tau_miati_f",
+            "slow_period_s",
+            "fast_period_s",
+            "beyond_certificate",
+        ):
+            net.pop(k, None)
+        net.update(network_for(self.variant, self.spec, schedule(self.variant, self.spec, x)))
+        point = {"search": tag, "x": json.dumps([round(float(v), 12) for v in x])}
+        run = make_run(len(self.columns), self.base, self.variant, self.build, point, case)
+        self.columns.append(run.columns())
+        self.runs[run.key] = run
+        return run
 
     def evaluate(self, xs: list[np.ndarray], tag: str) -> list[dict[str, Any]]:
-        """Rows of one summary run per candidate (stored results reused)."""
-        runs = self._runs(xs, tag)
-        tasks = build_tasks(runs, self.campaign.batch)
-        self.tasks += tasks
-        pending = [t for t in tasks if not self.store.done(t.key, t.size)]
-        rows_by_task: dict[str, list[dict[str, Any]]] = {}
-        if pending:
-            for t, rows in zip(pending, self.engine.map_rows(pending), strict=True):
-                self.store.write(t.key, rows)
-                rows_by_task[t.key] = rows
-        out: list[dict[str, Any]] = []
-        for t in tasks:
-            rows = rows_by_task.get(t.key) or self.store.rows([t.key]).to_pylist()
-            out += rows
-        return out
+        """One summary run per candidate (stored results reused): its row."""
+        runs = [self._run(x, tag) for x in xs]
+        stored = self.store.results()
+        tasks = build_tasks([r for r in runs if r.key not in stored], self.campaign.batch)
+        for t, rows in zip(tasks, self.engine.map_rows(tasks), strict=True):
+            self.store.write(t.key, rows)
+        self.tasks_run += len(tasks)
+        self.runs_run += sum(t.size for t in tasks)
+        stored = self.store.results()
+        return [{**stored[r.key], **r.columns()} for r in runs]
 
     def run(self) -> dict[str, Any]:
         spec = self.spec
         dim = spec.intervals * len(spec.channels)
-        ref = self.evaluate(
-            [np.ones(dim) if spec.box == "certified" else self._certified_x()], "reference"
-        )[0]
+        x_ref = self._certified_x()
+        ref = self.evaluate([x_ref], "reference")[0]
         fail_bound = spec.fail_bound or ref.get("max_xi")
-        best: dict[str, Any] = {"value": -math.inf}
+        best: dict[str, Any] = {
+            "value": objective(ref, spec.objective),
+            "row": ref,
+            "x": x_ref.tolist(),
+        }
         history: list[float] = []
         failing: list[dict[str, Any]] = []
 
@@ -195,7 +189,7 @@ class Search:
 
         popsize = max(1, math.ceil(spec.population / dim))
         differential_evolution(
-            lambda x: batch(np.atleast_2d(x).T if np.ndim(x) == 1 else x),
+            batch,
             [(0.0, 1.0)] * dim,
             maxiter=max(0, spec.generations - 1),
             popsize=popsize,
@@ -205,9 +199,9 @@ class Search:
             polish=False,
             tol=0,
             atol=0,
-            x0=np.ones(dim),
+            x0=x_ref,
         )
-        sched = schedule(self.variant, spec, np.array(best["x"]))
+        worst = self.runs[best["row"]["run_key"]]
         result: dict[str, Any] = {
             "design": self.variant.key,
             "certified": self.variant.cert.certified,
@@ -215,24 +209,20 @@ class Search:
             "base": self.base.label,
             "box": spec.box,
             "scale": spec.scale,
+            "bounds_s": {ch: list(bounds(self.variant, spec, ch)) for ch in spec.channels},
             "objective": spec.objective,
             "worst_value": best["value"],
-            "worst_schedule_s": sched,
-            "worst_run": best["row"]["run"],
-            "worst_scenario": next(
-                t.scenario_text
-                for t in self.tasks
-                if any(c["run"] == best["row"]["run"] for c in t.runs)
-            ),
-            "worst_row": {k: v for k, v in best["row"].items() if not isinstance(v, bytes)},
+            "worst_schedule_s": schedule(self.variant, spec, np.array(best["x"])),
+            "worst_row": best["row"],
+            "worst_scenario": build_tasks([worst], 1)[0].scenario_text,
+            "worst_slug": worst.slug,
             "reference_row": ref,
             "fail_bound": fail_bound,
-            "evaluations": self.next_index,
             "best_per_generation": history,
-            "bounds_s": {ch: list(bounds(self.variant, spec, ch)) for ch in spec.channels},
         }
+        result["evaluations"] = len(self.runs)
+        result["failing_schedules"] = len(failing)
         if failing:
-            result["failing_schedules"] = len(failing)
             result["shortest_failing_longest_interval_s"] = {
                 ch: min(max(schedule(self.variant, spec, np.array(f["x"]))[ch]) for f in failing)
                 for ch in spec.channels
@@ -240,7 +230,7 @@ class Search:
         return result
 
     def _certified_x(self) -> np.ndarray:
-        """The candidate whose intervals are the certified MATIs (outside box: not x = 1)."""
+        """The candidate whose intervals are the certified MATIs (x = 1 inside the box)."""
         x = []
         for ch in self.spec.channels:
             lo, hi = bounds(self.variant, self.spec, ch)
@@ -254,31 +244,43 @@ def run_search(
     engine: Engine,
     variants: dict[Any, Variant],
     store: ResultStore,
+    columns: list[dict[str, Any]],
     quiet: bool = False,
-) -> tuple[list[Task], int, int]:
-    """One search per design, build and base case; writes adversarial.json."""
+) -> tuple[int, int]:
+    """One search per design, build and base case; writes adversarial.json.
+
+    Appends every evaluation's columns to `columns` (kept if interrupted); returns the
+    tasks and runs run now."""
     spec = campaign.adversarial
     assert spec is not None
     builds = list(a.values) if (a := campaign.axis("build")) else ["f32"]
-    results, tasks = [], []
-    index = 0
-    progress = stderr_progress(campaign.name, 0, quiet)
+    results = []
+    n_tasks = n_runs = 0
     for variant in variants.values():
         if spec.box == "certified" and not variant.cert.certified and not quiet:
             print(
                 f"{campaign.name}: design {variant.key} is {variant.cert.verdict()}: "
                 "no bound to hold inside its box",
+                file=sys.stderr,
                 flush=True,
             )
         for build in builds:
             for base in campaign.bases:
-                s = Search(campaign, engine, store, variant, build, base, index)
+                s = Search(campaign, engine, store, variant, build, base, columns)
                 results.append(s.run())
-                index = s.next_index
-                tasks += s.tasks
-                progress.add(0, force=True)
+                n_tasks += s.tasks_run
+                n_runs += s.runs_run
+                if not quiet:
+                    r = results[-1]
+                    print(
+                        f"{campaign.name}: {variant.key}/{build}/{base.label}: "
+                        f"{r['evaluations']} schedules, worst {spec.objective} = "
+                        f"{r['worst_value']:.4g}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     write_atomic(store.out / "adversarial.json", (json.dumps(results, indent=2) + "\n").encode())
-    return tasks, len(tasks), index
+    return n_tasks, n_runs
 
 
 def replay_worst(
@@ -288,9 +290,9 @@ def replay_worst(
     that the full record gives the summary's figures."""
     results = json.loads((out / "adversarial.json").read_text())
     by_key = {v.key: v for v in variants.values()}
-    rows = {r["run"]: r for r in table.to_pylist()}
+    del table
     for i, res in enumerate(results):
-        row = rows[res["worst_run"]]
+        row = res["worst_row"]
         variant = by_key[res["design"]]
         binary = variant.binaries[res["build"]]
         folder = out / "worst" / str(i)

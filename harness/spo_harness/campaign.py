@@ -10,7 +10,7 @@ or the scheduler named, streams each finished task into
 DIR/parts/*.parquet and writes DIR/results.parquet, one figure per axis and
 DIR/summary.md. A campaign with an [adversarial] section searches for the
 worst transmission schedule instead (spo_harness.adversarial). Run again, it
-runs only the tasks whose inputs changed. Exit status: 0 done, 1 a certified
+runs only the runs whose inputs changed. Exit status: 0 done, 1 a certified
 run broke its bound, 2 bad input (nothing run), 130 interrupted (every
 finished task kept).
 """
@@ -31,7 +31,7 @@ from .campaign_designs import DEFAULT_CACHE, Variant, prepare
 from .campaign_engine import Engine, stderr_progress
 from .campaign_file import DESIGN_AXES, Campaign, CampaignError, load_campaign
 from .campaign_store import ResultStore, write_atomic
-from .campaign_tasks import Task, build_runs, build_tasks
+from .campaign_tasks import build_runs, build_tasks
 from .paths import BUILD, HarnessToolError
 
 
@@ -41,9 +41,9 @@ class Outcome:
 
     out: Path
     table: pa.Table
-    tasks: int
+    runs: int  # runs of the campaign
     tasks_run: int
-    runs_run: int
+    runs_run: int  # runs run now (the others had a stored result)
     wall_s: float
     interrupted: bool = False
     violations: int = 0  # covered runs whose |xi|_E exceeded the bound of eqn: DISS
@@ -84,14 +84,21 @@ def run_grid(
     engine: Engine,
     variants: dict[Any, Variant],
     store: ResultStore,
+    columns: list[dict[str, Any]],
     quiet: bool = False,
-) -> tuple[list[Task], int, int]:
-    """Every task of the campaign's axes that has no stored result; (tasks, run, runs run)."""
-    tasks = build_tasks(build_runs(campaign, variants), campaign.batch)
-    pending = [t for t in tasks if not store.done(t.key, t.size)]
-    progress = stderr_progress(campaign.name, sum(t.size for t in pending), quiet)
-    engine.run(pending, lambda t, rows: store.write(t.key, rows), progress)
-    return tasks, len(pending), sum(t.size for t in pending)
+) -> tuple[int, int]:
+    """Run every run of the campaign's axes that has no stored result.
+
+    Puts the columns of every run (campaign order) into `columns` first; returns the
+    tasks and the runs run now.
+    """
+    runs = build_runs(campaign, variants)
+    columns += [r.columns() for r in runs]
+    stored = store.results()
+    tasks = build_tasks([r for r in runs if r.key not in stored], campaign.batch)
+    progress = stderr_progress(campaign.name, sum(t.size for t in tasks), quiet)
+    engine.run(tasks, lambda t, rows: store.write(t.key, rows), progress)
+    return len(tasks), sum(t.size for t in tasks)
 
 
 def run_campaign(
@@ -117,7 +124,7 @@ def run_campaign(
                     f"and build (it searches the schedule itself), not {a.name}"
                 )
     out = out or BUILD / "campaigns" / campaign.name
-    tasks: list[Task] = []
+    runs: list[dict[str, Any]] = []
     n_run = runs_run = 0
     interrupted = False
     with Engine(scheduler, workers, connect_timeout_s) as engine:
@@ -140,19 +147,19 @@ def run_campaign(
         )
         try:
             if campaign.adversarial is None:
-                tasks, n_run, runs_run = run_grid(campaign, engine, variants, store, quiet)
+                n_run, runs_run = run_grid(campaign, engine, variants, store, runs, quiet)
             else:
-                tasks, n_run, runs_run = adversarial.run_search(
-                    campaign, engine, variants, store, quiet
+                n_run, runs_run = adversarial.run_search(
+                    campaign, engine, variants, store, runs, quiet
                 )
         except KeyboardInterrupt:
             interrupted = True
         t_ran = time.perf_counter()
-    table = store.write_table([t.key for t in tasks])
+    table = store.write_table(runs)
     outcome = Outcome(
         store.out,
         table,
-        len(tasks),
+        len(runs),
         n_run,
         runs_run,
         time.perf_counter() - t0,
@@ -220,8 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"spo-campaign: interrupted: {kept}", file=sys.stderr)
         return 130
     print(
-        f"spo-campaign: {o.table.num_rows} runs in {o.tasks} tasks ({o.runs_run} run now, "
-        f"{o.table.num_rows - o.runs_run} kept from before) in {o.wall_s:.1f} s -> {o.out}"
+        f"spo-campaign: {o.table.num_rows} runs ({o.runs_run} run now in {o.tasks_run} tasks, "
+        f"{o.table.num_rows - o.runs_run} stored before) in {o.wall_s:.1f} s -> {o.out}"
     )
     if o.violations:
         print(

@@ -38,7 +38,7 @@ class Progress:
     def add(self, n: int, force: bool = False) -> None:
         self.done += n
         now = time.perf_counter()
-        if self.stream is None or not (force or now - self._last >= self.every):
+        if self.stream is None or self.total == 0 or not (force or now - self._last >= self.every):
             return
         self._last = now
         rate = self.done / max(now - self.t0, 1e-9)

@@ -36,8 +36,17 @@ def flatten(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+# Failures of the worker rather than of the run: not stored as results, so a campaign
+# run again retries them.
+WORKER_FAILURE = "failed: worker: "
+
+
 def _failed(reason: str) -> dict[str, Any]:
     return {"status": f"failed: {reason}"}
+
+
+def _worker_failed(reason: str) -> dict[str, Any]:
+    return {"status": WORKER_FAILURE + reason}
 
 
 def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, str, str]:
@@ -51,9 +60,9 @@ def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, 
             timeout=TIMEOUT_S,
         )
     except subprocess.TimeoutExpired:
-        return -1, "", f"no answer within {TIMEOUT_S:.0f} s"
+        return -1, "", f"worker: no answer within {TIMEOUT_S:.0f} s"
     except OSError as e:
-        return -1, "", f"cannot start {binary}: {e}"
+        return -1, "", f"worker: cannot start {binary}: {e}"
     return proc.returncode, proc.stdout, proc.stderr
 
 
@@ -74,12 +83,12 @@ def _reason(rc: int, stderr: str) -> str:
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
-    """One row per run of the task: what the run was, then its summary line (or its failure)."""
+    """One row per run of the task: its key and its summary line flattened (or its failure)."""
     summaries: list[dict[str, Any]]
     if not Path(task.binary).is_file():
-        summaries = [_failed(f"{task.binary} does not exist on this worker")] * task.size
+        summaries = [_worker_failed(f"{task.binary} does not exist on this worker")] * task.size
     elif file_sha256(Path(task.binary)) != task.binary_sha256:
-        summaries = [_failed(f"{task.binary} on this worker is not the binary the campaign built")]
+        summaries = [_worker_failed(f"{task.binary} here is not the binary the campaign built")]
         summaries *= task.size
     else:
         with tempfile.TemporaryDirectory(prefix="spo_campaign_") as tmp:
@@ -104,14 +113,11 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                         else _failed(_reason(rc, err) if rc != 0 else "unreadable summary line")
                     )
     rows = []
-    for cols, summary in zip(task.runs, summaries, strict=True):
-        row = dict(cols)
-        row["task"] = task.key
-        for k, v in summary.items():
-            row.setdefault(k, v)
-        asked = {"build": cols["build"], "seed": cols.get("axis_seed", summary.get("seed"))}
+    for key, seed, summary in zip(task.run_keys, task.seeds, summaries, strict=True):
+        row = {"run_key": key, **summary}
+        asked = {"build": task.build, "seed": seed}
         for k, want in asked.items():
-            if k in summary and summary[k] != want:
+            if want is not None and k in summary and summary[k] != want:
                 row["status"] = (
                     f"failed: the harness ran {k} {summary[k]}, the campaign asked {want}"
                 )

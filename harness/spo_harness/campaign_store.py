@@ -1,11 +1,13 @@
 """The result table of a campaign: one Parquet part per finished task, written as it arrives.
 
-``<out>/parts/<task key>.parquet`` holds the rows of one task. A part is
+``<out>/parts/<task key>.parquet`` holds the rows of one task, each with its
+run's key (campaign_tasks.run_key) and what the harness said. A part is
 written to a temporary file in the same folder and renamed into place, so a
-part is either complete or absent, whatever stops the campaign; a task whose
-part exists (with one row per run) is not run again. ``<out>/results.parquet``
-is the table of every part of the campaign, in campaign order, rewritten the
-same way whenever the campaign ends (completed or interrupted).
+part is either complete or absent, whatever stops the campaign; a run whose
+key is in a part is not run again. ``<out>/results.parquet`` is the table of
+the campaign's runs that have a result, in campaign order, each row what the
+run was (its columns in this campaign) joined with its stored result,
+rewritten the same way whenever the campaign ends (completed or interrupted).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .campaign_file import CampaignError
+from .campaign_run import WORKER_FAILURE
 
 
 def safe_dir(path: Path) -> Path:
@@ -46,6 +49,13 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+def rows_table(rows: list[dict[str, Any]]) -> pa.Table:
+    """A table of rows whose keys differ (a failed run has fewer): the union of the columns,
+    in first-seen order, missing values null."""
+    names = list(dict.fromkeys(k for r in rows for k in r))
+    return pa.table({k: pa.array([r.get(k) for r in rows]) for k in names})
+
+
 def _parquet_bytes(table: pa.Table) -> bytes:
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink)
@@ -63,27 +73,40 @@ class ResultStore:
     def part(self, key: str) -> Path:
         return self.parts / f"{key}.parquet"
 
-    def done(self, key: str, size: int) -> bool:
-        """True when the task's part exists and holds one row per run."""
-        p = self.part(key)
-        if not p.is_file() or p.is_symlink():
-            return False
-        try:
-            return pq.read_metadata(p).num_rows == size
-        except (OSError, pa.ArrowException):
-            return False
-
     def write(self, key: str, rows: list[dict[str, Any]]) -> None:
-        write_atomic(self.part(key), _parquet_bytes(pa.Table.from_pylist(rows)))
+        write_atomic(self.part(key), _parquet_bytes(rows_table(rows)))
+        self._cache = None
 
-    def rows(self, keys: list[str]) -> pa.Table:
-        """The rows of the given tasks that have a part, in the order given."""
-        tables = [pq.read_table(self.part(k)) for k in keys if self.part(k).is_file()]
-        if not tables:
-            return pa.table({})
-        return pa.concat_tables(tables, promote_options="permissive")
+    _cache: dict[str, dict[str, Any]] | None = None
 
-    def write_table(self, keys: list[str]) -> pa.Table:
-        table = self.rows(keys)
+    def results(self) -> dict[str, dict[str, Any]]:
+        """Run key -> stored row, over every readable part (a later part wins)."""
+        if self._cache is None:
+            out: dict[str, dict[str, Any]] = {}
+            for p in sorted(self.parts.glob("*.parquet")):
+                if p.is_symlink():
+                    continue
+                try:
+                    rows = pq.read_table(p).to_pylist()
+                except (OSError, pa.ArrowException):
+                    continue  # not a part this store wrote completely
+                out.update(
+                    {
+                        r["run_key"]: r
+                        for r in rows
+                        if r.get("run_key") and not str(r.get("status")).startswith(WORKER_FAILURE)
+                    }
+                )
+            self._cache = out
+        return self._cache
+
+    def table(self, runs: list[dict[str, Any]]) -> pa.Table:
+        """The rows of the given runs (their columns) that have a stored result, in order."""
+        stored = self.results()
+        rows = [{**stored[r["run_key"]], **r} for r in runs if r["run_key"] in stored]
+        return rows_table(rows)
+
+    def write_table(self, runs: list[dict[str, Any]]) -> pa.Table:
+        table = self.table(runs)
         write_atomic(self.table_path, _parquet_bytes(table))
         return table

@@ -1,11 +1,13 @@
 """From a campaign to runs, and from runs to tasks: one harness scenario file per task.
 
 Each run is one case of a generated scenario file; the case carries every
-setting the run's axis values change (docs/harness.md, "Campaigns"). The runs
-of one design, build and base scenario are cut into tasks of `batch` runs;
-a task is one `run --summary` of the harness binary over all its cases. Its
-key is the SHA-256 of the binary and the scenario text, so a task whose inputs
-did not change keeps its key and its stored result.
+setting the run's axis values change (docs/harness.md, "Campaigns"). A run's
+key is the SHA-256 of the harness binary, the scenario's own lines and the
+case (its slug is derived from the key), so it changes exactly when the run
+would give other figures, whatever else of the campaign changed. The runs of
+one design, build and base scenario that have no stored result are cut into
+tasks of `batch` runs; a task is one `run --summary` of the binary over all
+its cases.
 """
 
 from __future__ import annotations
@@ -36,12 +38,18 @@ class Run:
     variant: Variant
     build: str
     point: dict[str, Any]
-    case: dict[str, Any] = field(repr=False)  # the generated [[cases]] table
+    case: dict[str, Any] = field(repr=False)  # the generated [[cases]] table, slug = key
+    key: str = ""
+
+    @property
+    def slug(self) -> str:
+        return str(self.case["slug"])
 
     def columns(self) -> dict[str, Any]:
         """The table columns that say what this run was (axis values and design)."""
         cols: dict[str, Any] = {
             "run": self.index,
+            "run_key": self.key,
             "base": self.base.label,
             "design": self.variant.name,
             "design_key": self.variant.key,
@@ -63,14 +71,16 @@ class Run:
 
 @dataclass(frozen=True)
 class Task:
-    """One harness invocation: a binary, a scenario text and the runs it holds."""
+    """One harness invocation: a binary, a scenario text and the runs (keys) it holds."""
 
     key: str
     binary: str
     binary_sha256: str
     scenario_text: str = field(repr=False)
     slugs: tuple[str, ...]
-    runs: tuple[dict[str, Any], ...] = field(repr=False)  # Run.columns() per case, same order
+    run_keys: tuple[str, ...]
+    build: str = "f32"
+    seeds: tuple[int | None, ...] = ()  # the seed each case asks for (None: the scenario's)
 
     @property
     def size(self) -> int:
@@ -170,6 +180,39 @@ def case_for(
     return case
 
 
+def _header(base: BaseCase, variant: Variant) -> dict[str, Any]:
+    """The scenario's own lines of a generated scenario file (every setting is in the cases)."""
+    spec = base.spec
+    return {
+        "name": str(spec.get("name", "campaign")),
+        "title": str(spec.get("title", spec.get("name", "campaign"))),
+        "design": variant.name,
+        # The harness wants a run length at the top; every case sets its own.
+        "duration_s": spec.get("duration_s", 20.0),
+    }
+
+
+def run_key(base: BaseCase, variant: Variant, build: str, case: dict[str, Any]) -> str:
+    """SHA-256 of what decides a run's figures: the binary, the scenario lines, the case."""
+    body = {k: v for k, v in case.items() if k != "slug"}
+    text = json.dumps([_header(base, variant), body], sort_keys=True)
+    return hashlib.sha256(f"{variant.binary_sha256[build]}\0{text}".encode()).hexdigest()[:32]
+
+
+def make_run(
+    index: int,
+    base: BaseCase,
+    variant: Variant,
+    build: str,
+    point: dict[str, Any],
+    case: dict[str, Any],
+) -> Run:
+    """A run whose slug and key come from its content."""
+    key = run_key(base, variant, build, case)
+    case["slug"] = f"r{key[:20]}"
+    return Run(index, base, variant, build, point, case, key)
+
+
 def build_runs(campaign: Campaign, variants: dict[tuple[int, Any, Any], Variant]) -> list[Run]:
     """Every run of the campaign, in campaign order."""
     relative = {a.name: a.relative for a in campaign.axes}
@@ -183,45 +226,25 @@ def build_runs(campaign: Campaign, variants: dict[tuple[int, Any, Any], Variant]
                     key = (0, None, None)
                 variant = variants[key]
                 build = point.get("build", "f32")
-                i = len(runs)
-                runs.append(
-                    Run(
-                        i,
-                        base,
-                        variant,
-                        build,
-                        point,
-                        case_for(base, variant, point, f"r{i}", relative),
-                    )
-                )
+                case = case_for(base, variant, point, "", relative)
+                runs.append(make_run(len(runs), base, variant, build, point, case))
     return runs
 
 
-def scenario_text(base: BaseCase, variant: Variant, cases: list[dict[str, Any]]) -> str:
-    """A harness scenario file holding the given cases (every setting lives in the cases)."""
-    spec = base.spec
-    doc: dict[str, Any] = {
-        "name": str(spec.get("name", "campaign")),
-        "title": str(spec.get("title", spec.get("name", "campaign"))),
-        "design": variant.name,
-        # The harness wants a run length at the top; every case sets its own.
-        "duration_s": spec.get("duration_s", 20.0),
-    }
-    doc["cases"] = cases
-    return tomli_w.dumps(doc)
-
-
 def build_tasks(runs: list[Run], batch: int) -> list[Task]:
-    """Runs of the same design, build and base scenario, cut into tasks of `batch` runs."""
-    groups: dict[tuple[str, str, str], list[Run]] = {}
+    """Runs of the same design, build and base scenario, cut into tasks of `batch` runs
+    (a run listed twice, i.e. the same key, is run once)."""
+    groups: dict[tuple[str, str, str], dict[str, Run]] = {}
     for r in runs:
-        groups.setdefault((r.variant.key, r.build, r.base.label), []).append(r)
+        groups.setdefault((r.variant.key, r.build, r.base.label), {}).setdefault(r.key, r)
     tasks: list[Task] = []
-    for (_, build, _), group in groups.items():
+    for (_, build, _), unique in groups.items():
+        group = list(unique.values())
         for k in range(0, len(group), batch):
             chunk = group[k : k + batch]
             v = chunk[0].variant
-            text = scenario_text(chunk[0].base, v, [r.case for r in chunk])
+            doc = {**_header(chunk[0].base, v), "cases": [r.case for r in chunk]}
+            text = tomli_w.dumps(doc)
             sha = v.binary_sha256[build]
             key = hashlib.sha256(f"{sha}\0{text}".encode()).hexdigest()[:32]
             tasks.append(
@@ -230,8 +253,10 @@ def build_tasks(runs: list[Run], batch: int) -> list[Task]:
                     str(v.binaries[build]),
                     sha,
                     text,
-                    tuple(str(r.case["slug"]) for r in chunk),
-                    tuple(r.columns() for r in chunk),
+                    tuple(r.slug for r in chunk),
+                    tuple(r.key for r in chunk),
+                    build,
+                    tuple(r.case.get("seed") for r in chunk),
                 )
             )
     return tasks

@@ -169,7 +169,11 @@ def test_axes_expand_into_cases_with_the_certified_values(tmp_path):
     ratio = design["tau_miati_s"] / design["tau_mati_s"]
     assert net["tau_miati_s"] == pytest.approx(0.5 * design["tau_mati_s"] * ratio, rel=1e-15)
     assert "beyond_certificate" not in net
-    assert r.case["seed"] == 3 and r.case["v1"] == {"kind": "gaussian", "sigma": 0.01, "clip": 0.02}
+    assert (
+        r.case["seed"] == 3
+        and r.case["slug"] == f"r{r.key[:20]}"
+        and r.case["v1"] == {"kind": "gaussian", "sigma": 0.01, "clip": 0.02}
+    )
     # scenario settings reach the case: paper_inputs' fast MATI and the base case's input
     assert net["tau_mati_f"] == 0.007 and r.case["u"] == {"kind": "ramp", "a": 1.0, "b": 0.0}
     assert r.case["initial"] == {"x_p": [0.1, 0.1], "z_p": [-0.2, -0.2]}
@@ -179,9 +183,24 @@ def test_axes_expand_into_cases_with_the_certified_values(tmp_path):
     tasks = build_tasks(runs, c.batch)
     assert [t.size for t in tasks] == [3, 1, 3, 1]  # per base case, batches of 3
     doc = tomllib.loads(tasks[0].scenario_text)
-    assert doc["design"] == "paper" and [x["slug"] for x in doc["cases"]] == ["r0", "r1", "r2"]
-    # the key is the binary and the text: the same campaign gives the same keys
-    assert [t.key for t in tasks] == [t.key for t in build_tasks(build_runs(c, variants), 3)]
+    assert doc["design"] == "paper" and [x["slug"] for x in doc["cases"]] == [
+        r.slug for r in runs[:3]
+    ]
+    # A run's key is its content: the same campaign gives the same keys, and another axis
+    # value elsewhere leaves the keys of the unchanged runs alone.
+    assert [r.key for r in runs] == [r.key for r in build_runs(c, variants)]
+    more = load_campaign(
+        campaign(
+            tmp_path,
+            "slow_mati = { values = [0.5, 1.0, 2.0], relative = true }\nseed = [3, 4]\n"
+            "v1_amplitude = [0.01]\n",
+            extra='set = { defaults = { v1 = { kind = "gaussian", sigma = 0.1, clip = 0.2 } } }\n',
+        )
+    )
+    keys = {r.key for r in build_runs(more, variants)}
+    assert len(keys) == 12 and {r.key for r in runs} < keys
+    # identical runs are run once
+    assert sum(t.size for t in build_tasks(runs + runs, c.batch)) == len(runs)
 
 
 def test_every_axis_is_documented():
