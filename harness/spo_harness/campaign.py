@@ -55,7 +55,7 @@ def violations(table: pa.Table) -> int:
     """Runs the theorem covers whose largest |xi|_E / DISS bound exceeded 1."""
     if table.num_rows == 0 or "max_ratio_diss" not in table.column_names:
         return 0
-    cov = table.column("covered").to_pylist()
+    cov = table.column("diss_covered").to_pylist()
     ratio = table.column("max_ratio_diss").to_pylist()
     return sum(1 for c, r in zip(cov, ratio, strict=True) if c and r is not None and r > 1)
 

@@ -77,7 +77,7 @@ def plot_axis(table: pa.Table, axis: str, title: str, path: Path) -> None:
     groups = [groups[i] for i in order]
     x = np.array(keys, dtype=float) if numeric else np.arange(len(keys), dtype=float)
     ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
-    covered = np.array([bool(c) for c in _col(table, "covered")]) & ok & np.isfinite(ratio)
+    covered = np.array([bool(c) for c in _col(table, "diss_covered")]) & ok & np.isfinite(ratio)
     rows = 2 if covered.any() else 1
     fig, axes = plt.subplots(rows, 1, figsize=(8, 4.2 * rows), dpi=110, squeeze=False, sharex=True)
     ax = axes[0, 0]
@@ -123,7 +123,7 @@ def plot_seeds(table: pa.Table, title: str, path: Path) -> None:
     ub = np.array([u if u is not None else np.nan for u in _col(table, UB)], dtype=float)
     bases = _col(table, "base")
     ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
-    covered = np.array([bool(c) for c in _col(table, "covered")]) & ok & np.isfinite(ratio)
+    covered = np.array([bool(c) for c in _col(table, "diss_covered")]) & ok & np.isfinite(ratio)
     cols = 2 if covered.any() else 1
     fig, axes = plt.subplots(1, cols, figsize=(7 * cols, 4.2), dpi=110, squeeze=False)
     ax = axes[0, 0]
@@ -201,7 +201,7 @@ def write_report(
         )
     status = _col(table, "status")
     diverged = sum(1 for d in _col(table, "diverged") if d)
-    covered = [bool(c) for c in _col(table, "covered")]
+    covered = [bool(c) for c in _col(table, "diss_covered")]
     ratio = _col(table, "max_ratio_diss")
     cov_ratio = [r for c, r, o in zip(covered, ratio, ok, strict=True) if c and o and r is not None]
     broken = sum(1 for r in cov_ratio if r > 1)
@@ -211,8 +211,9 @@ def write_report(
         "",
         f"- runs: {table.num_rows}; ok: {int(ok.sum())}; failed: "
         f"{sum(1 for s in status if s != 'ok')}; diverged: {diverged}",
-        f"- runs the theorem covers (certified design, its protocols, no loss, delay "
-        f"or duplication, every interval in the certified box): {sum(covered)}",
+        f"- runs the theorem covers (the harness's `diss_covered`: certified design, its "
+        f"protocols, no loss, delay or duplication, every interval in the certified box): "
+        f"{sum(covered)}",
     ]
     if cov_ratio:
         verdict = f"**{broken} BROKE THE BOUND**" if broken else "none broke the bound"

@@ -22,7 +22,6 @@ import tomli_w
 
 from .campaign_designs import Variant
 from .campaign_file import AXES, NOISE_SIZE, BaseCase, Campaign, CampaignError, merge
-from .certified import case_coverage
 
 # Scenario keys a case inherits from the scenario unless it sets them.
 CASE_KEYS = ("u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial")
@@ -59,9 +58,6 @@ class Run:
             "flow": self.variant.flow,
             "build": self.build,
         }
-        why = coverage(self.variant, self.case)
-        cols["covered"] = not why
-        cols["not_covered_because"] = why
         for k, v in self.point.items():
             if k in ("build", "eps", "flow"):
                 continue
@@ -85,26 +81,6 @@ class Task:
     @property
     def size(self) -> int:
         return len(self.slugs)
-
-
-def coverage(variant: Variant, case: dict[str, Any]) -> str:
-    """Why the theorem does not cover a generated case ("" when it does): the checks of
-    certified.case_coverage, and every interval inside the certified box of its channel."""
-    why = case_coverage({}, case, variant.cert)
-    if why:
-        return why
-    net = case.get("network", {})
-    for ch in ("slow", "fast"):
-        miati, mati = variant.cert.box(ch)
-        c = ch[0]
-        if net.get(f"tau_mati_{c}", mati) > mati * (1 + 1e-9):
-            return f"tau_mati_{c} = {net[f'tau_mati_{c}']:.6g} s above the certified {mati:.6g} s"
-        intervals = net.get(f"{ch}_intervals_s") or []
-        if intervals and (
-            min(intervals) < miati * (1 - 1e-9) or max(intervals) > mati * (1 + 1e-9)
-        ):
-            return f"{ch} schedule intervals outside the certified [{miati:.6g}, {mati:.6g}] s"
-    return ""
 
 
 def _effective(base: BaseCase) -> dict[str, Any]:
