@@ -66,15 +66,21 @@ def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, 
     return proc.returncode, proc.stdout, proc.stderr
 
 
-def _parse(stdout: str, n: int) -> list[dict[str, Any]] | None:
-    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
-    if len(lines) != n:
+def _parse(stdout: str, slugs: tuple[str, ...] | list[str]) -> list[dict[str, Any]] | None:
+    """The summary lines of the given cases, in that order (matched by the line's `case`)."""
+    by_case: dict[str, dict[str, Any]] = {}
+    for ln in stdout.splitlines():
+        if not ln.startswith("{"):
+            continue
+        try:
+            row = json.loads(ln)
+        except ValueError:
+            return None
+        if isinstance(row, dict) and isinstance(row.get("case"), str):
+            by_case[row["case"]] = row
+    if not all(s in by_case for s in slugs):
         return None
-    try:
-        rows = [json.loads(ln) for ln in lines]
-    except ValueError:
-        return None
-    return rows if all(isinstance(r, dict) for r in rows) else None
+    return [by_case[s] for s in slugs]
 
 
 def _reason(rc: int, stderr: str) -> str:
@@ -95,7 +101,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
             scenario = Path(tmp) / "task.toml"
             scenario.write_text(task.scenario_text)
             rc, out, err = _invoke(task.binary, scenario, None)
-            parsed = _parse(out, task.size) if rc == 0 else None
+            parsed = _parse(out, task.slugs) if rc == 0 else None
             if parsed is not None:
                 summaries = [flatten(s) for s in parsed]
             elif task.size == 1:
@@ -106,7 +112,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                 summaries = []
                 for slug in task.slugs:
                     rc, out, err = _invoke(task.binary, scenario, [slug])
-                    one = _parse(out, 1) if rc == 0 else None
+                    one = _parse(out, [slug]) if rc == 0 else None
                     summaries.append(
                         flatten(one[0])
                         if one

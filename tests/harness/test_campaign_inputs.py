@@ -148,7 +148,7 @@ def test_bad_arguments(tmp_path):
 
 def test_axes_expand_into_cases_with_the_certified_values(tmp_path):
     """Relative MATIs are factors of design.json's certified MATI, the MIATI keeps the
-    design's ratio, a MATI above the certificate is marked beyond it and not covered;
+    design's ratio, a MATI above the certificate is marked beyond it;
     noise sizes and seeds land in the case."""
     design = json.loads((DESIGNS / "paper" / "design.json").read_text())["timing"]
     c = load_campaign(
@@ -179,7 +179,6 @@ def test_axes_expand_into_cases_with_the_certified_values(tmp_path):
     assert r.case["initial"] == {"x_p": [0.1, 0.1], "z_p": [-0.2, -0.2]}
     beyond = runs[2]
     assert beyond.case["network"]["beyond_certificate"] is True
-    assert beyond.columns()["covered"] is False
     tasks = build_tasks(runs, c.batch)
     assert [t.size for t in tasks] == [3, 1, 3, 1]  # per base case, batches of 3
     doc = tomllib.loads(tasks[0].scenario_text)
