@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 from scipy.optimize import differential_evolution
 
 from .campaign_designs import Variant
@@ -119,6 +118,7 @@ class Search:
         self.spec: Adversarial = spec
         self.columns = columns  # every evaluation's columns, shared by the campaign's searches
         self.runs: dict[str, CampaignRun] = {}
+        self.evaluations = 0
         self.tasks_run = self.runs_run = 0
         self.generation = 0
 
@@ -141,6 +141,7 @@ class Search:
         run = make_run(len(self.columns), self.base, self.variant, self.build, point, case)
         self.columns.append(run.columns())
         self.runs[run.key] = run
+        self.evaluations += 1
         return run
 
     def evaluate(self, xs: list[np.ndarray], tag: str) -> list[dict[str, Any]]:
@@ -220,7 +221,8 @@ class Search:
             "fail_bound": fail_bound,
             "best_per_generation": history,
         }
-        result["evaluations"] = len(self.runs)
+        result["evaluations"] = self.evaluations
+        result["distinct_schedules"] = len(self.runs)
         result["failing_schedules"] = len(failing)
         if failing:
             result["shortest_failing_longest_interval_s"] = {
@@ -283,14 +285,11 @@ def run_search(
     return n_tasks, n_runs
 
 
-def replay_worst(
-    campaign: Campaign, variants: dict[Any, Variant], table: pa.Table, out: Path
-) -> list[dict[str, Any]]:
+def replay_worst(variants: dict[Any, Variant], out: Path) -> list[dict[str, Any]]:
     """Replay each search's worst schedule in full-record mode into out/worst/<i>/ and check
     that the full record gives the summary's figures."""
     results = json.loads((out / "adversarial.json").read_text())
     by_key = {v.key: v for v in variants.values()}
-    del table
     for i, res in enumerate(results):
         row = res["worst_row"]
         variant = by_key[res["design"]]
@@ -307,7 +306,7 @@ def replay_worst(
                     "--scenario",
                     str(scen),
                     "--case",
-                    f"r{row['run']}",
+                    res["worst_slug"],
                     "--out",
                     str(Path(tmp) / "runs"),
                 ],
@@ -325,6 +324,7 @@ def replay_worst(
                 "ub_last_fifth": full.ultimate_bound(),
                 "max_xi": float(np.max(full.xi)),
                 "summary_ub_last_fifth": row.get("ub_last_fifth"),
+                # trace.csv holds 10 significant digits (%.9e)
             }
             if variant.cert.certified:
                 check = check_diss(full)
@@ -332,7 +332,7 @@ def replay_worst(
                 replay["diss_bound_held"] = check.held
             replay["matches_summary"] = bool(
                 row.get("ub_last_fifth") is not None
-                and math.isclose(replay["ub_last_fifth"], row["ub_last_fifth"], rel_tol=1e-9)
+                and math.isclose(replay["ub_last_fifth"], row["ub_last_fifth"], rel_tol=1e-8)
             )
             res["replay"] = replay
             if folder.exists():

@@ -172,7 +172,7 @@ def run_campaign(
         raise KeyboardInterrupt(outcome)
     campaign_report.write_report(campaign, variants, table, store.out)
     if campaign.adversarial is not None:
-        adversarial.replay_worst(campaign, variants, table, store.out)
+        adversarial.replay_worst(variants, store.out)
     return outcome
 
 

@@ -66,13 +66,22 @@ class Engine:
         try:
             if scheduler is None:
                 n = workers or os.cpu_count() or 1
-                self.cluster = LocalCluster(
-                    n_workers=n,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
+                # Ctrl-C in a terminal signals the whole process group: the worker
+                # processes start with SIGINT ignored (inherited, and Python keeps it so),
+                # so that only this process handles it and then shuts them down.
+                on_main = self._on_main_thread()
+                old = signal.signal(signal.SIGINT, signal.SIG_IGN) if on_main else None
+                try:
+                    self.cluster = LocalCluster(
+                        n_workers=n,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
+                finally:
+                    if on_main:
+                        signal.signal(signal.SIGINT, old)
                 self.client = Client(self.cluster, timeout=timeout_s)
             else:
                 if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):

@@ -20,6 +20,8 @@ from .campaign_tasks import Task
 
 # Longest one harness invocation may take before its runs are recorded as failed.
 TIMEOUT_S = 600.0
+# Exit status _invoke gives when the harness did not run to an exit (no signal is this).
+NOT_RUN = -1000
 
 
 def flatten(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -60,9 +62,9 @@ def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, 
             timeout=TIMEOUT_S,
         )
     except subprocess.TimeoutExpired:
-        return -1, "", f"worker: no answer within {TIMEOUT_S:.0f} s"
+        return NOT_RUN, "", f"worker: no answer within {TIMEOUT_S:.0f} s"
     except OSError as e:
-        return -1, "", f"worker: cannot start {binary}: {e}"
+        return NOT_RUN, "", f"worker: cannot start {binary}: {e}"
     return proc.returncode, proc.stdout, proc.stderr
 
 
@@ -84,6 +86,10 @@ def _parse(stdout: str, slugs: tuple[str, ...] | list[str]) -> list[dict[str, An
 
 
 def _reason(rc: int, stderr: str) -> str:
+    if NOT_RUN < rc < 0:
+        # Killed by a signal (a Ctrl-C reaching the process group, an OOM kill): says
+        # nothing about the run, so it is a worker failure and is tried again.
+        return f"worker: the harness was killed by signal {-rc}"
     last = (stderr.strip().splitlines() or [f"exit status {rc}"])[-1]
     return last.removeprefix("spo-harness: error: ")
 
