@@ -23,6 +23,7 @@ import pyarrow as pa
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.ticker import MaxNLocator
 
 from .campaign_designs import Variant
 from .campaign_file import Campaign
@@ -118,38 +119,48 @@ def plot_axis(table: pa.Table, axis: str, title: str, path: Path) -> None:
 
 
 def plot_seeds(table: pa.Table, title: str, path: Path) -> None:
-    """Histogram of the ultimate bound over seeds, one per base case; the DISS ratio beside it."""
+    """Histogram of the ultimate bound over seeds, one panel per base case (each on its own
+    scale: the cases differ far more than the seeds do); and the DISS ratio of covered runs."""
     ok = _ok(table)
     ub = np.array([u if u is not None else np.nan for u in _col(table, UB)], dtype=float)
     bases = _col(table, "base")
     ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
     covered = np.array([bool(c) for c in _col(table, "diss_covered")]) & ok & np.isfinite(ratio)
-    cols = 2 if covered.any() else 1
-    fig, axes = plt.subplots(1, cols, figsize=(7 * cols, 4.2), dpi=110, squeeze=False)
-    ax = axes[0, 0]
-    for k, b in enumerate(dict.fromkeys(bases)):
+    names = [b for b in dict.fromkeys(bases) if (ok & np.array([x == b for x in bases])).any()]
+    panels = len(names) + (1 if covered.any() else 0)
+    cols = min(3, panels)
+    rows = math.ceil(panels / cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.6 * cols, 3.4 * rows + 0.6), dpi=110, squeeze=False
+    )
+    flat = list(axes.ravel())
+    for k, b in enumerate(names):
+        ax = flat[k]
         sel = ok & np.array([x == b for x in bases])
-        if sel.any():
-            ax.hist(ub[sel], bins=30, alpha=0.55, color=f"C{k}", label=f"{b} ({sel.sum()} runs)")
-    ax.set_xlabel(f"ultimate bound (max {XI}, last fifth)")
-    ax.set_ylabel("runs")
-    ax.set_title(f"{title}\nover seeds")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
-    if cols == 2:
-        ax2 = axes[0, 1]
-        ax2.hist(ratio[covered], bins=30, color="C3", alpha=0.7)
-        ax2.axvline(1.0, color="k", ls=":", label="certified bound (ratio 1)")
-        ax2.axvline(
-            float(ratio[covered].max()),
-            color="C3",
-            ls="--",
-            label=f"worst case {ratio[covered].max():.3g}",
+        v = ub[sel]
+        ax.hist(v, bins=30, color=f"C{k % 10}", alpha=0.8)
+        ax.axvline(float(v.max()), color="k", ls="--", lw=1)
+        ax.set_title(
+            f"{b}\n{sel.sum()} seeds, median {np.median(v):.4g}, max {v.max():.4g}", fontsize=8
         )
-        ax2.set_xlabel(f"max {XI} / bound of eqn: DISS")
-        ax2.set_title("worst case against the certified bound")
-        ax2.legend(fontsize=8)
-        ax2.grid(True, alpha=0.3)
+        ax.set_xlabel(f"ultimate bound (max {XI}, last fifth)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.ticklabel_format(axis="x", useOffset=False)
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.grid(True, alpha=0.3)
+    if covered.any():
+        ax = flat[len(names)]
+        ax.hist(ratio[covered], bins=30, color="C3", alpha=0.7)
+        ax.axvline(1.0, color="k", ls=":", label="certified bound (ratio 1)")
+        worst = float(ratio[covered].max())
+        ax.axvline(worst, color="C3", ls="--", label=f"worst case {worst:.3g}")
+        ax.set_xlabel(f"max {XI} / bound of eqn: DISS", fontsize=8)
+        ax.set_title("worst case against the certified bound", fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(True, alpha=0.3)
+    for ax in flat[panels:]:
+        ax.set_visible(False)
+    fig.suptitle(f"{title}: over seeds", fontsize=10)
     fig.tight_layout()
     _save(fig, path)
 
