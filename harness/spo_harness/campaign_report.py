@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 from matplotlib.ticker import MaxNLocator
 
 from .campaign_designs import Variant
-from .campaign_file import Campaign
+from .campaign_file import AXES, Campaign
 from .campaign_store import write_atomic
 
 XI = r"$|\xi|_{\mathcal{E}}$"
@@ -66,41 +66,55 @@ def _groups(values: list[Any], y: np.ndarray, ok: np.ndarray) -> tuple[list[Any]
     return keys, [y[ok & np.array([v == k for v in values])] for k in keys]
 
 
-def plot_axis(table: pa.Table, axis: str, title: str, path: Path) -> None:
-    """Ultimate bound against one axis (spread bands), and the DISS ratio where covered."""
+def plot_axis(table: pa.Table, axis: str, title: str, path: Path, xlabel: str = "") -> None:
+    """Ultimate bound against one axis, one median curve with spread bands per base case
+    (spread over every other axis and seed), and below it the worst DISS ratio where the
+    theorem covers runs."""
     ok = _ok(table)
     values = _col(table, f"axis_{axis}")
+    bases = _col(table, "base")
     ub = np.array([u if u is not None else np.nan for u in _col(table, UB)], dtype=float)
-    keys, groups = _groups(values, ub, ok)
+    keys = list(dict.fromkeys(v for v, o in zip(values, ok, strict=True) if o))
     numeric = all(isinstance(k, int | float) for k in keys)
-    order = np.argsort(keys) if numeric else np.arange(len(keys))
-    keys = [keys[i] for i in order]
-    groups = [groups[i] for i in order]
-    x = np.array(keys, dtype=float) if numeric else np.arange(len(keys), dtype=float)
+    if numeric:
+        keys = sorted(keys)
+    pos = {k: (float(k) if numeric else float(i)) for i, k in enumerate(keys)}
     ratio = np.array([np.nan if r is None else r for r in _col(table, "max_ratio_diss")], float)
     covered = np.array([bool(c) for c in _col(table, "diss_covered")]) & ok & np.isfinite(ratio)
     rows = 2 if covered.any() else 1
     fig, axes = plt.subplots(rows, 1, figsize=(8, 4.2 * rows), dpi=110, squeeze=False, sharex=True)
     ax = axes[0, 0]
-    q = np.array([np.percentile(g, [0, 10, 50, 90, 100]) for g in groups])
-    ax.fill_between(x, q[:, 0], q[:, 4], alpha=0.18, color="C0", label="min - max")
-    ax.fill_between(x, q[:, 1], q[:, 3], alpha=0.35, color="C0", label="10 - 90 %")
-    ax.plot(x, q[:, 2], "o-", color="C0", lw=1.4, ms=3, label="median")
+    for c, b in enumerate(dict.fromkeys(bases)):
+        in_base = ok & np.array([x == b for x in bases])
+        ks, gs = _groups(values, ub, in_base)
+        if not ks:
+            continue
+        order = sorted(range(len(ks)), key=lambda i: pos[ks[i]])
+        x = np.array([pos[ks[i]] for i in order])
+        q = np.array([np.percentile(gs[i], [0, 10, 50, 90, 100]) for i in order])
+        color = f"C{c % 10}"
+        ax.fill_between(x, q[:, 0], q[:, 4], alpha=0.12, color=color, lw=0)
+        ax.fill_between(x, q[:, 1], q[:, 3], alpha=0.3, color=color, lw=0)
+        ax.plot(x, q[:, 2], "o-", color=color, lw=1.4, ms=3, label=f"{b}: median")
     ax.set_yscale("log")
     ax.set_ylabel(f"ultimate bound (max {XI}, last fifth)")
-    ax.set_title(f"{title}\n{len(ub[ok])} runs; spread over every other axis and seed")
+    ax.set_title(
+        f"{title}\n{int(ok.sum())} runs; bands: 10-90 % and min-max over every other axis and seed",
+        fontsize=9,
+    )
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    if numeric and len(x) > 1 and x.min() > 0 and x.max() / x.min() >= 20:
+    ax.legend(fontsize=7)
+    xs = np.array(list(pos.values()))
+    if numeric and len(xs) > 1 and xs.min() > 0 and xs.max() / xs.min() >= 20:
         for a in axes[:, 0]:
             a.set_xscale("log")
     if rows == 2:
         ax2 = axes[1, 0]
         rk, rg = _groups(values, ratio, covered)
-        idx = [keys.index(k) for k in rk if k in keys]
+        order = sorted(range(len(rk)), key=lambda i: pos.get(rk[i], 0.0))
         ax2.semilogy(
-            x[idx],
-            [g.max() for g in rg],
+            [pos[rk[i]] for i in order],
+            [rg[i].max() for i in order],
             "s-",
             color="C3",
             ms=3,
@@ -111,9 +125,11 @@ def plot_axis(table: pa.Table, axis: str, title: str, path: Path) -> None:
         ax2.grid(True, which="both", alpha=0.3)
         ax2.legend(fontsize=8)
     bottom = axes[-1, 0]
-    bottom.set_xlabel(axis)
+    bottom.set_xlabel(xlabel or axis)
     if not numeric:
-        bottom.set_xticks(x, [_label(k) for k in keys], rotation=20, fontsize=7, ha="right")
+        bottom.set_xticks(
+            list(pos.values()), [_label(k) for k in keys], rotation=20, fontsize=7, ha="right"
+        )
     fig.tight_layout()
     _save(fig, path)
 
@@ -192,7 +208,10 @@ def write_report(
             if a.name == "seed":
                 plot_seeds(table_a, campaign.title, path)
             else:
-                plot_axis(table_a, a.name, campaign.title, path)
+                unit = AXES[a.name].about
+                if a.relative:
+                    unit = f"{a.name}: x the certified {AXES[a.name].relative} of design.json"
+                plot_axis(table_a, a.name, campaign.title, path, unit)
             figures.append(path)
     lines = [
         f"# Campaign {campaign.name}",

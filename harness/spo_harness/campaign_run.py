@@ -10,6 +10,7 @@ run.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import tempfile
 from pathlib import Path
@@ -20,6 +21,7 @@ from .campaign_tasks import Task
 
 # Longest one harness invocation may take before its runs are recorded as failed.
 TIMEOUT_S = 600.0
+_WHERE = re.compile(r"^scenario \S+: case '[^']*': ")
 # Exit status _invoke gives when the harness did not run to an exit (no signal is this).
 NOT_RUN = -1000
 
@@ -91,7 +93,9 @@ def _reason(rc: int, stderr: str) -> str:
         # nothing about the run, so it is a worker failure and is tried again.
         return f"worker: the harness was killed by signal {-rc}"
     last = (stderr.strip().splitlines() or [f"exit status {rc}"])[-1]
-    return last.removeprefix("spo-harness: error: ")
+    # The task's temporary scenario file and the run's slug say nothing: without them,
+    # equal reasons group in summary.md.
+    return _WHERE.sub("", last.removeprefix("spo-harness: error: "))
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
