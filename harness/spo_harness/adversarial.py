@@ -17,8 +17,11 @@ run above the bound of eqn: DISS; if it does, the campaign says so and exits 1.
 Outside the box the search shows where the observer fails: a run *fails* when
 it diverged or its ultimate bound exceeds `fail_bound` (default: the largest
 |xi|_E of the run at the certified MATIs, the reference the search evaluates
-first), and the report gives the shortest longest-interval per channel at
-which a failing schedule was found (the empirical MATI is at most that).
+first), and the report gives the failing schedule nearest the box: the
+smallest f such that every one of its intervals is at most f times the
+certified MATI of its channel. With the real firmware, the observer's
+empirical MATIs are then at most f times the certified ones along that
+schedule's direction.
 """
 
 from __future__ import annotations
@@ -225,10 +228,15 @@ class Search:
         result["distinct_schedules"] = len(self.runs)
         result["failing_schedules"] = len(failing)
         if failing:
-            result["shortest_failing_longest_interval_s"] = {
-                ch: min(max(schedule(self.variant, spec, np.array(f["x"]))[ch]) for f in failing)
-                for ch in spec.channels
-            }
+            # The failing schedule nearest the box: the smallest f such that every interval
+            # is at most f x its channel's certified MATI.
+            def factor(sched: dict[str, list[float]]) -> float:
+                return max(max(sched[ch]) / self.variant.cert.box(ch)[1] for ch in spec.channels)
+
+            scheds = [schedule(self.variant, spec, np.array(f["x"])) for f in failing]
+            nearest = min(scheds, key=factor)
+            result["closest_failing_factor"] = factor(nearest)
+            result["closest_failing_schedule_s"] = nearest
         return result
 
     def _certified_x(self) -> np.ndarray:

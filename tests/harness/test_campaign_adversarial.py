@@ -92,7 +92,8 @@ def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(t
     worst = res["worst_schedule_s"]["slow"]
     assert len(worst) == 3 and all(lo <= w <= hi for w in worst)
     assert max(worst) > 0.05  # it left the certified box, where the observer holds
-    assert 0.05 < res["shortest_failing_longest_interval_s"]["slow"] <= hi
+    nearest = res["closest_failing_schedule_s"]["slow"]
+    assert 1 < res["closest_failing_factor"] == pytest.approx(max(nearest) / 0.05) <= 40
     # replayed in full-record mode, the worst schedule gives the summary's figures
     replay = res["replay"]
     assert replay["matches_summary"] and replay["ub_last_fifth"] > ref["max_xi"]
@@ -111,15 +112,16 @@ def test_search_inside_the_certified_box_never_breaks_the_bound(tmp_path):
         'name = "adv_cert"\ndesign = "multinode"\nbatch = 8\n'
         f'[scenario]\nfile = "{SCENARIOS / "multinode.toml"}"\ncases = ["design_ramp_noise"]\n'
         '[adversarial]\nbox = "certified"\nchannels = ["slow", "fast"]\nintervals = 2\n'
-        'objective = "max_ratio_diss"\ngenerations = 3\npopulation = 8\nseed = 2\n'
+        'objective = "ub_last_fifth"\ngenerations = 3\npopulation = 8\nseed = 2\n'
     )
     o = run_campaign(path, tmp_path / "out", workers=2, quiet=True)
     assert o.violations == 0
     [res] = json.loads((o.out / "adversarial.json").read_text())
     rows = o.table.to_pylist()
     assert all(r["diss_covered"] and r["status"] == "ok" for r in rows), rows[0]
-    ratios = [r["max_ratio_diss"] for r in rows]
-    assert max(ratios) == res["worst_value"] < 1
+    assert max(r["max_ratio_diss"] for r in rows) < 1
+    assert res["worst_value"] == max(r["ub_last_fifth"] for r in rows)
+    assert res["worst_value"] >= res["reference_row"]["ub_last_fifth"]
     for ch in ("slow", "fast"):
         lo, hi = res["bounds_s"][ch]
         assert all(lo - 1e-6 <= w <= hi + 1e-6 for w in res["worst_schedule_s"][ch])
