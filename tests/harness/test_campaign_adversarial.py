@@ -93,7 +93,8 @@ def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(t
     assert len(worst) == 3 and all(lo <= w <= hi for w in worst)
     assert max(worst) > 0.05  # it left the certified box, where the observer holds
     nearest = res["closest_failing_schedule_s"]["slow"]
-    assert 1 < res["closest_failing_factor"] == pytest.approx(max(nearest) / 0.05) <= 40
+    assert res["closest_failing_factor"] == pytest.approx(max(nearest) / 0.05)
+    assert 1 < res["closest_failing_factor"] <= 40
     # replayed in full-record mode, the worst schedule gives the summary's figures
     replay = res["replay"]
     assert replay["matches_summary"] and replay["ub_last_fifth"] > ref["max_xi"]
