@@ -176,16 +176,19 @@ def prepare(
     eps_values = list(a.values) if (a := campaign.axis("eps")) else [None]
     flows = list(a.values) if (a := campaign.axis("flow")) else [None]
     tool = _tool_hash()
-    out: dict[tuple[int, float | None, str | None], Variant] = {}
+    designed = []
+    # Every design first, so that one the tool refuses stops the campaign before any build.
     for i, plant in enumerate(campaign.plants):
         for eps in eps_values:
             for flow in flows:
                 doc = derived_plant(plant, eps, flow)
                 where = f"{plant.name}" + (f" (eps = {eps:g})" if eps is not None else "")
                 where += f" (flow = {flow})" if flow is not None else ""
-                ddir = _design(doc, where, cache, tool)
-                bins = _build(ddir.name, cache, builds)
-                out[(i, eps, flow)] = _variant(
-                    ddir.name, plant, float(doc["epsilon"]), flow or DEFAULT_FLOW, ddir, bins
-                )
+                designed.append((i, eps, flow, plant, doc, _design(doc, where, cache, tool)))
+    out: dict[tuple[int, float | None, str | None], Variant] = {}
+    for i, eps, flow, plant, doc, ddir in designed:
+        bins = _build(ddir.name, cache, builds)
+        out[(i, eps, flow)] = _variant(
+            ddir.name, plant, float(doc["epsilon"]), flow or DEFAULT_FLOW, ddir, bins
+        )
     return out

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
+from spo_harness.campaign import main
 from spo_harness.campaign_designs import prepare
 from spo_harness.campaign_file import AXES, load_campaign
 from spo_harness.campaign_tasks import build_runs, build_tasks
@@ -36,6 +37,13 @@ def campaign(tmp: Path, axes: str, head: str = 'design = "paper"\n', extra: str 
         f'[scenario]\nfile = "{SCENARIOS / "paper_inputs.toml"}"\ncases = ["u_t", "u_0"]\n'
         f"{extra}[axes]\n{axes}",
     )
+
+
+def in_process(capsys, *args: str | Path) -> str:
+    """spo-campaign's main() in this process: its one stderr line (exit status 2)."""
+    rc = main([str(a) for a in args])
+    err = capsys.readouterr().err
+    return one_line_error(subprocess.CompletedProcess([], rc, "", err))
 
 
 def cli(*args: str | Path, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -74,10 +82,10 @@ BAD = {
 
 
 @pytest.mark.parametrize("name", sorted(BAD))
-def test_bad_axis_is_one_line_and_exit_2_before_any_run(tmp_path, name):
+def test_bad_axis_is_one_line_and_exit_2_before_any_run(tmp_path, capsys, name):
     axes, message = BAD[name]
     out = tmp_path / "out"
-    line = one_line_error(cli(campaign(tmp_path, axes), "--out", out))
+    line = in_process(capsys, campaign(tmp_path, axes), "--out", out)
     assert line.startswith("spo-campaign: error: campaign ") and message in line, line
     assert not out.exists()
 
@@ -94,21 +102,21 @@ def test_bad_axis_is_one_line_and_exit_2_before_any_run(tmp_path, name):
         ("name = ", "cannot read campaign"),
     ],
 )
-def test_bad_campaign_file(tmp_path, text, message):
+def test_bad_campaign_file(tmp_path, capsys, text, message):
     out = tmp_path / "out"
-    line = one_line_error(cli(write(tmp_path, text), "--out", out))
+    line = in_process(capsys, write(tmp_path, text), "--out", out)
     assert message in line, line
     assert not out.exists()
 
 
-def test_bad_base_case_and_adversarial_section(tmp_path):
+def test_bad_base_case_and_adversarial_section(tmp_path, capsys):
     c = campaign(tmp_path, "seed = [1]\n").read_text().replace('"u_0"]', '"u_9"]')
-    line = one_line_error(cli(write(tmp_path, c, "b.toml")))
+    line = in_process(capsys, write(tmp_path, c, "b.toml"))
     assert "has no case 'u_9'" in line
     c = campaign(tmp_path, "", extra="[adversarial]\nbox = 'inside'\n")
-    assert "adversarial.box must be" in one_line_error(cli(c))
+    assert "adversarial.box must be" in in_process(capsys, c)
     c = campaign(tmp_path, "seed = [1, 2]\n", extra="[adversarial]\n")
-    assert "takes only the axes eps, flow and build" in one_line_error(cli(c))
+    assert "takes only the axes eps, flow and build" in in_process(capsys, c)
 
 
 def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
