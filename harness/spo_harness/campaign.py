@@ -170,9 +170,9 @@ def run_campaign(
     )
     if interrupted:
         raise KeyboardInterrupt(outcome)
-    campaign_report.write_report(campaign, variants, table, store.out)
     if campaign.adversarial is not None:
         adversarial.replay_worst(variants, store.out)
+    campaign_report.write_report(campaign, variants, table, store.out)
     return outcome
 
 

@@ -28,6 +28,7 @@ from matplotlib.ticker import MaxNLocator
 from .campaign_designs import Variant
 from .campaign_file import AXES, Campaign
 from .campaign_store import write_atomic
+from .trace import load_run
 
 XI = r"$|\xi|_{\mathcal{E}}$"
 UB = "ub_last_fifth"
@@ -181,6 +182,106 @@ def plot_seeds(table: pa.Table, title: str, path: Path) -> None:
     _save(fig, path)
 
 
+def plot_adversarial(results: list[dict[str, Any]], out: Path, title: str) -> Path:
+    """Per search: the best objective per generation, and the worst schedule's full record
+    (|xi|_E against time, with the bound of eqn: DISS when the design is certified)."""
+    n = len(results)
+    fig, axes = plt.subplots(n, 2, figsize=(11, 3.8 * n), dpi=110, squeeze=False)
+    for i, res in enumerate(results):
+        ax = axes[i, 0]
+        best = res["best_per_generation"]
+        ax.plot(range(len(best)), best, "o-", ms=3, label="worst found so far")
+        ref = res["reference_row"].get(res["objective"])
+        if ref is not None:
+            ax.axhline(ref, color="k", ls="--", lw=1, label="at the certified MATIs")
+        if res.get("fail_bound") and res["box"] == "outside":
+            ax.axhline(res["fail_bound"], color="C3", ls=":", lw=1, label="fail bound")
+        ax.set_yscale("log")
+        ax.set_xlabel("generation")
+        ax.set_ylabel(res["objective"])
+        ax.set_title(
+            f"{res['design']} / {res['build']} / {res['base']}: box {res['box']}"
+            + (f" x{res['scale']:g}" if res["box"] == "outside" else ""),
+            fontsize=8,
+        )
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        ax2 = axes[i, 1]
+        folder = out / "worst" / str(i)
+        if (folder / "trace.csv").is_file():
+            run = load_run(folder)
+            ax2.semilogy(run.t, run.xi, lw=1, label=f"{XI}, worst schedule (full record)")
+            bound = run.columns["diss_bound"]
+            if res["certified"] and np.all(np.isfinite(bound)):
+                ax2.semilogy(run.t, bound, "--", lw=1.2, label="bound of eqn: DISS")
+            ax2.set_xlabel("time t [s]")
+            ax2.set_title("worst case found against the certified bound", fontsize=8)
+            ax2.grid(True, which="both", alpha=0.3)
+            ax2.legend(fontsize=7)
+        else:
+            ax2.set_visible(False)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path = out / "adversarial.png"
+    _save(fig, path)
+    return path
+
+
+def _adversarial_lines(results: list[dict[str, Any]]) -> list[str]:
+    lines = ["", "## Adversarial search", ""]
+    for i, r in enumerate(results):
+        sched = "; ".join(
+            f"{ch}: " + ", ".join(f"{1e3 * v:.4g}" for v in r["worst_schedule_s"][ch]) + " ms"
+            for ch in ("slow", "fast")
+        )
+        ref = r["reference_row"].get(r["objective"])
+        lines += [
+            f"### {i}: {r['design']} / {r['build']} / {r['base']}, box {r['box']}"
+            + (
+                f" (intervals up to {r['scale']:g} x the certified MATIs)"
+                if r["box"] == "outside"
+                else " (certified)"
+            ),
+            "",
+            f"- {r['evaluations']} evaluations ({r['distinct_schedules']} distinct schedules), "
+            f"objective {r['objective']}",
+            f"- at the certified MATIs (constant): {_fmt(ref)}",
+            f"- worst found: {_fmt(r['worst_value'])}, schedule (cyclic) {sched}",
+        ]
+        rep = r.get("replay", {})
+        if "ub_last_fifth" in rep:
+            held = rep.get("diss_bound_held")
+            lines.append(
+                f"- replayed in full-record mode (worst/{i}/): ultimate bound "
+                f"{_fmt(rep['ub_last_fifth'])}, "
+                f"{'the same as' if rep['matches_summary'] else '**DIFFERENT FROM**'} the summary"
+                + (
+                    ""
+                    if held is None
+                    else f"; bound of eqn: DISS {'held' if held else 'exceeded'} (largest ratio "
+                    f"{_fmt(rep.get('max_ratio_diss'))})"
+                )
+            )
+        elif rep:
+            lines.append(f"- replay: {rep.get('status')}")
+        if r["box"] == "outside":
+            if r.get("failing_schedules"):
+                near = r["closest_failing_schedule_s"]
+                lines.append(
+                    f"- {r['failing_schedules']} schedules failed (diverged, or ultimate bound "
+                    f"above {_fmt(r['fail_bound'])}); the nearest to the box has every interval "
+                    f"at most {r['closest_failing_factor']:.3g} x the certified MATI: "
+                    + "; ".join(
+                        f"{ch}: " + ", ".join(f"{1e3 * v:.4g}" for v in near[ch]) + " ms"
+                        for ch in near
+                    )
+                )
+            else:
+                lines.append(f"- no schedule failed (ultimate bound above {_fmt(r['fail_bound'])})")
+        lines.append("")
+    return lines
+
+
 def _fmt(v: Any) -> str:
     if v is None:
         return ""
@@ -292,6 +393,11 @@ def write_report(
     if reasons:
         lines += ["", "## Failed runs", "", "| runs | reason |", "|---|---|"]
         lines += [f"| {n} | {r} |" for r, n in reasons.most_common()]
+    adv = out / "adversarial.json"
+    if campaign.adversarial is not None and adv.is_file():
+        results = json.loads(adv.read_text())
+        figures.append(plot_adversarial(results, out, campaign.title))
+        lines += _adversarial_lines(results)
     lines += ["", "## Files", "", "- results.parquet: one row per run (parts/: one per task)"]
     lines += [f"- {p.name}" for p in figures]
     write_atomic(out / "summary.md", ("\n".join(lines) + "\n").encode())
