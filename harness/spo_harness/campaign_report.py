@@ -23,7 +23,7 @@ import pyarrow as pa
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import MaxNLocator, NullFormatter
 
 from .campaign_designs import Variant
 from .campaign_file import AXES, Campaign
@@ -109,6 +109,13 @@ def plot_axis(table: pa.Table, axis: str, title: str, path: Path, xlabel: str = 
     if numeric and len(xs) > 1 and xs.min() > 0 and xs.max() / xs.min() >= 20:
         for a in axes[:, 0]:
             a.set_xscale("log")
+    finite = ub[ok & np.isfinite(ub)]
+    if finite.size and finite.min() > 0 and finite.max() / finite.min() < 10:
+        ax.set_yscale("linear")  # within a decade a log scale shows no labels
+    if numeric and len(keys) <= 12:
+        for a in axes[:, 0]:
+            a.xaxis.set_minor_formatter(NullFormatter())
+            a.set_xticks(list(pos.values()), [_label(k) for k in keys], fontsize=7)
     if rows == 2:
         ax2 = axes[1, 0]
         rk, rg = _groups(values, ratio, covered)
