@@ -7,7 +7,9 @@ the figures and summary.md. Then the same with 1 worker, and reports the
 speed-up of the run phase (tasks only; start-up does not scale with workers)
 and of the whole call. Prints one JSON line per measurement with the load
 average before and after (the machine may be shared) and exits 1 below a
-target: whole campaign <= 30 s, run-phase speed-up >= 1.7.
+target: whole campaign <= 30 s, run-phase speed-up >= 1.7. `cpu_share` (the
+harness processes' CPU time over the workers' wall time) tells a loaded machine
+from a slow campaign: on an idle machine it is near 1.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ def measure(path: Path, workers: int, tmp: Path) -> dict[str, float]:
     ok = sum(1 for s in o.table.column("status").to_pylist() if s == "ok")
     if ok != o.table.num_rows:
         raise HarnessToolError(f"bench campaign: {o.table.num_rows - ok} runs failed")
+    harness_cpu = sum(o.table.column("cpu_s").to_pylist())
     return {
         "workers": workers,
         "runs": o.table.num_rows,
@@ -58,6 +61,10 @@ def measure(path: Path, workers: int, tmp: Path) -> dict[str, float]:
         "startup_s": round(o.ready_s, 3),
         "run_s": round(o.run_s, 3),
         "runs_per_s": round(o.table.num_rows / o.run_s, 1),
+        # CPU seconds the harness processes used, and the share of the workers' wall time
+        # they got: well below 1 means other processes took the cores.
+        "harness_cpu_s": round(harness_cpu, 3),
+        "cpu_share": round(harness_cpu / (o.run_s * workers), 3),
         "load_before": round(load0, 2),
         "load_after": round(os.getloadavg()[0], 2),
     }
