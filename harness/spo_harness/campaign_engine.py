@@ -76,7 +76,7 @@ class Engine:
                         n_workers=n,
                         threads_per_worker=1,
                         processes=True,
-                        dashboard_address=None,
+                        dashboard_address=":0",  # any free port: never a clash
                         silence_logs=logging.CRITICAL,
                     )
                 finally:

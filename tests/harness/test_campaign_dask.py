@@ -101,6 +101,22 @@ def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path):
     assert pq.read_table(o.out / "results.parquet").num_rows == 12
 
 
+def test_an_existing_scheduler_runs_the_same_campaign(tmp_path):
+    """--scheduler: the tasks go to a cluster this campaign did not start, which stays up."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
+        path = small(tmp_path, "[5]", "")
+        o = run_campaign(path, tmp_path / "out", scheduler=cluster.scheduler_address, quiet=True)
+        local = run_campaign(path, tmp_path / "local", workers=1, quiet=True)
+        assert o.runs_run == 2 and o.table.column("status").to_pylist() == ["ok", "ok"]
+        assert o.table.select(["run_key", "ub_last_fifth", "max_xi"]).equals(
+            local.table.select(["run_key", "ub_last_fifth", "max_xi"])
+        )
+        with Client(cluster.scheduler_address) as client:  # still serving
+            assert len(client.scheduler_info()["workers"]) == 2
+
+
 def test_resume_runs_only_what_changed(tmp_path):
     out, cache = tmp_path / "out", tmp_path / "cache"
     first = run_campaign(small(tmp_path, "[1, 2]", ""), out, workers=2, quiet=True, cache=cache)

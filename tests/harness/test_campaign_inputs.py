@@ -129,6 +129,15 @@ def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
     assert not out.exists()
 
 
+def test_a_flow_the_design_tool_does_not_know_stops_the_campaign(tmp_path):
+    """The flow axis is checked by the design tool, which knows the firmware's flows."""
+    c = campaign(tmp_path, 'flow = ["rk4"]\n', head=f'plants = ["{PAPER_PLANT}"]\n')
+    out = tmp_path / "out"
+    line = one_line_error(cli(c, "--out", out, "--cache", tmp_path / "cache"))
+    assert "the design of paper.toml (flow = rk4) failed: host_design: error:" in line, line
+    assert not out.exists()
+
+
 def test_an_unreachable_scheduler_is_one_line_before_any_run(tmp_path):
     out = tmp_path / "out"
     c = campaign(tmp_path, "seed = [1]\n")
