@@ -105,7 +105,9 @@ std::string usage() {
 
 std::string fmt_num(double v) {
     char buf[32];
-    std::snprintf(buf, sizeof buf, "%g", v);
+    // Whole numbers in full (a 32-bit tick limit reads 4294967295, not 4.29497e+09).
+    if (v == std::floor(v) && std::fabs(v) < 1e15) std::snprintf(buf, sizeof buf, "%.0f", v);
+    else std::snprintf(buf, sizeof buf, "%g", v);
     return buf;
 }
 
@@ -310,6 +312,17 @@ std::vector<CaseSpec> validate_cases(const Scenario &s, const std::vector<const 
     return out;
 }
 
+// Peak resident memory of this process so far, KiB (Linux VmHWM; -1 where
+// /proc is not there): what a long run's memory bound is checked against.
+long long peak_rss_kib() {
+    std::ifstream f("/proc/self/status");
+    std::string line;
+    while (std::getline(f, line)) {
+        if (line.rfind("VmHWM:", 0) == 0) return std::atoll(line.c_str() + 6);
+    }
+    return -1;
+}
+
 nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunInfo &info, const RunCounts &k,
                                 const MonitorCore &m, int64_t unpaired, double wall_s, const nlohmann::ordered_json &figures) {
     nlohmann::ordered_json j;
@@ -337,6 +350,7 @@ nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunI
     j["unwritten_records"] = figures["unwritten"];
     j["status"] = figures["status"];
     j["wall_s"] = wall_s;
+    j["peak_rss_kib"] = peak_rss_kib();
     j["figures"] = figures;
     return j;
 }
@@ -349,14 +363,7 @@ void write_json(const std::string &path, const nlohmann::ordered_json &j) {
 
 // "N records not written: a because ..., b because ..." (the true causes, each counted).
 std::string unwritten_line(const MonitorCore &m) {
-    std::string s = std::to_string(m.incomplete()) + " records not written:";
-    const char *sep = " ";
-    for (int i = 0; i < static_cast<int>(Unwritten::kCount); ++i) {
-        if (m.unwritten()[i] == 0) continue;
-        s += sep + std::to_string(m.unwritten()[i]) + " because " + unwritten_phrase(static_cast<Unwritten>(i));
-        sep = ", ";
-    }
-    return s;
+    return std::to_string(m.incomplete()) + " records not written: " + m.unwritten_causes();
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -370,7 +377,8 @@ double cpu_seconds() {
     return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-// One case of `run`. Returns whether its status is "ok".
+// One case of `run`. Returns false if the run failed (RunFigures::failed, or
+// an error during a summary batch).
 bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args &a, const fs::path &out) {
     const auto wall0 = std::chrono::steady_clock::now();
     const double cpu0 = cpu_seconds();
@@ -382,6 +390,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         // The same plant, network, firmware and monitor, called directly: no
         // encoding, no files; the figures as one JSON line.
         nlohmann::ordered_json j;
+        bool failed = true;
         try {
             ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
             MonitorCore mon(d, {&figures});
@@ -390,6 +399,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
             plant.run();
             mon.finish();
             j = figures.json(c, plant.counts(), mon, 0, cov);
+            failed = figures.failed(mon);
         } catch (const HarnessError &e) {
             // A batch goes on: the case's line says what went wrong.
             j["scenario"] = s.name;
@@ -401,7 +411,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         j["wall_s"] = seconds_since(wall0);
         j["cpu_s"] = cpu_seconds() - cpu0;
         std::printf("%s\n", j.dump().c_str());
-        return j["status"] == "ok";
+        return !failed;
     }
     StagedDir dir(out / c.slug);
     RunCounts counts;
@@ -446,8 +456,9 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
                 dir.dest().string().c_str());
     if (mon.incomplete() > 0) std::printf("%s/%s: %s\n", s.name.c_str(), c.slug.c_str(), unwritten_line(mon).c_str());
     const std::string status = fig["status"];
-    if (status != "ok") std::printf("%s/%s: run failed: %s\n", s.name.c_str(), c.slug.c_str(), status.c_str());
-    return status == "ok";
+    const bool failed = figures.failed(mon);
+    if (failed) std::printf("%s/%s: run failed: %s\n", s.name.c_str(), c.slug.c_str(), status.c_str());
+    return !failed;
 }
 
 int cmd_run(const Args &a) {
