@@ -91,9 +91,17 @@ def network_for(
     return net
 
 
+def blew_up(row: dict[str, Any]) -> bool:
+    """The estimate diverged, or |xi|_E stopped being a finite number (the summary line then
+    has records but no max_xi)."""
+    return bool(row.get("diverged")) or (
+        (row.get("records_written") or 0) > 0 and row.get("max_xi") is None
+    )
+
+
 def objective(row: dict[str, Any], name: str) -> float:
     """What the search maximises, for one result row."""
-    if row.get("diverged"):
+    if blew_up(row):
         return DIVERGED
     v = row.get(name)
     if row.get("status") != "ok" or v is None or not math.isfinite(v):
@@ -182,12 +190,8 @@ class Search:
                 if v > best["value"]:
                     best.update(value=float(v), row=r, x=xx.tolist())
                 ub = r.get("ub_last_fifth")
-                if r.get("diverged") or (
-                    fail_bound is not None and ub is not None and ub > fail_bound
-                ):
-                    failing.append(
-                        {"x": xx.tolist(), "ub_last_fifth": ub, "diverged": bool(r.get("diverged"))}
-                    )
+                if blew_up(r) or (fail_bound is not None and ub is not None and ub > fail_bound):
+                    failing.append({"x": xx.tolist(), "ub_last_fifth": ub, "blew_up": blew_up(r)})
             history.append(float(best["value"]))
             return -vals
 
@@ -322,11 +326,15 @@ def replay_worst(variants: dict[Any, Variant], out: Path) -> list[dict[str, Any]
                 text=True,
                 check=False,
             )
-            if proc.returncode != 0:
+            # Exit status 1: the run ran, but its status is not ok (it diverged, say).
+            if proc.returncode not in (0, 1):
                 res["replay"] = {"status": f"failed: {proc.stderr.strip()}"}
                 continue
             run_dir = next((Path(tmp) / "runs").iterdir())
             full = load_run(run_dir)
+            if len(full.t) == 0:
+                res["replay"] = {"status": f"no record written: {proc.stdout.strip()}"}
+                continue
             replay: dict[str, Any] = {
                 "folder": str(folder),
                 "ub_last_fifth": full.ultimate_bound(),

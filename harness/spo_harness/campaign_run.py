@@ -111,22 +111,28 @@ def run_task(task: Task) -> list[dict[str, Any]]:
             scenario = Path(tmp) / "task.toml"
             scenario.write_text(task.scenario_text)
             rc, out, err = _invoke(task.binary, scenario, None)
-            parsed = _parse(out, task.slugs) if rc == 0 else None
+            # Exit status 1: every case ran and printed its line, some with a status
+            # other than ok (the line says why).
+            parsed = _parse(out, task.slugs) if rc in (0, 1) else None
             if parsed is not None:
                 summaries = [flatten(s) for s in parsed]
             elif task.size == 1:
-                summaries = [_failed(_reason(rc, err) if rc != 0 else "unreadable summary line")]
+                summaries = [
+                    _failed(_reason(rc, err) if rc not in (0, 1) else "unreadable summary line")
+                ]
             else:
                 # One bad case stops the whole batch (the harness checks every
                 # case first): run them one by one to find it and keep the rest.
                 summaries = []
                 for slug in task.slugs:
                     rc, out, err = _invoke(task.binary, scenario, [slug])
-                    one = _parse(out, [slug]) if rc == 0 else None
+                    one = _parse(out, [slug]) if rc in (0, 1) else None
                     summaries.append(
                         flatten(one[0])
                         if one
-                        else _failed(_reason(rc, err) if rc != 0 else "unreadable summary line")
+                        else _failed(
+                            _reason(rc, err) if rc not in (0, 1) else "unreadable summary line"
+                        )
                     )
     rows = []
     for key, seed, summary in zip(task.run_keys, task.seeds, summaries, strict=True):
