@@ -9,7 +9,9 @@ run.
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import re
 import subprocess
 import tempfile
@@ -24,6 +26,20 @@ TIMEOUT_S = 600.0
 _WHERE = re.compile(r"^scenario \S+: case '[^']*': ")
 # Exit status _invoke gives when the harness did not run to an exit (no signal is this).
 NOT_RUN = -1000
+
+
+@functools.lru_cache(maxsize=64)
+def _sha256_of(path: str, mtime_ns: int, size: int) -> str:
+    del mtime_ns, size  # part of the key: a rebuilt binary is hashed again
+    return file_sha256(Path(path))
+
+
+def binary_sha256(path: str) -> str:
+    """SHA-256 of a binary, hashed once per worker process while the file is unchanged
+    (a harness binary is tens of MB; hashing it for every task would cost more than
+    the runs)."""
+    st = os.stat(path)
+    return _sha256_of(path, st.st_mtime_ns, st.st_size)
 
 
 def flatten(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -103,7 +119,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     summaries: list[dict[str, Any]]
     if not Path(task.binary).is_file():
         summaries = [_worker_failed(f"{task.binary} does not exist on this worker")] * task.size
-    elif file_sha256(Path(task.binary)) != task.binary_sha256:
+    elif binary_sha256(task.binary) != task.binary_sha256:
         summaries = [_worker_failed(f"{task.binary} here is not the binary the campaign built")]
         summaries *= task.size
     else:

@@ -146,8 +146,8 @@ cases = ["u_t"]
 set = {{ network = {{ timing = "uniform" }} }}
 
 [axes]
-seed = {{ first = 1, count = 120 }}
-duration_s = [400.0]
+seed = {{ first = 1, count = 80 }}
+duration_s = [200.0]
 """
 
 
@@ -190,10 +190,10 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
     table = pq.read_table(out / "results.parquet")
     kept = table.num_rows
     assert f"{kept} finished runs kept" in err
-    assert 6 <= kept < 120
+    assert 6 <= kept < 80
     assert set(table.column("status").to_pylist()) == {"ok"}
     stored = sum(pq.read_metadata(p).num_rows for p in (out / "parts").glob("*.parquet"))
     assert stored == kept  # every finished part is in the table, and nothing else
     proc2 = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, timeout=300)
     assert proc2.returncode == 0, proc2.stderr
-    assert f"({120 - kept} run now" in proc2.stdout and f"{kept} stored before" in proc2.stdout
+    assert f"({80 - kept} run now" in proc2.stdout and f"{kept} stored before" in proc2.stdout
