@@ -121,8 +121,10 @@ class Search:
         build: str,
         base: BaseCase,
         columns: list[dict[str, Any]],
+        quiet: bool = True,
     ) -> None:
         self.campaign, self.engine, self.store = campaign, engine, store
+        self.quiet = quiet
         self.variant, self.build, self.base = variant, build, base
         spec = campaign.adversarial
         assert spec is not None
@@ -193,6 +195,14 @@ class Search:
                 if blew_up(r) or (fail_bound is not None and ub is not None and ub > fail_bound):
                     failing.append({"x": xx.tolist(), "ub_last_fifth": ub, "blew_up": blew_up(r)})
             history.append(float(best["value"]))
+            if not self.quiet:
+                print(
+                    f"{self.campaign.name}: generation {self.generation - 1}: {len(rows)} "
+                    f"schedules, worst {spec.objective} so far {best['value']:.4g}, "
+                    f"{len(failing)} failing",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return -vals
 
         popsize = max(1, math.ceil(spec.population / dim))
@@ -263,8 +273,27 @@ def run_search(
 ) -> tuple[int, int]:
     """One search per design, build and base case; writes adversarial.json.
 
-    Appends every evaluation's columns to `columns` (kept if interrupted); returns the
-    tasks and runs run now."""
+    Parameters
+    ----------
+    campaign : Campaign
+        A campaign with an [adversarial] section.
+    engine : Engine
+        Where the evaluations run.
+    variants : dict
+        The designs (campaign_designs.prepare).
+    store : ResultStore
+        Stored results (reused) and where new ones go.
+    columns : list of dict
+        Every evaluation's columns are appended here as it is made (so an
+        interrupted search keeps what it ran).
+    quiet : bool
+        No progress lines.
+
+    Returns
+    -------
+    tuple of int
+        Tasks and runs run now.
+    """
     spec = campaign.adversarial
     assert spec is not None
     builds = list(a.values) if (a := campaign.axis("build")) else ["f32"]
@@ -280,7 +309,7 @@ def run_search(
             )
         for build in builds:
             for base in campaign.bases:
-                s = Search(campaign, engine, store, variant, build, base, columns)
+                s = Search(campaign, engine, store, variant, build, base, columns, quiet)
                 results.append(s.run())
                 n_tasks += s.tasks_run
                 n_runs += s.runs_run
@@ -298,8 +327,23 @@ def run_search(
 
 
 def replay_worst(variants: dict[Any, Variant], out: Path) -> list[dict[str, Any]]:
-    """Replay each search's worst schedule in full-record mode into out/worst/<i>/ and check
-    that the full record gives the summary's figures."""
+    """Replay each search's worst schedule in full-record mode.
+
+    Parameters
+    ----------
+    variants : dict
+        The designs (for their binaries and certificates).
+    out : Path
+        The campaign folder: reads and rewrites adversarial.json (a ``replay``
+        entry per search) and writes ``worst/<i>/`` (trace.csv, run.lcmlog,
+        run.json, the scenario).
+
+    Returns
+    -------
+    list of dict
+        The search results with their replay: ultimate bound, largest |xi|_E
+        and DISS check from trace.csv, and whether they match the summary line.
+    """
     results = json.loads((out / "adversarial.json").read_text())
     by_key = {v.key: v for v in variants.values()}
     for i, res in enumerate(results):

@@ -110,8 +110,39 @@ def run_campaign(
     quiet: bool = False,
     connect_timeout_s: float = 10.0,
 ) -> Outcome:
-    """Run a campaign file; see the module docstring. KeyboardInterrupt propagates after the
-    table of everything finished so far has been written."""
+    """Run a campaign file: designs, runs on Dask, table, figures and summary.md.
+
+    Parameters
+    ----------
+    path : Path
+        The campaign file.
+    out : Path, optional
+        Output folder (default ``build/campaigns/<name>``); must not be, or lie
+        in, a symbolic link.
+    scheduler : str, optional
+        Address of a running Dask scheduler; default: a LocalCluster.
+    workers : int, optional
+        LocalCluster workers (default: one per core).
+    cache : Path
+        Design and binary cache.
+    quiet : bool
+        No progress lines.
+    connect_timeout_s : float
+        How long to wait for the scheduler.
+
+    Returns
+    -------
+    Outcome
+        The table and what was run now.
+
+    Raises
+    ------
+    HarnessToolError
+        Bad input, before any run (CampaignError for the campaign file).
+    KeyboardInterrupt
+        Ctrl-C or SIGTERM: its argument is the Outcome, after the table of every
+        finished run has been written.
+    """
     from . import adversarial, campaign_report  # matplotlib only where figures are made
 
     t0 = time.perf_counter()
@@ -228,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(
         f"spo-campaign: {o.table.num_rows} runs ({o.runs_run} run now in {o.tasks_run} tasks, "
-        f"{o.table.num_rows - o.runs_run} stored before) in {o.wall_s:.1f} s -> {o.out}"
+        f"{o.table.num_rows - o.runs_run} from stored results) in {o.wall_s:.1f} s -> {o.out}"
     )
     if o.violations:
         print(

@@ -163,9 +163,26 @@ def _variant(
 def prepare(
     campaign: Campaign, cache: Path = DEFAULT_CACHE
 ) -> dict[tuple[int, float | None, str | None], Variant]:
-    """Every design of the campaign, keyed by (plant index, eps, flow) (None: the plant's own).
+    """Every design of the campaign, made, built and checked before any run starts.
 
-    Made, built and checked before any run starts; CampaignError says what failed.
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign; its `design` or `plants` and its `eps`, `flow` and `build` axes.
+    cache : Path
+        Where designs (``designs/<name>-<hash>``) and binaries (``bin/``) are kept.
+
+    Returns
+    -------
+    dict
+        (plant index, eps, flow) -> Variant; eps and flow are None where the
+        campaign has no such axis (and the key is (0, None, None) for `design`).
+
+    Raises
+    ------
+    CampaignError
+        A design the tool refuses (its message), a build that fails, a binary
+        that is missing, or a design.json that changed since its binary was built.
     """
     builds = list(a.values) if (a := campaign.axis("build")) else ["f32"]
     if campaign.design is not None:

@@ -57,7 +57,23 @@ def _sigterm(signum: int, frame: FrameType | None) -> None:
 
 
 class Engine:
-    """A Dask client (and the LocalCluster it owns, if any) for the length of a `with` block."""
+    """A Dask client (and the LocalCluster it owns, if any) for the length of a `with` block.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:port``); default: start a
+        LocalCluster of `workers` processes with one thread each.
+    workers : int, optional
+        LocalCluster size (default: one per core).
+    timeout_s : float
+        How long to wait for the scheduler.
+
+    Raises
+    ------
+    CampaignError
+        The scheduler cannot be reached, or its address is not one.
+    """
 
     def __init__(
         self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 10.0
@@ -93,10 +109,6 @@ class Engine:
             self.close()
             raise CampaignError(f"cannot reach the Dask scheduler {scheduler}: {e}") from None
         self._old_term = signal.getsignal(signal.SIGTERM)
-
-    @property
-    def n_workers(self) -> int:
-        return len(self.client.scheduler_info(n_workers=-1).get("workers", {}))
 
     def __enter__(self) -> Engine:
         if self._on_main_thread():

@@ -347,7 +347,25 @@ def _adversarial(path: Path, raw: object) -> Adversarial:
 
 
 def load_campaign(path: Path) -> Campaign:
-    """Read and check a campaign file; CampaignError names the file and what is wrong."""
+    """Read and check a campaign file.
+
+    Parameters
+    ----------
+    path : Path
+        The campaign file (TOML, docs/harness.md "Campaigns"); relative paths
+        inside it are relative to its folder.
+
+    Returns
+    -------
+    Campaign
+        Designs, base cases and axes, every value checked.
+
+    Raises
+    ------
+    CampaignError
+        One line naming the file and what is wrong (unknown key or axis, empty
+        axis, value out of range, a scenario or case that does not exist).
+    """
     path = Path(path)
     raw = _read_toml(path, "campaign")
     extra = set(raw) - TOP_KEYS

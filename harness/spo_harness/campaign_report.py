@@ -300,7 +300,24 @@ def _fmt(v: Any) -> str:
 def write_report(
     campaign: Campaign, variants: dict[Any, Variant], table: pa.Table, out: Path
 ) -> list[Path]:
-    """Figures per axis and summary.md into `out`; the figure paths."""
+    """Figures per axis (and adversarial.png) and summary.md.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign (axes, title, [adversarial]).
+    variants : dict
+        Its designs, for the certificates table.
+    table : pyarrow.Table
+        The result table (results.parquet).
+    out : Path
+        The campaign folder; every file is written through a temporary file.
+
+    Returns
+    -------
+    list of Path
+        The figures written.
+    """
     figures: list[Path] = []
     ok = _ok(table)
     if ok.any():

@@ -115,7 +115,21 @@ def _reason(rc: int, stderr: str) -> str:
 
 
 def run_task(task: Task) -> list[dict[str, Any]]:
-    """One row per run of the task: its key and its summary line flattened (or its failure)."""
+    """Run one task with the harness in summary mode (on a Dask worker).
+
+    Parameters
+    ----------
+    task : Task
+        The binary (path and SHA-256), the scenario text and its runs.
+
+    Returns
+    -------
+    list of dict
+        One row per run, in the task's order: ``run_key``, the summary line
+        flattened (``packets.slow`` -> ``packets_slow``) and ``status``. Never
+        raises for a failing run: its row says ``failed: <reason>`` (or
+        ``failed: worker: <reason>`` when the worker, not the run, failed).
+    """
     summaries: list[dict[str, Any]]
     if not Path(task.binary).is_file():
         summaries = [_worker_failed(f"{task.binary} does not exist on this worker")] * task.size

@@ -63,7 +63,14 @@ def _parquet_bytes(table: pa.Table) -> bytes:
 
 
 class ResultStore:
-    """Parts and the consolidated table of one campaign output folder."""
+    """Parts and the consolidated table of one campaign output folder.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder, created if missing; refused if it is, or lies in, a
+        symbolic link.
+    """
 
     def __init__(self, out: Path) -> None:
         self.out = safe_dir(out)

@@ -190,7 +190,21 @@ def make_run(
 
 
 def build_runs(campaign: Campaign, variants: dict[tuple[int, Any, Any], Variant]) -> list[Run]:
-    """Every run of the campaign, in campaign order."""
+    """Every run of the campaign, in campaign order.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The campaign: for each plant, each base case and each point of its axes
+        (the last axis varying fastest) one run.
+    variants : dict
+        The designs from campaign_designs.prepare.
+
+    Returns
+    -------
+    list of Run
+        Each with its generated case, its key and its slug.
+    """
     relative = {a.name: a.relative for a in campaign.axes}
     runs: list[Run] = []
     n_plants = max(1, len(campaign.plants))
@@ -208,8 +222,20 @@ def build_runs(campaign: Campaign, variants: dict[tuple[int, Any, Any], Variant]
 
 
 def build_tasks(runs: list[Run], batch: int) -> list[Task]:
-    """Runs of the same design, build and base scenario, cut into tasks of `batch` runs
-    (a run listed twice, i.e. the same key, is run once)."""
+    """Runs of the same design, build and base scenario, cut into tasks.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs to run (a run listed twice, i.e. with the same key, runs once).
+    batch : int
+        Runs per task.
+
+    Returns
+    -------
+    list of Task
+        Each one harness scenario file and the keys, slugs and seeds of its runs.
+    """
     groups: dict[tuple[str, str, str], dict[str, Run]] = {}
     for r in runs:
         groups.setdefault((r.variant.key, r.build, r.base.label), {}).setdefault(r.key, r)

@@ -196,4 +196,4 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
     assert stored == kept  # every finished part is in the table, and nothing else
     proc2 = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, timeout=300)
     assert proc2.returncode == 0, proc2.stderr
-    assert f"({80 - kept} run now" in proc2.stdout and f"{kept} stored before" in proc2.stdout
+    assert f"({80 - kept} run now" in proc2.stdout and f"{kept} from stored results" in proc2.stdout
