@@ -10,6 +10,7 @@ KeyboardInterrupt; whatever the callback stored stays stored.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -19,6 +20,7 @@ from collections.abc import Callable, Iterable
 from types import FrameType, TracebackType
 from typing import Any, TextIO
 
+import psutil
 from distributed import Client, LocalCluster, as_completed
 
 from .campaign_file import CampaignError
@@ -128,13 +130,32 @@ class Engine:
 
         return threading.current_thread() is threading.main_thread()
 
+    def _worker_processes(self) -> list[psutil.Process]:
+        """This LocalCluster's worker processes and everything they started."""
+        out: list[psutil.Process] = []
+        for nanny in (self.cluster.workers if self.cluster is not None else {}).values():
+            pid = getattr(nanny, "pid", None)  # the worker process a Nanny runs
+            if pid is None:
+                continue
+            with contextlib.suppress(psutil.Error):
+                worker = psutil.Process(pid)
+                out += [worker, *worker.children(recursive=True)]
+        return out
+
     def close(self) -> None:
+        """Close the client and the LocalCluster, and end every process the cluster's
+        workers started that is still running (harness runs in their own sessions, which
+        closing a worker does not stop)."""
         client = getattr(self, "client", None)
+        mine = self._worker_processes()
         if client is not None:
             client.close()
         if self.cluster is not None:
             self.cluster.close()
             self.cluster = None
+        for p in mine:
+            with contextlib.suppress(psutil.Error):
+                p.kill()  # psutil checks that it is still the process it was (pid reuse)
 
     def run(
         self,

@@ -70,6 +70,10 @@ def _worker_failed(reason: str) -> dict[str, Any]:
 
 
 def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, str, str]:
+    # Its own session: the kernel's autogroup scheduler gives each harness run its own
+    # share of a shared machine's cores, as it gives every other session (in one
+    # session, the workers of a campaign would share one); and a terminal's Ctrl-C
+    # reaches only the campaign, which stops the runs itself (Engine.close).
     select = [a for s in slugs for a in ("--case", s)] if slugs else []
     try:
         proc = subprocess.run(
@@ -78,6 +82,7 @@ def _invoke(binary: str, scenario: Path, slugs: list[str] | None) -> tuple[int, 
             text=True,
             check=False,
             timeout=TIMEOUT_S,
+            start_new_session=True,
         )
     except subprocess.TimeoutExpired:
         return NOT_RUN, "", f"worker: no answer within {TIMEOUT_S:.0f} s"
