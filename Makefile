@@ -21,7 +21,7 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
 
 .PHONY: all deps deps-apt deps-venv test demo design designs firmware cross \
-        bench soak fuzz lint live spy clean help
+        bench soak fuzz lint live spy campaign clean help
 
 all: firmware
 
@@ -34,6 +34,7 @@ help:
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make soak    24 h simulated on both designs across 21 timer wraps -> build/soak/soak.json"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
+	@echo "make campaign CAMPAIGN=<file.toml>   Dask campaign of harness runs (default: every example)"
 	@echo "make fuzz    libFuzzer runs over the firmware API and the harness's datagram decoding (FUZZ_SECONDS=n; installs clang)"
 	@echo "make lint    ruff on all Python; make clean: remove build/"
 
@@ -123,6 +124,15 @@ bench: deps designs
 	$(MAKE) -C firmware bench
 	$(PY) -m host_design.bench
 	$(MAKE) -C harness bench
+	$(PY) -m spo_harness.campaign_bench
+
+# Campaigns of harness runs on Dask (docs/harness.md, "Campaigns"); results in
+# build/campaigns/<name>/.
+CAMPAIGN ?= $(sort $(wildcard harness/campaigns/*.toml))
+
+campaign: designs
+	$(MAKE) -j$(JOBS) -C harness all
+	@for c in $(CAMPAIGN); do echo "campaign: $$c"; $(PY) -m spo_harness.campaign "$$c"; done
 
 # 24 h of simulated time per design and build (several minutes); not part of `make test`.
 soak: designs
