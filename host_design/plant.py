@@ -33,7 +33,9 @@ MAX_NX, MAX_NZ, MAX_NY, MAX_NU, MAX_NODES, MAX_NODE_LEN = 10, 10, 10, 4, 16, 8
 MAX_ENTRY = 1e9
 
 _TOP_KEYS = {"name", "epsilon", *MATRICES, "node", "protocol", "timing", "gains", "design"}
-_TOP_KEYS |= {"ranges", "x0", "z0", "note"}
+_TOP_KEYS |= {"ranges", "x0", "z0", "note", "firmware"}
+FLOWS = ("euler", "exact")
+MAX_STEP_US = 1_000_000  # SPO_MAX_STEP_LIMIT_US of firmware/include/spo/spo.h
 _PARAM_RE = re.compile(r"^\s*([+-]?)\s*(?:([0-9.eE+-]+)\s*\*\s*)?([A-Za-z_][A-Za-z0-9_]*)\s*$")
 
 
@@ -94,6 +96,14 @@ class Options:
     refine: int = 12
 
 
+@dataclass(frozen=True)
+class FirmwareOptions:
+    """The `[firmware]` table: the flow between receptions and, optionally, its step."""
+
+    flow: str = "euler"  # "euler" | "exact"
+    step_us: int | None = None  # None: chosen by the tool
+
+
 @dataclass
 class Plant:
     """A validated plant file."""
@@ -112,6 +122,7 @@ class Plant:
     x0: np.ndarray | None
     z0: np.ndarray | None
     note: str = ""
+    firmware: FirmwareOptions = field(default_factory=FirmwareOptions)
 
     @property
     def n_x(self) -> int:
@@ -430,6 +441,7 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
     note = doc.get("note", "")
     if not isinstance(note, str):
         raise PlantFileError("note", "must be a string")
+    firmware = _firmware(doc)
     return Plant(
         name=name,
         epsilon=eps,
@@ -445,7 +457,21 @@ def parse_plant(doc: dict[str, Any], default_name: str = "plant") -> Plant:
         x0=x0,
         z0=z0,
         note=note,
+        firmware=firmware,
     )
+
+
+def _firmware(doc: dict[str, Any]) -> FirmwareOptions:
+    t = _table(doc, "firmware", {"flow", "step_us"})
+    flow = t.get("flow", "euler")
+    if flow not in FLOWS:
+        raise PlantFileError("firmware.flow", f"must be one of {list(FLOWS)}, got {flow!r}")
+    step = t.get("step_us")
+    if step is not None and (
+        not isinstance(step, int) or isinstance(step, bool) or not 1 <= step <= MAX_STEP_US
+    ):
+        raise PlantFileError("firmware.step_us", f"must be an integer in 1..{MAX_STEP_US}")
+    return FirmwareOptions(flow=flow, step_us=step)
 
 
 def _options(doc: dict[str, Any]) -> Options:
