@@ -106,7 +106,7 @@ static spo_real_t *rd_array(rd_t *r, size_t n, int allow_null)
 
 static int valid_status(spo_status_t s)
 {
-    return (int)s >= (int)SPO_OK && (int)s <= (int)SPO_ERR_QUEUE_CORRUPT;
+    return (int)s >= (int)SPO_OK && (int)s <= (int)SPO_ERR_ABI;
 }
 
 static uint8_t rd_dim(rd_t *r, int raw, unsigned max)
@@ -209,6 +209,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     size_t i;
 
     memset(&c, 0, sizeof c);
+    {
+        const spo_abi_t abi = SPO_ABI_INIT;
+        c.abi = abi;
+    }
     c.n_x = rd_dim(&r, raw_dims, SPO_MAX_NX);
     c.n_z = rd_dim(&r, raw_dims, SPO_MAX_NZ);
     c.n_ys = rd_dim(&r, raw_dims, SPO_MAX_NY);
@@ -275,6 +279,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         c.q_sig = (uint8_t)(rd_u8(&r) % 32u);
         c.q_coef = (uint8_t)(rd_u8(&r) % 32u);
     }
+    c.range_x = c.range_z = c.range_ys = c.range_yf = c.range_u = (spo_real_t)1e30;
+#if defined(SPO_FIXED) && SPO_FIXED
+    c.range_x = c.range_z = c.range_ys = c.range_yf = c.range_u = INT32_MAX;
+#endif
 
     /* (1) validation and init agree; a rejected init writes nothing */
     problem = spo_config_problem(&c);
@@ -359,8 +367,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             spo_real_t *x = (spo_real_t *)malloc(nx == 0u ? 1u : nx * sizeof *x);
             spo_real_t *z = (spo_real_t *)malloc(nz == 0u ? 1u : nz * sizeof *z);
             check(x != NULL && z != NULL);
+            check(spo_get_diag(&obs, &d) == SPO_OK);
             st = spo_get_estimate(&obs, x, nx, z, nz);
-            check(st == ((nx >= c.n_x && nz >= c.n_z) ? SPO_OK : SPO_ERR_ARG));
+            check(st == ((nx >= c.n_x && nz >= c.n_z) ? (d.diverged ? SPO_ERR_DIVERGED : SPO_OK)
+                                                      : SPO_ERR_ARG));
             free(x);
             free(z);
             break;

@@ -3,9 +3,14 @@
  * per-node zero-order-hold resets of `eqn: Update rules - Observer`.
  *
  * Between receptions the held values (ys_hat, yos_hat, yf_hat, yof_hat,
- * u_hat) are constant, so the observer flows with the plant's own matrices
- * plus a constant forcing (wx, wz) that is recomputed at every jump; each
- * explicit Euler sub-step is then s <- s + h (M s + w).
+ * u_hat) are constant, so the observer is the linear flow w' = A w + M v
+ * with w = (x_o, z_o) and the held vector v = (u_hat, r_s, r_f) constant;
+ * its forcing is recomputed at every jump. Two flows (spo_config_t.flow):
+ *  - Euler: sub-steps w <- w + h (A w + M v);
+ *  - exact: w <- w + Psi(h) w + G(h) v with the tables of e^{A h} that
+ *    host_design generates, for the full step and for powers of two of
+ *    microseconds, so that any flow length is composed exactly.
+ * Both update the state by a compensated addition of the increment.
  *
  * One source for both numeric builds: all arithmetic goes through the
  * spo_s_* operations of spo_arith.h. No heap, no static mutable state.
@@ -17,10 +22,8 @@
 #include "spo_arith.h"
 #include "spo_port.h"
 
-#define SPO_MAGIC UINT32_C(0x53504F31) /* "SPO1" */
+#define SPO_MAGIC UINT32_C(0x53504F32) /* "SPO2" */
 #define SPO_QUEUE_MASK (SPO_QUEUE_LEN - 1u)
-/* Largest Euler step: the fixed build represents h in Q31 seconds. */
-#define SPO_MAX_STEP_LIMIT_US UINT32_C(1000000)
 
 /* C99 compile-time checks (negative array size on failure). */
 typedef char spo_check_queue_pow2[((SPO_QUEUE_LEN & SPO_QUEUE_MASK) == 0u && SPO_QUEUE_LEN > 0u)
@@ -38,6 +41,10 @@ typedef char spo_check_u8_dims[(SPO_MAX_NX <= 255u && SPO_MAX_NZ <= 255u && SPO_
                                    ? 1
                                    : -1];
 /* Both shared-field paths must give the C++/C99 view of the struct. */
+/* Exact-flow remainders below max_step_us <= SPO_MAX_STEP_LIMIT_US need
+ * bit_length(SPO_MAX_STEP_LIMIT_US - 1) power-of-two tables. */
+typedef char spo_check_max_pow[((UINT32_C(1) << SPO_MAX_POW) > SPO_MAX_STEP_LIMIT_US - 1u) ? 1 : -1];
+typedef char spo_check_n_fits_u8[(SPO_MAX_N <= 255u && SPO_MAX_M <= 255u) ? 1 : -1];
 typedef char spo_check_shared_size[(sizeof(spo_shared_u32_t) == sizeof(uint32_t) &&
                                     sizeof(spo_shared_u8_t) == sizeof(uint8_t))
                                        ? 1
@@ -81,10 +88,33 @@ static uint8_t spo_channel_rows(const spo_config_t *cfg, uint8_t channel)
     }
 }
 
+static spo_real_t spo_channel_range(const spo_config_t *cfg, uint8_t channel)
+{
+    switch (channel) {
+    case SPO_CH_SLOW:
+        return cfg->range_ys;
+    case SPO_CH_FAST:
+        return cfg->range_yf;
+    default:
+        return cfg->range_u;
+    }
+}
+
+/* n = n_x + n_z rows of w, m = n_u + n_ys + n_yf rows of v. */
+static size_t spo_n(const spo_config_t *c) { return (size_t)c->n_x + c->n_z; }
+static size_t spo_m(const spo_config_t *c) { return (size_t)c->n_u + c->n_ys + c->n_yf; }
+
+static void spo_num_init(spo_num_t *num, const spo_config_t *c)
+{
+    num->q_sig = c->q_sig;
+    num->q_coef = c->q_coef;
+    num->sat = 0u;
+}
+
 /* Consistent copy of the receive-side counters, taken by the main context
  * while the receive context may interrupt it or run on another core. */
 typedef struct {
-    uint32_t rejected_node, rejected_length, rejected_nonfinite, queue_overflows;
+    uint32_t rejected_node, rejected_length, rejected_nonfinite, queue_overflows, rejected_range;
     uint32_t errors, last_error;
 } spo_rx_snap_t;
 
@@ -101,6 +131,7 @@ static void spo_rx_copy(const spo_rx_counters_t *c, spo_rx_snap_t *s)
     s->rejected_length = SPO_LOAD_RLX(&c->rejected_length);
     s->rejected_nonfinite = SPO_LOAD_RLX(&c->rejected_nonfinite);
     s->queue_overflows = SPO_LOAD_RLX(&c->queue_overflows);
+    s->rejected_range = SPO_LOAD_RLX(&c->rejected_range);
     s->errors = SPO_LOAD_RLX(&c->errors);
     s->last_error = SPO_LOAD_RLX(&c->last_error);
 }
@@ -135,7 +166,7 @@ static spo_status_t spo_main_error(spo_observer_t *obs, spo_status_t st)
 }
 
 /* Which receive counter an error increments. */
-enum { SPO_RX_NONE, SPO_RX_NODE, SPO_RX_LENGTH, SPO_RX_NONFINITE, SPO_RX_OVERFLOW };
+enum { SPO_RX_NONE, SPO_RX_NODE, SPO_RX_LENGTH, SPO_RX_NONFINITE, SPO_RX_OVERFLOW, SPO_RX_RANGE };
 
 static uint32_t spo_rx_next(const spo_shared_u32_t *field, int bump)
 {
@@ -163,10 +194,186 @@ static spo_status_t spo_rx_error(spo_observer_t *obs, int which, spo_status_t st
                   spo_rx_next(&cur->rejected_nonfinite, which == SPO_RX_NONFINITE));
     SPO_STORE_RLX(&nxt->queue_overflows,
                   spo_rx_next(&cur->queue_overflows, which == SPO_RX_OVERFLOW));
+    SPO_STORE_RLX(&nxt->rejected_range, spo_rx_next(&cur->rejected_range, which == SPO_RX_RANGE));
     SPO_STORE_RLX(&nxt->errors, SPO_LOAD_RLX(&cur->errors) + 1u);
     SPO_STORE_RLX(&nxt->last_error, (uint32_t)st);
     SPO_STORE_REL(&obs->rx_ver, ver + 1u); /* publish the updated copy */
     return st;
+}
+
+/* ----------------------------------------------------- the flow kernels */
+
+/* The blocks of A = [[A11, A12], [A21_e, A22_e]] and of
+ * M = [[B1, L1s, L1f], [B2_e, L2s_e, L2f_e]] that make up row i of w' =
+ * A w + M v (`eqn: observer`; the _e rows carry the 1/eps). */
+static spo_acc_t spo_rowA(const spo_config_t *c, spo_num_t *num, spo_acc_t acc, size_t i,
+                          const spo_real_t *w)
+{
+    const size_t nx = c->n_x, nz = c->n_z;
+    if (i < nx) {
+        acc = spo_s_dot_sat(num, acc, c->A11 + i * nx, w, nx);
+        return spo_s_dot_sat(num, acc, c->A12 + i * nz, w + nx, nz);
+    }
+    i -= nx;
+    acc = spo_s_dot_sat(num, acc, c->A21_e + i * nx, w, nx);
+    return spo_s_dot_sat(num, acc, c->A22_e + i * nz, w + nx, nz);
+}
+
+/* Empty blocks (n_u = 0, ...) may be NULL: never form NULL + 0. */
+static spo_acc_t spo_dot_block(spo_num_t *num, spo_acc_t acc, const spo_coef_t *m, size_t row,
+                               size_t cols, const spo_real_t *v)
+{
+    return (cols == 0u) ? acc : spo_s_dot_sat(num, acc, m + row * cols, v, cols);
+}
+
+static spo_acc_t spo_rowM(const spo_config_t *c, spo_num_t *num, spo_acc_t acc, size_t i,
+                          const spo_real_t *v)
+{
+    const size_t nu = c->n_u, nys = c->n_ys, nyf = c->n_yf;
+    if (i < c->n_x) {
+        acc = spo_dot_block(num, acc, c->B1, i, nu, v);            /* B1 u_hat */
+        acc = spo_dot_block(num, acc, c->L1s, i, nys, v + nu);     /* L1s r_s */
+        return spo_dot_block(num, acc, c->L1f, i, nyf, v + nu + nys); /* L1f r_f */
+    }
+    i -= c->n_x;
+    acc = spo_dot_block(num, acc, c->B2_e, i, nu, v);             /* B2/eps u_hat */
+    acc = spo_dot_block(num, acc, c->L2s_e, i, nys, v + nu);      /* L2s/eps r_s */
+    return spo_dot_block(num, acc, c->L2f_e, i, nyf, v + nu + nys); /* L2f/eps r_f */
+}
+
+/* One explicit Euler step of `eqn: observer` with the held values frozen,
+ * w <- w + h (A w + c), c = M v: every derivative is evaluated at the old w
+ * before any state moves. */
+static void spo_euler_rows(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                           const spo_acc_t *force, spo_step_t h)
+{
+    const size_t n = spo_n(c);
+    spo_acc_t d[SPO_MAX_N];
+    size_t i;
+    for (i = 0; i < n; i++) {
+        d[i] = spo_rowA(c, num, force[i], i, w);
+    }
+    for (i = 0; i < n; i++) {
+        w[i] = spo_s_euler(num, w[i], &wc[i], d[i], h);
+    }
+}
+
+/* One exact piece of `eqn: observer`, w <- w + T w + F v for a table pair
+ * (T = Psi(h), F = G(h), row formats q), or w <- w + T w + g with the
+ * precomputed forcing g = G(h) v when F is NULL. The sums need no
+ * saturation checks (row bound checked by spo_init, spo_s_dot). */
+static void spo_exact_rows(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                           const spo_real_t *v, const spo_coef_t *T, const spo_coef_t *F,
+                           const spo_acc_t *g, const uint8_t *q)
+{
+    const size_t n = spo_n(c), m = spo_m(c);
+    spo_acc_t d[SPO_MAX_N];
+    size_t i;
+    for (i = 0; i < n; i++) {
+        const spo_acc_t f = (F != NULL) ? spo_s_dot(num, spo_s_acc_zero(), F + i * m, v, m) : g[i];
+        d[i] = spo_s_dot(num, f, T + i * n, w, n);
+    }
+    for (i = 0; i < n; i++) {
+        w[i] = spo_s_inc(num, w[i], &wc[i], d[i], (q != NULL) ? q[i] : 0u);
+    }
+}
+
+/* Row formats of table pair k (k = n_pow: the full step); NULL in float. */
+static const uint8_t *spo_qrows(const spo_config_t *c, size_t k)
+{
+#if defined(SPO_FIXED) && SPO_FIXED
+    return c->q_rows + k * spo_n(c);
+#else
+    (void)c;
+    (void)k;
+    return NULL;
+#endif
+}
+
+/* Flow of dt_us ticks with the held forcing v (and its precomputed c) from
+ * w: full steps of max_step_us, then
+ *  - Euler: one sub-step of the remainder (so the flow ends exactly at the
+ *    requested instant);
+ *  - exact: one piece per set bit of the remainder, each the exact flow of
+ *    2^k us; the pieces commute (functions of the same A), so the result is
+ *    the exact flow of dt_us whatever their order. */
+static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                           const spo_real_t *v, const spo_acc_t *force, uint32_t dt_us)
+{
+    const uint32_t max_step = c->max_step_us;
+    uint32_t left = dt_us;
+    if (c->flow == (uint8_t)SPO_FLOW_EXACT) {
+        const uint8_t *qf = spo_qrows(c, c->n_pow);
+        const size_t nn = spo_n(c) * spo_n(c), nm = spo_n(c) * spo_m(c);
+        uint8_t k;
+        while (left >= max_step) {
+            spo_exact_rows(c, num, w, wc, v, c->Psi, NULL, force, qf);
+            left -= max_step;
+        }
+        for (k = 0u; left != 0u; k++, left >>= 1) {
+            if ((left & 1u) != 0u) {
+                spo_exact_rows(c, num, w, wc, v, c->Psi_pow + k * nn, c->G_pow + k * nm, NULL,
+                               spo_qrows(c, k));
+            }
+        }
+        return;
+    }
+    if (left >= max_step) {
+        /* The full step in seconds is the same for every full sub-step:
+         * convert it once, not on every step. */
+        const spo_step_t h_full = spo_s_step(max_step);
+        do {
+            spo_euler_rows(c, num, w, wc, force, h_full);
+            left -= max_step;
+        } while (left >= max_step);
+    }
+    if (left > 0u) {
+        spo_euler_rows(c, num, w, wc, force, spo_s_step(left));
+    }
+}
+
+/* The held forcing of `eqn: observer` for the current held values:
+ * v = (u_hat, ys_hat - yos_hat, yf_hat - yof_hat), and the constant part of
+ * the flow recomputed from it: Euler c = M v (the derivative's forcing),
+ * exact c = G(max_step_us) v (the full step's increment). */
+static void spo_forcing(const spo_config_t *c, spo_num_t *num, spo_real_t *v, spo_acc_t *force,
+                        const spo_real_t *u, const spo_real_t *ys, const spo_real_t *yos,
+                        const spo_real_t *yf, const spo_real_t *yof)
+{
+    const size_t n = spo_n(c), m = spo_m(c);
+    size_t i;
+    for (i = 0; i < c->n_u; i++) {
+        v[i] = u[i];
+    }
+    for (i = 0; i < c->n_ys; i++) {
+        v[c->n_u + i] = spo_s_sub(num, ys[i], yos[i]); /* r_s */
+    }
+    for (i = 0; i < c->n_yf; i++) {
+        v[c->n_u + c->n_ys + i] = spo_s_sub(num, yf[i], yof[i]); /* r_f */
+    }
+    for (i = 0; i < n; i++) {
+        force[i] = (c->flow == (uint8_t)SPO_FLOW_EXACT)
+                       ? spo_s_dot(num, spo_s_acc_zero(), c->G + i * m, v, m)
+                       : spo_rowM(c, num, spo_s_acc_zero(), i, v);
+    }
+}
+
+static void spo_update_forcing(spo_observer_t *obs, spo_num_t *num)
+{
+    spo_forcing(obs->cfg, num, obs->v, obs->c, obs->u_hat, obs->ys_hat, obs->yos_hat,
+                obs->yf_hat, obs->yof_hat);
+}
+
+/* The estimate is usable: finite and within range_x / range_z. */
+static int spo_state_ok(const spo_config_t *c, const spo_real_t *w)
+{
+    size_t i;
+    for (i = 0; i < spo_n(c); i++) {
+        if (!spo_s_within(w[i], (i < c->n_x) ? c->range_x : c->range_z)) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 /* ------------------------------------------------------ config validation */
@@ -181,6 +388,18 @@ static spo_status_t spo_rx_error(spo_observer_t *obs, int which, spo_status_t st
 #else
 #define SPO_CFG_MSG(text) ("invalid spo configuration")
 #endif
+
+/* The library's own ABI (const, in flash). */
+static const spo_abi_t spo_lib_abi = SPO_ABI_INIT;
+
+static int spo_abi_matches(const spo_abi_t *a)
+{
+    const spo_abi_t *b = &spo_lib_abi;
+    return a->version == b->version && a->backend == b->backend && a->max_nx == b->max_nx &&
+           a->max_nz == b->max_nz && a->max_ny == b->max_ny && a->max_nu == b->max_nu &&
+           a->max_nodes == b->max_nodes && a->max_node_len == b->max_node_len &&
+           a->queue_len == b->queue_len && a->observer_size == b->observer_size;
+}
 
 /* NULL when the matrix is usable, else why not. */
 static const char *spo_mat_problem(const spo_coef_t *m, size_t n, const char *if_null,
@@ -201,15 +420,21 @@ static const char *spo_mat_problem(const spo_coef_t *m, size_t n, const char *if
     return NULL;
 }
 
-static const char *spo_vec_problem(const spo_real_t *v, size_t n, const char *if_nonfinite)
+/* NULL initial estimate means zero. */
+static int spo_vec_ok(const spo_real_t *v, size_t n, spo_real_t range)
 {
     size_t i;
-    for (i = 0; v != NULL && i < n; i++) { /* NULL initial estimate means zero */
-        if (!spo_s_is_finite(v[i])) {
-            return if_nonfinite;
+    for (i = 0; v != NULL && i < n; i++) {
+        if (!spo_s_is_finite(v[i]) || !spo_s_within(v[i], range)) {
+            return 0;
         }
     }
-    return NULL;
+    return 1;
+}
+
+static int spo_range_ok(spo_real_t r)
+{
+    return spo_s_is_finite(r) && r > 0;
 }
 
 #define SPO_CHECK_MAT(field, n)                                                              \
@@ -221,15 +446,249 @@ static const char *spo_vec_problem(const spo_real_t *v, size_t n, const char *if
         }                                                                                    \
     } while (0)
 
-const char *spo_config_problem(const spo_config_t *c)
+/* Bits needed for every remainder below max_step_us. */
+static uint8_t spo_bit_length(uint32_t v)
+{
+    uint8_t b = 0u;
+    while (v != 0u) {
+        b++;
+        v >>= 1;
+    }
+    return b;
+}
+
+#if defined(SPO_FIXED) && SPO_FIXED
+/* Row formats in range and every table row bounded: sum |T_ij| + sum |F_ij|
+ * <= 2^32 - 1 (integers), so that spo_s_dot cannot overflow. */
+static const char *spo_table_rows_problem(const spo_config_t *c, const spo_coef_t *T,
+                                          const spo_coef_t *F, const uint8_t *q)
+{
+    const size_t n = spo_n(c), m = spo_m(c);
+    size_t i, j;
+    for (i = 0; i < n; i++) {
+        uint64_t l1 = 0u;
+        if (q[i] < 1u || q[i] > SPO_MAX_Q_TABLE) {
+            return SPO_CFG_MSG("q_rows: a row format is not 1..62");
+        }
+        for (j = 0; j < n; j++) {
+            l1 += spo_s_mag(T[i * n + j]);
+        }
+        for (j = 0; j < m; j++) {
+            l1 += spo_s_mag(F[i * m + j]);
+        }
+        if (l1 > UINT32_MAX) {
+            return SPO_CFG_MSG("Psi/G: a table row's integer sum |row| exceeds 2^32 - 1");
+        }
+    }
+    return NULL;
+}
+#endif
+
+/* One exact piece of table pair k (k = n_pow: the full step) applied to a
+ * scratch state s (no carried rounding), for the table checks. */
+static void spo_piece_apply(const spo_config_t *c, spo_num_t *num, spo_real_t *s,
+                            const spo_real_t *v, size_t k)
+{
+    spo_real_t sc[SPO_MAX_N];
+    const size_t n = spo_n(c), nn = n * n, nm = n * spo_m(c);
+    const spo_coef_t *T = (k == c->n_pow) ? c->Psi : c->Psi_pow + k * nn;
+    const spo_coef_t *F = (k == c->n_pow) ? c->G : c->G_pow + k * nm;
+    memset(sc, 0, sizeof sc);
+    spo_exact_rows(c, num, s, sc, v, T, F, NULL, spo_qrows(c, k));
+}
+
+static void spo_diff(const spo_config_t *c, spo_num_t *num, const spo_real_t *a,
+                     const spo_real_t *b, spo_real_t *out)
+{
+    size_t i;
+    for (i = 0; i < spo_n(c); i++) {
+        out[i] = spo_s_sub(num, a[i], b[i]);
+    }
+}
+
+/* |x|, saturating in fixed point (|INT32_MIN| -> INT32_MAX). */
+static spo_real_t spo_abs(spo_num_t *num, spo_real_t x)
+{
+    return (x < 0) ? spo_s_sub(num, 0, x) : x;
+}
+
+/* |d| <= (|a| + |b|) / 2^rel_shift + extra + abs_tol, elementwise, where
+ * extra is given per element (or NULL). */
+static int spo_close(const spo_config_t *c, spo_num_t *num, const spo_real_t *d,
+                     const spo_real_t *a, const spo_real_t *b, const spo_real_t *extra,
+                     unsigned rel_shift, spo_real_t abs_tol)
+{
+    size_t i;
+    for (i = 0; i < spo_n(c); i++) {
+        spo_real_t tol = spo_s_add(num, spo_abs(num, a[i]), spo_abs(num, b[i]));
+#if defined(SPO_FIXED) && SPO_FIXED
+        tol = (spo_real_t)(tol >> rel_shift); /* tol >= 0 */
+#else
+        tol = tol / (float)(1u << rel_shift);
+#endif
+        tol = spo_s_add(num, tol, abs_tol);
+        if (extra != NULL) {
+            tol = spo_s_add(num, tol, extra[i]);
+        }
+        if (!(spo_abs(num, d[i]) <= tol)) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Do the tables describe flows of 2^k us and of max_step_us of one linear
+ * system, the one of A and M? Checked at the test point w = v = the
+ * configured ranges (large, in range) with the runtime's own arithmetic:
+ *  - chain: one piece of 2^(k+1) us equals two pieces of 2^k us;
+ *  - full step: one full step equals the pieces of max_step_us - 1 us,
+ *    then one of 1 us;
+ *  - base: the 1 us piece equals one Euler sub-step b = h (A w + M v) of
+ *    1 us plus its second-order term s2 = h A b / 2, within (|a|+|b|)/16 +
+ *    2 |s2| (the higher orders; the check is weak where h |A| >= 1, i.e.
+ *    |A| >= 10^6 /s).
+ * The tolerances (2^-10 relative and a few LSB per piece) are far above
+ * the rounding of correct tables and far below the error of tables made
+ * for another step, time unit or system. */
+static const char *spo_tables_consistent(const spo_config_t *c)
+{
+    spo_num_t num;
+    spo_real_t w[SPO_MAX_N], v[SPO_MAX_M], a[SPO_MAX_N], b[SPO_MAX_N], s[SPO_MAX_N];
+    spo_real_t d[SPO_MAX_N];
+    const size_t n = spo_n(c), m = spo_m(c);
+    size_t i, k;
+    uint32_t left;
+#if defined(SPO_FIXED) && SPO_FIXED
+    const spo_real_t lsb = 1;
+#else
+    spo_real_t lsb = 0.0f;
+#endif
+    spo_num_init(&num, c);
+    for (i = 0; i < n; i++) {
+        w[i] = (i < c->n_x) ? c->range_x : c->range_z;
+#if !(defined(SPO_FIXED) && SPO_FIXED)
+        lsb = (w[i] > lsb) ? w[i] : lsb;
+#endif
+    }
+    for (i = 0; i < m; i++) {
+        v[i] = (i < c->n_u) ? c->range_u
+                            : (i < (size_t)c->n_u + c->n_ys) ? c->range_ys : c->range_yf;
+    }
+#if !(defined(SPO_FIXED) && SPO_FIXED)
+    lsb *= 1.2e-7f; /* one float32 ulp of the largest state */
+#endif
+    for (k = 0; k + 1u < c->n_pow; k++) { /* chain */
+        memcpy(s, w, n * sizeof *s);
+        spo_piece_apply(c, &num, s, v, k + 1u);
+        spo_diff(c, &num, s, w, a);
+        memcpy(s, w, n * sizeof *s);
+        spo_piece_apply(c, &num, s, v, k);
+        spo_piece_apply(c, &num, s, v, k);
+        spo_diff(c, &num, s, w, b);
+        spo_diff(c, &num, a, b, d);
+        if (!spo_close(c, &num, d, a, b, NULL, 10u, 8 * lsb)) {
+            return SPO_CFG_MSG("Psi_pow/G_pow: table k+1 is not twice table k (not 2^k us of one system)");
+        }
+    }
+    memcpy(s, w, n * sizeof *s); /* full step */
+    spo_piece_apply(c, &num, s, v, c->n_pow);
+    spo_diff(c, &num, s, w, a);
+    memcpy(s, w, n * sizeof *s);
+    for (k = 0, left = c->max_step_us - 1u; left != 0u; k++, left >>= 1) {
+        if ((left & 1u) != 0u) {
+            spo_piece_apply(c, &num, s, v, k);
+        }
+    }
+    if (c->n_pow > 0u) {
+        spo_piece_apply(c, &num, s, v, 0u);
+    }
+    spo_diff(c, &num, s, w, b);
+    spo_diff(c, &num, a, b, d);
+    if (!spo_close(c, &num, d, a, b, NULL, 10u, (spo_real_t)(4u * (c->n_pow + 2u)) * lsb)) {
+        return SPO_CFG_MSG("Psi/G: the full-step table is not max_step_us of the power-of-two tables");
+    }
+    { /* base */
+        spo_acc_t force[SPO_MAX_N] = {0}, zero[SPO_MAX_N] = {0};
+        spo_real_t sc[SPO_MAX_N], s2[SPO_MAX_N];
+        const spo_step_t h1 = spo_s_step(1u);
+        memcpy(s, w, n * sizeof *s);
+        spo_piece_apply(c, &num, s, v, (c->n_pow > 0u) ? 0u : c->n_pow); /* 1 us */
+        spo_diff(c, &num, s, w, a);
+        for (i = 0; i < n; i++) {
+            force[i] = spo_rowM(c, &num, spo_s_acc_zero(), i, v);
+            zero[i] = spo_s_acc_zero();
+        }
+        memcpy(s, w, n * sizeof *s);
+        memset(sc, 0, sizeof sc);
+        spo_euler_rows(c, &num, s, sc, force, h1);
+        spo_diff(c, &num, s, w, b);
+        memcpy(s, b, n * sizeof *s); /* s2 = h A b / 2 */
+        memset(sc, 0, sizeof sc);
+        spo_euler_rows(c, &num, s, sc, zero, h1);
+        spo_diff(c, &num, s, b, s2);
+        for (i = 0; i < n; i++) {
+#if defined(SPO_FIXED) && SPO_FIXED
+            s2[i] = (spo_real_t)(s2[i] / 2);
+#else
+            s2[i] = s2[i] * 0.5f;
+#endif
+            d[i] = spo_s_sub(&num, spo_s_sub(&num, a[i], b[i]), s2[i]);
+            s2[i] = spo_s_add(&num, spo_abs(&num, s2[i]), spo_abs(&num, s2[i]));
+        }
+        if (!spo_close(c, &num, d, a, b, s2, 4u, 8 * lsb)) {
+            return SPO_CFG_MSG("Psi_pow: the 1 us table is not 1 us of the flow of A and M (other system or time unit)");
+        }
+    }
+    return NULL;
+}
+
+/* The exact-flow fields: presence, sizes for the step, formats, bounds and
+ * the consistency of the tables. */
+static const char *spo_exact_problem(const spo_config_t *c)
+{
+    const size_t n = spo_n(c), m = spo_m(c);
+    size_t k;
+    if (c->n_pow != spo_bit_length(c->max_step_us - 1u)) {
+        return SPO_CFG_MSG("n_pow must be the bit length of max_step_us - 1 (tables for another step?)");
+    }
+    SPO_CHECK_MAT(Psi, n * n);
+    SPO_CHECK_MAT(G, n * m);
+    SPO_CHECK_MAT(Psi_pow, c->n_pow * n * n);
+    SPO_CHECK_MAT(G_pow, c->n_pow * n * m);
+#if defined(SPO_FIXED) && SPO_FIXED
+    if (c->q_rows == NULL) {
+        return SPO_CFG_MSG("q_rows is NULL");
+    }
+    for (k = 0; k <= c->n_pow; k++) {
+        const spo_coef_t *T = (k == c->n_pow) ? c->Psi : c->Psi_pow + k * n * n;
+        const spo_coef_t *F = (k == c->n_pow) ? c->G : c->G_pow + k * n * m;
+        const char *p = spo_table_rows_problem(c, T, F, spo_qrows(c, k));
+        if (p != NULL) {
+            return p;
+        }
+    }
+#else
+    (void)k;
+#endif
+    return spo_tables_consistent(c);
+}
+
+/* Why spo_init would refuse c, and with which status. */
+static const char *spo_config_check(const spo_config_t *c, spo_status_t *st)
 {
     uint32_t covered[SPO_N_CHANNELS] = {0u, 0u, 0u};
     uint8_t has_nodes[SPO_N_CHANNELS] = {0u, 0u, 0u};
     size_t nx, nz, nys, nyf, nu;
     uint8_t j, ch;
 
+    *st = SPO_ERR_CONFIG;
     if (c == NULL) {
         return SPO_CFG_MSG("cfg is NULL");
+    }
+    if (!spo_abi_matches(&c->abi)) {
+        *st = SPO_ERR_ABI;
+        return SPO_CFG_MSG("abi: the configuration was compiled with another SPO_FIXED, "
+                           "SPO_MAX_* or SPO_QUEUE_LEN than the library (or lacks .abi = SPO_ABI_INIT)");
     }
     nx = c->n_x;
     nz = c->n_z;
@@ -307,115 +766,51 @@ const char *spo_config_problem(const spo_config_t *c)
     SPO_CHECK_MAT(L1f, nx * nyf);
     SPO_CHECK_MAT(L2s_e, nz * nys);
     SPO_CHECK_MAT(L2f_e, nz * nyf);
-    if (spo_vec_problem(c->x0, nx, SPO_CFG_MSG("x0 has a NaN or infinite entry")) != NULL) {
-        return SPO_CFG_MSG("x0 has a NaN or infinite entry");
+    if (!spo_range_ok(c->range_x) || !spo_range_ok(c->range_z)) {
+        return SPO_CFG_MSG("range_x and range_z must be positive (and finite)");
     }
-    return spo_vec_problem(c->z0, nz, SPO_CFG_MSG("z0 has a NaN or infinite entry"));
+    if (!spo_range_ok(c->range_ys) || !spo_range_ok(c->range_yf) || !spo_range_ok(c->range_u)) {
+        return SPO_CFG_MSG("range_ys, range_yf and range_u must be positive (and finite)");
+    }
+    if (!spo_vec_ok(c->x0, nx, c->range_x)) {
+        return SPO_CFG_MSG("x0 has a NaN or infinite entry, or one beyond range_x");
+    }
+    if (!spo_vec_ok(c->z0, nz, c->range_z)) {
+        return SPO_CFG_MSG("z0 has a NaN or infinite entry, or one beyond range_z");
+    }
+    if (c->flow == (uint8_t)SPO_FLOW_EXACT) {
+        const char *p = spo_exact_problem(c);
+        if (p != NULL) {
+            return p;
+        }
+    } else if (c->flow != (uint8_t)SPO_FLOW_EULER) {
+        return SPO_CFG_MSG("flow must be SPO_FLOW_EULER or SPO_FLOW_EXACT");
+    }
+    *st = SPO_OK;
+    return NULL;
+}
+
+const char *spo_config_problem(const spo_config_t *c)
+{
+    spo_status_t st;
+    return spo_config_check(c, &st);
 }
 
 /* ------------------------------------------------------------ the observer */
 
-/* acc + M[row, :] v for a row-major M with `cols` columns. */
-static spo_acc_t spo_row_mac(spo_num_t *num, spo_acc_t acc, const spo_coef_t *m, size_t row,
-                             size_t cols, const spo_real_t *v)
-{
-    const spo_coef_t *r;
-    size_t k;
-    if (cols == 0u) {
-        return acc; /* empty block: m may be NULL, do not form m + 0 */
-    }
-    r = m + row * cols;
-    for (k = 0; k < cols; k++) {
-        acc = spo_s_mac(num, acc, r[k], v[k]);
-    }
-    return acc;
-}
-
-/* Constant forcing of `eqn: observer` for the current held values:
- *   wx = B1 u_hat + L1s (ys_hat - yos_hat) + L1f (yf_hat - yof_hat)
- *   wz = B2_e u_hat + L2s_e (ys_hat - yos_hat) + L2f_e (yf_hat - yof_hat)
- * (the _e matrices carry the 1/eps of the fast equation). */
-static void spo_update_forcing(spo_observer_t *obs, spo_num_t *num)
-{
-    const spo_config_t *c = obs->cfg;
-    spo_real_t rs[SPO_MAX_NY];
-    spo_real_t rf[SPO_MAX_NY];
-    size_t i;
-
-    /* innovations r_s = ys_hat - yos_hat, r_f = yf_hat - yof_hat */
-    for (i = 0; i < c->n_ys; i++) {
-        rs[i] = spo_s_sub(num, obs->ys_hat[i], obs->yos_hat[i]);
-    }
-    for (i = 0; i < c->n_yf; i++) {
-        rf[i] = spo_s_sub(num, obs->yf_hat[i], obs->yof_hat[i]);
-    }
-    for (i = 0; i < c->n_x; i++) {
-        spo_acc_t w = spo_s_acc_zero();
-        w = spo_row_mac(num, w, c->B1, i, c->n_u, obs->u_hat);   /* B1 u_hat */
-        w = spo_row_mac(num, w, c->L1s, i, c->n_ys, rs);        /* L1s r_s */
-        w = spo_row_mac(num, w, c->L1f, i, c->n_yf, rf);        /* L1f r_f */
-        obs->wx[i] = w;
-    }
-    for (i = 0; i < c->n_z; i++) {
-        spo_acc_t w = spo_s_acc_zero();
-        w = spo_row_mac(num, w, c->B2_e, i, c->n_u, obs->u_hat); /* B2/eps u_hat */
-        w = spo_row_mac(num, w, c->L2s_e, i, c->n_ys, rs);      /* L2s/eps r_s */
-        w = spo_row_mac(num, w, c->L2f_e, i, c->n_yf, rf);      /* L2f/eps r_f */
-        obs->wz[i] = w;
-    }
-}
-
-/* One explicit Euler step of `eqn: observer` with the held values frozen:
- *   x <- x + h (A11 x + A12 z + wx)
- *   z <- z + h (A21/eps x + A22/eps z + wz)
- * Both derivatives are evaluated at the old (x, z) before either moves. */
-static void spo_euler_step(spo_observer_t *obs, spo_num_t *num, spo_step_t h)
-{
-    const spo_config_t *c = obs->cfg;
-    spo_acc_t dx[SPO_MAX_NX];
-    spo_acc_t dz[SPO_MAX_NZ];
-    size_t i;
-
-    for (i = 0; i < c->n_x; i++) {
-        spo_acc_t d = obs->wx[i];
-        d = spo_row_mac(num, d, c->A11, i, c->n_x, obs->x);
-        d = spo_row_mac(num, d, c->A12, i, c->n_z, obs->z);
-        dx[i] = d;
-    }
-    for (i = 0; i < c->n_z; i++) {
-        spo_acc_t d = obs->wz[i];
-        d = spo_row_mac(num, d, c->A21_e, i, c->n_x, obs->x);
-        d = spo_row_mac(num, d, c->A22_e, i, c->n_z, obs->z);
-        dz[i] = d;
-    }
-    for (i = 0; i < c->n_x; i++) {
-        obs->x[i] = spo_s_euler(num, obs->x[i], &obs->xc[i], dx[i], h);
-    }
-    for (i = 0; i < c->n_z; i++) {
-        obs->z[i] = spo_s_euler(num, obs->z[i], &obs->zc[i], dz[i], h);
-    }
-}
-
-/* Flow of `eqn: observer` between jumps for dt_us ticks, in sub-steps of at
- * most max_step_us (full steps, then the remainder), so the flow ends
- * exactly at the requested instant. Node ages grow with saturation. */
+/* Flow of `eqn: observer` between jumps for dt_us ticks (spo_flow_state),
+ * then the state check: an estimate that is non-finite or beyond its range
+ * raises the sticky divergence flag (counted once per episode). Node ages
+ * grow with saturation. */
 static void spo_flow(spo_observer_t *obs, spo_num_t *num, uint32_t dt_us)
 {
-    const uint32_t max_step = obs->cfg->max_step_us;
-    uint32_t left = dt_us;
     uint8_t j;
-
-    if (left >= max_step) {
-        /* The full step in seconds is the same for every full sub-step:
-         * convert it once, not on every step. */
-        const spo_step_t h_full = spo_s_step(max_step);
-        do {
-            spo_euler_step(obs, num, h_full);
-            left -= max_step;
-        } while (left >= max_step);
+    if (dt_us > 0u) {
+        spo_flow_state(obs->cfg, num, obs->w, obs->wc, obs->v, obs->c, dt_us);
     }
-    if (left > 0u) {
-        spo_euler_step(obs, num, spo_s_step(left));
+    if (!obs->main.diverged && !spo_state_ok(obs->cfg, obs->w)) {
+        obs->main.diverged = 1u;
+        obs->main.divergences = spo_sat_inc_u32(obs->main.divergences);
     }
     for (j = 0; j < obs->cfg->n_nodes; j++) {
         obs->age_us[j] = spo_sat_add_u32(obs->age_us[j], dt_us);
@@ -432,17 +827,18 @@ static void spo_jump(spo_observer_t *obs, spo_num_t *num, const spo_packet_t *p)
 {
     const spo_config_t *c = obs->cfg;
     const spo_node_cfg_t *nd = &c->nodes[p->node];
+    const spo_real_t *x = obs->w, *z = obs->w + c->n_x;
     size_t k;
 
     for (k = 0; k < nd->count; k++) {
         const size_t r = (size_t)nd->first + k;
         if (nd->channel == SPO_CH_SLOW) {
-            const spo_acc_t y = spo_row_mac(num, spo_s_acc_zero(), c->C1s, r, c->n_x, obs->x);
+            const spo_acc_t y = spo_s_dot_sat(num, spo_s_acc_zero(), c->C1s + r * c->n_x, x, c->n_x);
             obs->ys_hat[r] = p->values[k];
             obs->yos_hat[r] = spo_s_acc_to_real(num, y);
         } else if (nd->channel == SPO_CH_FAST) {
-            spo_acc_t y = spo_row_mac(num, spo_s_acc_zero(), c->C2s, r, c->n_x, obs->x);
-            y = spo_row_mac(num, y, c->C2f, r, c->n_z, obs->z);
+            spo_acc_t y = spo_s_dot_sat(num, spo_s_acc_zero(), c->C2s + r * c->n_x, x, c->n_x);
+            y = spo_s_dot_sat(num, y, c->C2f + r * c->n_z, z, c->n_z);
             obs->yf_hat[r] = p->values[k];
             obs->yof_hat[r] = spo_s_acc_to_real(num, y);
         } else {
@@ -450,6 +846,8 @@ static void spo_jump(spo_observer_t *obs, spo_num_t *num, const spo_packet_t *p)
         }
     }
     obs->age_us[p->node] = 0u;
+    obs->applied_us[p->node] = obs->t_us;
+    obs->applied_seq[p->node]++; /* a sequence number: wraps mod 2^32 */
     spo_update_forcing(obs, num);
 }
 
@@ -458,23 +856,24 @@ static void spo_jump(spo_observer_t *obs, spo_num_t *num, const spo_packet_t *p)
 spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_us)
 {
     spo_num_t num;
+    spo_status_t st;
     size_t i;
 
     if (obs == NULL || cfg == NULL) {
         return SPO_ERR_NULL;
     }
-    if (spo_config_problem(cfg) != NULL) {
-        return SPO_ERR_CONFIG; /* instance left exactly as it was */
+    if (spo_config_check(cfg, &st) != NULL) {
+        return st; /* instance left exactly as it was */
     }
     memset(obs, 0, sizeof *obs);
     obs->cfg = cfg;
     obs->t_us = t0_us;
     /* memset gave all-zero bits: 0 in both numeric builds. */
     for (i = 0; cfg->x0 != NULL && i < cfg->n_x; i++) {
-        obs->x[i] = cfg->x0[i];
+        obs->w[i] = cfg->x0[i];
     }
     for (i = 0; cfg->z0 != NULL && i < cfg->n_z; i++) {
-        obs->z[i] = cfg->z0[i];
+        obs->w[cfg->n_x + i] = cfg->z0[i];
     }
     SPO_SHARED_INIT(&obs->head, (uint8_t)0u);
     SPO_SHARED_INIT(&obs->tail, (uint8_t)0u);
@@ -484,13 +883,12 @@ spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_
         SPO_SHARED_INIT(&obs->rx[i].rejected_length, 0u);
         SPO_SHARED_INIT(&obs->rx[i].rejected_nonfinite, 0u);
         SPO_SHARED_INIT(&obs->rx[i].queue_overflows, 0u);
+        SPO_SHARED_INIT(&obs->rx[i].rejected_range, 0u);
         SPO_SHARED_INIT(&obs->rx[i].errors, 0u);
         SPO_SHARED_INIT(&obs->rx[i].last_error, (uint32_t)SPO_OK);
     }
     /* Held values start at zero, so the forcing does too. */
-    num.q_sig = cfg->q_sig;
-    num.q_coef = cfg->q_coef;
-    num.sat = 0u;
+    spo_num_init(&num, cfg);
     spo_update_forcing(obs, &num);
     /* Set last. spo_init must complete before the receive interrupt is
      * enabled (docs/firmware.md), so no fence is needed here. */
@@ -503,6 +901,7 @@ spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
 {
     const spo_config_t *c;
     spo_packet_t *slot;
+    spo_real_t range;
     uint8_t head, tail, k;
 
     if (obs == NULL) {
@@ -521,9 +920,15 @@ spo_status_t spo_receive(spo_observer_t *obs, uint8_t node, uint32_t t_us,
     if (count != c->nodes[node].count) {
         return spo_rx_error(obs, SPO_RX_LENGTH, SPO_ERR_LENGTH);
     }
+    range = spo_channel_range(c, c->nodes[node].channel);
     for (k = 0; k < count; k++) {
         if (!spo_s_is_finite(values[k])) {
             return spo_rx_error(obs, SPO_RX_NONFINITE, SPO_ERR_NONFINITE);
+        }
+    }
+    for (k = 0; k < count; k++) {
+        if (!spo_s_within(values[k], range)) {
+            return spo_rx_error(obs, SPO_RX_RANGE, SPO_ERR_RANGE);
         }
     }
     head = SPO_LOAD_RLX(&obs->head); /* own index */
@@ -579,9 +984,7 @@ spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
     if (spo_tdiff(t_us, obs->t_us) < 0) {
         return spo_main_error(obs, SPO_ERR_STALE); /* cannot flow backwards */
     }
-    num.q_sig = obs->cfg->q_sig;
-    num.q_coef = obs->cfg->q_coef;
-    num.sat = 0u;
+    spo_num_init(&num, obs->cfg);
 
     head = SPO_LOAD_ACQ8(&obs->head); /* packets published up to here */
     tail = SPO_LOAD_RLX(&obs->tail);  /* own index */
@@ -623,6 +1026,9 @@ spo_status_t spo_advance(spo_observer_t *obs, uint32_t t_us)
         obs->main.rejected_stale = spo_sat_add_u32(obs->main.rejected_stale, stale);
         st = spo_main_error(obs, SPO_ERR_STALE);
     }
+    if (obs->main.diverged) {
+        st = spo_main_error(obs, SPO_ERR_DIVERGED);
+    }
     return st;
 }
 
@@ -638,9 +1044,9 @@ spo_status_t spo_get_estimate(const spo_observer_t *obs, spo_real_t *x, size_t n
     if (nx < obs->cfg->n_x || nz < obs->cfg->n_z) {
         return SPO_ERR_ARG;
     }
-    memcpy(x, obs->x, obs->cfg->n_x * sizeof *x);
-    memcpy(z, obs->z, obs->cfg->n_z * sizeof *z);
-    return SPO_OK;
+    memcpy(x, obs->w, obs->cfg->n_x * sizeof *x);
+    memcpy(z, obs->w + obs->cfg->n_x, obs->cfg->n_z * sizeof *z);
+    return obs->main.diverged ? SPO_ERR_DIVERGED : SPO_OK;
 }
 
 spo_status_t spo_get_held(const spo_observer_t *obs, uint8_t channel, spo_real_t *y_hat,
@@ -718,6 +1124,9 @@ spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
     diag->queue_overflows = rx.queue_overflows;
     diag->saturations = obs->main.saturations;
     diag->mati_exceeded_mask = mask;
+    diag->rejected_range = rx.rejected_range;
+    diag->divergences = obs->main.divergences;
+    diag->diverged = obs->main.diverged;
     /* A receive error newer than the main context's last one wins. */
     if (rx.errors != obs->main.rx_errors_seen) {
         diag->last_error = (spo_status_t)rx.last_error;
@@ -743,5 +1152,72 @@ spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age
     }
     *age_us = obs->age_us[node];
     *mati_exceeded = spo_mati_exceeded(obs, node);
+    return SPO_OK;
+}
+
+spo_status_t spo_node_applied(const spo_observer_t *obs, uint8_t node, uint32_t *t_us,
+                              uint32_t *count)
+{
+    if (obs == NULL || t_us == NULL || count == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    if (node >= obs->cfg->n_nodes) {
+        return SPO_ERR_NODE;
+    }
+    *t_us = obs->applied_us[node];
+    *count = obs->applied_seq[node];
+    return SPO_OK;
+}
+
+spo_status_t spo_recover(spo_observer_t *obs, const spo_real_t *x, const spo_real_t *z)
+{
+    const spo_config_t *c;
+    spo_num_t num;
+    size_t i;
+
+    if (obs == NULL) {
+        return SPO_ERR_NULL;
+    }
+    if (!spo_is_init(obs)) {
+        return SPO_ERR_NOT_INIT;
+    }
+    c = obs->cfg;
+    for (i = 0; x != NULL && i < c->n_x; i++) {
+        if (!spo_s_is_finite(x[i])) {
+            return spo_main_error(obs, SPO_ERR_NONFINITE);
+        }
+    }
+    for (i = 0; z != NULL && i < c->n_z; i++) {
+        if (!spo_s_is_finite(z[i])) {
+            return spo_main_error(obs, SPO_ERR_NONFINITE);
+        }
+    }
+    if ((x != NULL && !spo_vec_ok(x, c->n_x, c->range_x)) ||
+        (z != NULL && !spo_vec_ok(z, c->n_z, c->range_z))) {
+        return spo_main_error(obs, SPO_ERR_RANGE);
+    }
+    if (x == NULL) {
+        x = c->x0;
+    }
+    if (z == NULL) {
+        z = c->z0;
+    }
+    for (i = 0; i < c->n_x; i++) {
+        obs->w[i] = (x != NULL) ? x[i] : 0;
+    }
+    for (i = 0; i < c->n_z; i++) {
+        obs->w[c->n_x + i] = (z != NULL) ? z[i] : 0;
+    }
+    memset(obs->wc, 0, sizeof obs->wc);
+    /* zero innovations until each node's next packet */
+    memcpy(obs->yos_hat, obs->ys_hat, sizeof obs->yos_hat);
+    memcpy(obs->yof_hat, obs->yf_hat, sizeof obs->yof_hat);
+    spo_num_init(&num, c);
+    spo_update_forcing(obs, &num);
+    obs->main.saturations = spo_sat_add_u32(obs->main.saturations, num.sat);
+    obs->main.diverged = 0u;
     return SPO_OK;
 }

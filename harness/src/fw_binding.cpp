@@ -105,7 +105,9 @@ void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     const spo_observer_t *o = &impl_->obs;
     const spo_config_t &c = spo_design;
     std::vector<spo_real_t> x(c.n_x), z(c.n_z);
-    if (spo_get_estimate(o, x.data(), c.n_x, z.data(), c.n_z) != SPO_OK) throw HarnessError("firmware: spo_get_estimate failed");
+    // SPO_ERR_DIVERGED still copies the estimate: the record shows it, diag() flags it.
+    const spo_status_t st = spo_get_estimate(o, x.data(), c.n_x, z.data(), c.n_z);
+    if (st != SPO_OK && st != SPO_ERR_DIVERGED) throw HarnessError("firmware: spo_get_estimate failed");
     e.n_x = static_cast<int16_t>(c.n_x);
     e.x_o = from_real(x, c.n_x);
     e.n_z = static_cast<int16_t>(c.n_z);

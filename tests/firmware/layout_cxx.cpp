@@ -10,8 +10,8 @@ extern "C" std::size_t spo_cxx_layout(std::size_t *offsets, std::size_t n);
 extern "C" std::size_t spo_cxx_layout(std::size_t *offsets, std::size_t n)
 {
     const std::size_t all[] = {
-        offsetof(spo_observer_t, cfg),  offsetof(spo_observer_t, x),
-        offsetof(spo_observer_t, wx),   offsetof(spo_observer_t, age_us),
+        offsetof(spo_observer_t, cfg),  offsetof(spo_observer_t, w),
+        offsetof(spo_observer_t, c),    offsetof(spo_observer_t, age_us),
         offsetof(spo_observer_t, main), offsetof(spo_observer_t, rx),
         offsetof(spo_observer_t, head), offsetof(spo_observer_t, tail),
         offsetof(spo_observer_t, ring),

@@ -2,8 +2,8 @@
  * SPO_COEF/SPO_REAL, which give float literals in the float build and
  * rounded Q(SPO_Q_COEF)/Q(SPO_Q_SIG) integers in the fixed build.
  *
- * Paper example (`Section Example - Observer`). Decisions (NOTES.md): the
- * paper does not print B1, B2; we use B1 = (0, 1)^T, B2 = (0, 0)^T.
+ * Paper example (`Section Example - Observer`). Decision (docs/firmware.md):
+ * the paper does not print B1, B2; we use B1 = (0, 1)^T, B2 = (0, 0)^T.
  * Fast rows are stored divided by eps = 0.016 (spo_config_t contract).
  *
  * Fixed-point formats for this example: q_coef = 22 gives coefficients in
@@ -45,28 +45,34 @@ static const spo_coef_t paper_L2s_e[] = {SPO_COEF(-PAPER_N2 / EPS), SPO_COEF(-PA
 static const spo_coef_t paper_L2f_e[] = {SPO_COEF(0.0), SPO_COEF(0.0)};
 
 const spo_config_t paper_cfg = {
-    2, 2, 1, 1, 1, /* n_x, n_z, n_ys, n_yf, n_u */
-    3,             /* n_nodes */
-    paper_nodes,
-    paper_A11,
-    paper_A12,
-    paper_A21_e,
-    paper_A22_e,
-    paper_B1,
-    paper_B2_e,
-    paper_C1s,
-    paper_C2s,
-    paper_C2f,
-    paper_L1s,
-    paper_L1f,
-    paper_L2s_e,
-    paper_L2f_e,
-    NULL, /* x0 = 0: the paper starts the observer at the origin */
-    NULL, /* z0 = 0 */
-    500u, /* max Euler step: h |A22/eps| = 0.15 < 2 (stable) */
-    {150000u, 7000u, 150000u}, /* MATI slow 150 ms, fast 7 ms, input 150 ms */
-    SPO_Q_SIG,
-    SPO_Q_COEF,
+    .abi = SPO_ABI_INIT,
+    .n_x = 2, .n_z = 2, .n_ys = 1, .n_yf = 1, .n_u = 1,
+    .n_nodes = 3,
+    .nodes = paper_nodes,
+    .A11 = paper_A11,
+    .A12 = paper_A12,
+    .A21_e = paper_A21_e,
+    .A22_e = paper_A22_e,
+    .B1 = paper_B1,
+    .B2_e = paper_B2_e,
+    .C1s = paper_C1s,
+    .C2s = paper_C2s,
+    .C2f = paper_C2f,
+    .L1s = paper_L1s,
+    .L1f = paper_L1f,
+    .L2s_e = paper_L2s_e,
+    .L2f_e = paper_L2f_e,
+    .x0 = NULL, /* x0 = 0: the paper starts the observer at the origin */
+    .z0 = NULL, /* z0 = 0 */
+    .max_step_us = 500u, /* max Euler step: h |A22/eps| = 0.15 < 2 (stable) */
+    .mati_us = {150000u, 7000u, 150000u}, /* MATI slow 150 ms, fast 7 ms, input 150 ms */
+    .q_sig = SPO_Q_SIG,
+    .q_coef = SPO_Q_COEF,
+    /* ranges: the 200 s ramp run reaches 166; Q20 holds +-2048 */
+    .range_x = SPO_REAL(PAPER_RANGE), .range_z = SPO_REAL(PAPER_RANGE),
+    .range_ys = SPO_REAL(PAPER_RANGE), .range_yf = SPO_REAL(PAPER_RANGE),
+    .range_u = SPO_REAL(PAPER_RANGE),
+    .flow = (uint8_t)SPO_FLOW_EULER,
 };
 
 /* Multi-node configuration (values arbitrary, stable, for jump tests). */
@@ -98,12 +104,21 @@ static const spo_real_t mn_x0[] = {SPO_REAL(0.5), SPO_REAL(-0.25), SPO_REAL(1.0)
 static const spo_real_t mn_z0[] = {SPO_REAL(0.75), SPO_REAL(-0.5)};
 
 const spo_config_t multinode_cfg = {
-    3, 2, 3, 2, 2, 5, mn_nodes,
-    mn_A11, mn_A12, mn_A21_e, mn_A22_e, mn_B1, mn_B2_e,
-    mn_C1s, mn_C2s, mn_C2f, mn_L1s, mn_L1f, mn_L2s_e, mn_L2f_e,
-    mn_x0, mn_z0,
-    250u,
-    {100000u, 5000u, 100000u},
-    SPO_Q_SIG,
-    SPO_Q_COEF,
+    .abi = SPO_ABI_INIT,
+    .n_x = 3, .n_z = 2, .n_ys = 3, .n_yf = 2, .n_u = 2,
+    .n_nodes = 5,
+    .nodes = mn_nodes,
+    .A11 = mn_A11, .A12 = mn_A12, .A21_e = mn_A21_e, .A22_e = mn_A22_e,
+    .B1 = mn_B1, .B2_e = mn_B2_e,
+    .C1s = mn_C1s, .C2s = mn_C2s, .C2f = mn_C2f,
+    .L1s = mn_L1s, .L1f = mn_L1f, .L2s_e = mn_L2s_e, .L2f_e = mn_L2f_e,
+    .x0 = mn_x0, .z0 = mn_z0,
+    .max_step_us = 250u,
+    .mati_us = {100000u, 5000u, 100000u},
+    .q_sig = SPO_Q_SIG,
+    .q_coef = SPO_Q_COEF,
+    .range_x = SPO_REAL(MN_RANGE), .range_z = SPO_REAL(MN_RANGE),
+    .range_ys = SPO_REAL(MN_RANGE), .range_yf = SPO_REAL(MN_RANGE),
+    .range_u = SPO_REAL(MN_RANGE),
+    .flow = (uint8_t)SPO_FLOW_EULER,
 };

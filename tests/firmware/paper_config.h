@@ -20,6 +20,10 @@
 #define PAPER_N2 0.01
 #define PAPER_N3 0.18
 
+/* Signal ranges of the test configurations (both builds: Q20 holds +-2048). */
+#define PAPER_RANGE 1000.0
+#define MN_RANGE 1000.0
+
 /* Node indices of the paper configuration. */
 enum { PAPER_NODE_SLOW = 0, PAPER_NODE_FAST = 1, PAPER_NODE_INPUT = 2 };
 
@@ -33,5 +37,18 @@ extern const spo_config_t multinode_cfg;
 extern const double multinode_C1s[3 * 3];
 extern const double multinode_C2s[2 * 3];
 extern const double multinode_C2f[2 * 2];
+
+/* One slow state, one fast state, one slow output owned by one slow node
+ * (nodes: {SLOW, 0, 1}); the other blocks are empty (NULL). */
+#define TEST_CFG_1X1(nodes_, a11, a12, a21, a22, c1s, l1s, l2s, x0_, z0_, step, mati_s, qs, qc,  \
+                     range)                                                                     \
+    {                                                                                           \
+        .abi = SPO_ABI_INIT, .n_x = 1, .n_z = 1, .n_ys = 1, .n_yf = 0, .n_u = 0, .n_nodes = 1,  \
+        .nodes = (nodes_), .A11 = (a11), .A12 = (a12), .A21_e = (a21), .A22_e = (a22),         \
+        .C1s = (c1s), .L1s = (l1s), .L2s_e = (l2s), .x0 = (x0_), .z0 = (z0_),                  \
+        .max_step_us = (step), .mati_us = {(mati_s), 0u, 0u}, .q_sig = (qs), .q_coef = (qc),    \
+        .range_x = (range), .range_z = (range), .range_ys = (range), .range_yf = (range),       \
+        .range_u = (range), .flow = (uint8_t)SPO_FLOW_EULER                                     \
+    }
 
 #endif

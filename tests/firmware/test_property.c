@@ -163,6 +163,8 @@ static void make_config(rng_t *r, rcfg_t *rc)
     spo_config_t *c = &rc->cfg;
 
     memset(rc, 0, sizeof *rc);
+    c->abi = (spo_abi_t)SPO_ABI_INIT;
+    c->flow = (uint8_t)SPO_FLOW_EULER;
     c->n_x = (uint8_t)(1u + rng_below(r, 4u));
     c->n_z = (uint8_t)(1u + rng_below(r, 3u));
     c->n_ys = (uint8_t)rng_below(r, 5u);
@@ -262,6 +264,8 @@ static void make_config(rng_t *r, rcfg_t *rc)
     c->mati_us[SPO_CH_SLOW] = c->n_ys ? 1000u + rng_below(r, 200000u) : rng_below(r, 2u);
     c->mati_us[SPO_CH_FAST] = c->n_yf ? 100u + rng_below(r, 20000u) : rng_below(r, 2u);
     c->mati_us[SPO_CH_INPUT] = c->n_u ? 1000u + rng_below(r, 200000u) : rng_below(r, 2u);
+    /* far above every value and state of these runs (|values| <= 4, stable flows) */
+    c->range_x = c->range_z = c->range_ys = c->range_yf = c->range_u = sig_q(rc, 400.0);
 }
 
 /* ------------------------------------------------------ reference model */

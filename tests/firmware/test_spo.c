@@ -17,7 +17,7 @@
  * (contiguous in spo_observer_t), plus time and queue indices. */
 static void assert_state_equal(const spo_observer_t *a, const spo_observer_t *b)
 {
-    const size_t from = offsetof(spo_observer_t, x);
+    const size_t from = offsetof(spo_observer_t, w);
     const size_t to = offsetof(spo_observer_t, main);
     assert_memory_equal((const char *)a + from, (const char *)b + from, to - from);
     assert_int_equal(a->t_us, b->t_us);
@@ -326,8 +326,7 @@ static void slow_jump_resets_only_its_block_to_received_and_C1s_x(void **state)
     assert_memory_equal(yf, yf0, sizeof yf);
     assert_memory_equal(yof, yof0, sizeof yof);
     assert_memory_equal(u, u0, sizeof u);
-    assert_memory_equal(o.x, before.x, sizeof o.x);
-    assert_memory_equal(o.z, before.z, sizeof o.z);
+    assert_memory_equal(o.w, before.w, sizeof o.w);
 }
 
 static void fast_jump_resets_only_its_row_to_received_and_C2s_x_plus_C2f_z(void **state)
@@ -454,11 +453,9 @@ static const spo_coef_t lin_A22[] = {SPO_COEF(-4.0)};
 static const spo_coef_t lin_zero[] = {SPO_COEF(0.0)};
 static const spo_real_t lin_x0[] = {SPO_REAL(1.0)};
 static const spo_real_t lin_z0[] = {SPO_REAL(-1.0)};
-static const spo_config_t lin_cfg = {
-    1, 1, 1, 0, 0, 1, lin_nodes,
-    lin_A11, lin_A12, lin_A21, lin_A22, NULL, NULL,
-    lin_zero, NULL, NULL, lin_zero, NULL, lin_zero, NULL,
-    lin_x0, lin_z0, 1000u, {1000000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+static const spo_config_t lin_cfg =
+    TEST_CFG_1X1(lin_nodes, lin_A11, lin_A12, lin_A21, lin_A22, lin_zero, lin_zero, lin_zero,
+                 lin_x0, lin_z0, 1000u, 1000000u, SPO_Q_SIG, SPO_Q_COEF, SPO_REAL(100.0));
 
 static void closed_form(double t, double *x, double *z)
 {
@@ -555,8 +552,7 @@ static void timer_wraparound_gives_same_result_as_unwrapped_timer(void **state)
     (void)state;
     run_wrap_sequence(&w, t0w);
     run_wrap_sequence(&n, 1000u);
-    assert_memory_equal(w.x, n.x, sizeof w.x);
-    assert_memory_equal(w.z, n.z, sizeof w.z);
+    assert_memory_equal(w.w, n.w, sizeof w.w);
     assert_memory_equal(w.yos_hat, n.yos_hat, sizeof w.yos_hat);
     assert_memory_equal(w.yof_hat, n.yof_hat, sizeof w.yof_hat);
     dw = diag_of(&w);
@@ -628,8 +624,7 @@ static void queued_packets_are_applied_in_timestamp_order(void **state)
     assert_int_equal(spo_advance(&ref, 3000u), SPO_OK);
     assert_int_equal(spo_receive(&ref, MN_FAST_A, 3000u, late, 1u), SPO_OK);
     assert_int_equal(spo_advance(&ref, 4000u), SPO_OK);
-    assert_memory_equal(o.x, ref.x, sizeof o.x);
-    assert_memory_equal(o.z, ref.z, sizeof o.z);
+    assert_memory_equal(o.w, ref.w, sizeof o.w);
     assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
     assert_memory_equal(o.yof_hat, ref.yof_hat, sizeof o.yof_hat);
     assert_true(from_real(o.yf_hat[0]) == 1.0);
@@ -739,8 +734,7 @@ static void stale_packet_is_rejected_counted_and_state_untouched(void **state)
     assert_int_equal(spo_advance(&ref, 5000u), SPO_OK);
     assert_int_equal(spo_advance(&ref, 6000u), SPO_OK);
     /* the packet had no effect: same as never receiving it */
-    assert_memory_equal(o.x, ref.x, sizeof o.x);
-    assert_memory_equal(o.z, ref.z, sizeof o.z);
+    assert_memory_equal(o.w, ref.w, sizeof o.w);
     assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
     assert_memory_equal(o.age_us, ref.age_us, sizeof o.age_us);
     d = diag_of(&o);
@@ -819,7 +813,7 @@ static void impossible_queue_indices_are_discarded_and_reported(void **state)
     assert_int_equal(d.accepted, 0u);
     assert_int_equal(d.last_error, SPO_ERR_QUEUE_CORRUPT);
     assert_int_equal((uint8_t)(o.head - o.tail), 0u);
-    assert_memory_equal(o.x, ref.x, sizeof o.x); /* no slot was applied */
+    assert_memory_equal(o.w, ref.w, sizeof o.w); /* no slot was applied */
     assert_memory_equal(o.yf_hat, ref.yf_hat, sizeof o.yf_hat);
     assert_int_equal(spo_receive(&o, MN_FAST_A, 62000u, v, 1u), SPO_OK);
     assert_int_equal(spo_advance(&o, 63000u), SPO_OK);
@@ -880,11 +874,9 @@ static void node_age_exceeding_channel_mati_sets_flag_until_reception(void **sta
 
 static const spo_node_cfg_t idle_nodes[] = {{SPO_CH_SLOW, 0, 1}};
 static const spo_coef_t idle_zero[] = {SPO_COEF(0.0)};
-static const spo_config_t idle_cfg = {
-    1, 1, 1, 0, 0, 1, idle_nodes,
-    idle_zero, idle_zero, idle_zero, idle_zero, NULL, NULL,
-    idle_zero, NULL, NULL, idle_zero, NULL, idle_zero, NULL,
-    NULL, NULL, 1000000u, {150000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+static const spo_config_t idle_cfg =
+    TEST_CFG_1X1(idle_nodes, idle_zero, idle_zero, idle_zero, idle_zero, idle_zero, idle_zero,
+                 idle_zero, NULL, NULL, 1000000u, 150000u, SPO_Q_SIG, SPO_Q_COEF, SPO_REAL(100.0));
 
 static void node_age_saturates_over_silences_longer_than_the_timer(void **state)
 {
@@ -927,14 +919,13 @@ static void counters_saturate_instead_of_wrapping(void **state)
 }
 
 /* x' = 100 x from x = 1 leaves the Q20 range (+-2048) after ~76 ms: the
- * fixed build must clamp at the top of the range and count, not wrap. */
+ * fixed build must clamp at the top of the range and count, not wrap; both
+ * builds report the estimate beyond range_x (1500) as a divergence. */
 static const spo_coef_t blow_A11[] = {SPO_COEF(100.0)};
 static const spo_real_t blow_x0[] = {SPO_REAL(1.0)};
-static const spo_config_t blow_cfg = {
-    1, 1, 1, 0, 0, 1, idle_nodes,
-    blow_A11, idle_zero, idle_zero, idle_zero, NULL, NULL,
-    idle_zero, NULL, NULL, idle_zero, NULL, idle_zero, NULL,
-    blow_x0, NULL, 500u, {150000u, 0u, 0u}, SPO_Q_SIG, SPO_Q_COEF};
+static const spo_config_t blow_cfg =
+    TEST_CFG_1X1(idle_nodes, blow_A11, idle_zero, idle_zero, idle_zero, idle_zero, idle_zero,
+                 idle_zero, blow_x0, NULL, 500u, 150000u, SPO_Q_SIG, SPO_Q_COEF, SPO_REAL(1500.0));
 
 static void state_overflow_saturates_and_is_counted(void **state)
 {
@@ -945,35 +936,38 @@ static void state_overflow_saturates_and_is_counted(void **state)
     assert_int_equal(spo_init(&o, &blow_cfg, 0u), SPO_OK);
     assert_int_equal(spo_advance(&o, 50000u), SPO_OK);
     estimate(&o, &x, &z);
-    assert_true(x > 100.0 && x < 2048.0); /* (1 + 0.05)^100 = 131.5 */
+    assert_true(x > 100.0 && x < 1500.0); /* (1 + 0.05)^100 = 131.5 */
     ASSERT_NEAR(x, pow(1.05, 100.0), 1e-3 * pow(1.05, 100.0));
     assert_int_equal(diag_of(&o).saturations, 0u);
-    assert_int_equal(spo_advance(&o, 200000u), SPO_OK);
-    estimate(&o, &x, &z);
+    assert_int_equal(spo_advance(&o, 200000u), SPO_ERR_DIVERGED);
     d = diag_of(&o);
 #if SPO_TEST_FIXED
-    assert_int_equal(o.x[0], INT32_MAX); /* clamped, not wrapped negative */
+    assert_int_equal(o.w[0], INT32_MAX); /* clamped, not wrapped negative */
     assert_true(d.saturations > 0u);
 #else
-    assert_true(x > 1e8); /* float has the range; nothing to saturate */
+    assert_true(o.w[0] > 1e8f); /* float has the range; nothing to saturate */
     assert_int_equal(d.saturations, 0u);
 #endif
+    assert_int_equal(d.diverged, 1u);
+    assert_int_equal(d.divergences, 1u);
 }
 
 #if SPO_TEST_FIXED
 /* Fixed point at the extremes of everything spo_init accepts: Q formats 1
- * and 30, every coefficient and signal at INT32_MIN / INT32_MAX, one
- * advance of 2^31 - 1 us in 1 s sub-steps. Every intermediate stays in its
- * int64 / uint64 range (UBSan in the -san variants), results clamp and are
- * counted. Expected by hand: dx = A11 x + A12 z = (2^31 - 1)^2 + 2^62 > 0
- * and dz = A21 x + A22 z < 0 push x to INT32_MAX and z to INT32_MIN; after
+ * and 30, every coefficient at INT32_MIN / INT32_MAX, signals at the
+ * largest range INT32_MAX (so -INT32_MAX is the most negative value in
+ * range), one advance of 2^31 - 1 us in 1 s sub-steps. Every intermediate
+ * stays in its int64 / uint64 range (UBSan in the -san variants), results
+ * clamp and are counted. Expected by hand: dx = A11 x + A12 z = (2^31 - 1)^2
+ * + (2^31 - 1)^2 > 0 and dz = A21 x + A22 z < 0 push x to INT32_MAX and z to
+ * INT32_MIN, beyond range: a divergence from the first advance on; after
  * the slow jump y_os = C1s x clamps to INT32_MAX, the innovation
- * INT32_MIN - INT32_MAX clamps to INT32_MIN, and the forcings (+2^62 in x,
- * -2^62 in z) keep both at their clamps. */
+ * -INT32_MAX - INT32_MAX clamps to INT32_MIN, and the forcings (+2^62 in
+ * x, -2^62 in z) keep both at their clamps. */
 static const spo_coef_t ext_max[] = {INT32_MAX};
 static const spo_coef_t ext_min[] = {INT32_MIN};
 static const spo_real_t ext_x0[] = {INT32_MAX};
-static const spo_real_t ext_z0[] = {INT32_MIN};
+static const spo_real_t ext_z0[] = {-INT32_MAX};
 
 static void fixed_point_extremes_saturate_without_overflow(void **state)
 {
@@ -982,32 +976,31 @@ static void fixed_point_extremes_saturate_without_overflow(void **state)
     (void)state;
     for (i = 0; i < 2u; i++) {
         for (j = 0; j < 2u; j++) {
-            const spo_config_t c = {
-                1, 1, 1, 0, 0, 1, idle_nodes,
-                ext_max, ext_min, ext_min, ext_max, NULL, NULL,
-                ext_max, NULL, NULL, ext_min, NULL, ext_max, NULL,
-                ext_x0, ext_z0, 1000000u, {150000u, 0u, 0u}, q[i], q[j]};
-            const spo_real_t v[1] = {INT32_MIN};
+            const spo_config_t c =
+                TEST_CFG_1X1(idle_nodes, ext_max, ext_min, ext_min, ext_max, ext_max, ext_min,
+                             ext_max, ext_x0, ext_z0, 1000000u, 150000u, q[i], q[j], INT32_MAX);
+            const spo_real_t v[1] = {-INT32_MAX};
             spo_observer_t o;
             spo_real_t x, z, y, yo;
             spo_diag_t d;
             assert_null(spo_config_problem(&c));
             assert_int_equal(spo_init(&o, &c, 0u), SPO_OK);
-            assert_int_equal(spo_advance(&o, (uint32_t)INT32_MAX), SPO_OK);
-            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_OK);
+            assert_int_equal(spo_advance(&o, (uint32_t)INT32_MAX), SPO_ERR_DIVERGED);
+            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_ERR_DIVERGED);
             assert_int_equal(x, INT32_MAX);
             assert_int_equal(z, INT32_MIN);
             assert_int_equal(spo_receive(&o, 0u, (uint32_t)INT32_MAX, v, 1u), SPO_OK);
-            assert_int_equal(spo_advance(&o, UINT32_MAX - 1u), SPO_OK); /* 2^31 - 1 us again */
-            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_OK);
+            assert_int_equal(spo_advance(&o, UINT32_MAX - 1u), SPO_ERR_DIVERGED); /* 2^31 - 1 us again */
+            assert_int_equal(spo_get_estimate(&o, &x, 1u, &z, 1u), SPO_ERR_DIVERGED);
             assert_int_equal(spo_get_held(&o, SPO_CH_SLOW, &y, &yo, 1u), SPO_OK);
-            assert_int_equal(y, INT32_MIN);
+            assert_int_equal(y, -INT32_MAX);
             assert_int_equal(yo, INT32_MAX);
             assert_int_equal(x, INT32_MAX);
             assert_int_equal(z, INT32_MIN);
             d = diag_of(&o);
             assert_true(d.saturations > 2000u); /* every one of ~2147 steps clamps */
             assert_int_equal(d.accepted, 1u);
+            assert_int_equal(d.divergences, 1u); /* one episode, sticky */
         }
     }
 }
@@ -1020,8 +1013,8 @@ size_t spo_cxx_layout(size_t *offsets, size_t n);
 static void cxx_view_of_the_instance_has_the_same_layout(void **state)
 {
     const size_t c_view[] = {
-        offsetof(spo_observer_t, cfg),  offsetof(spo_observer_t, x),
-        offsetof(spo_observer_t, wx),   offsetof(spo_observer_t, age_us),
+        offsetof(spo_observer_t, cfg),  offsetof(spo_observer_t, w),
+        offsetof(spo_observer_t, c),    offsetof(spo_observer_t, age_us),
         offsetof(spo_observer_t, main), offsetof(spo_observer_t, rx),
         offsetof(spo_observer_t, head), offsetof(spo_observer_t, tail),
         offsetof(spo_observer_t, ring),
@@ -1054,7 +1047,7 @@ static void two_instances_do_not_interfere(void **state)
     assert_int_equal(db.accepted + db.rejected_node, 0u);
     assert_int_equal(db.last_error, SPO_OK);
     assert_int_equal(diag_of(&a).accepted, 1u);
-    assert_memory_not_equal(a.x, b.x, sizeof a.x);
+    assert_memory_not_equal(a.w, b.w, sizeof a.w);
 }
 
 /* A producer thread plays the receive ISR; the test thread is the main
