@@ -11,7 +11,14 @@ from typing import Any
 import numpy as np
 
 from host_design import __version__
-from host_design.codegen import FixedFormat, config_arrays, fixed_format, generate
+from host_design.codegen import (
+    FixedFormat,
+    config_arrays,
+    exact_step_us,
+    firmware_flow,
+    fixed_format,
+    generate,
+)
 from host_design.design import Designer, DesignPoint
 from host_design.errors import DesignError
 from host_design.lmi import block_matrix
@@ -372,6 +379,7 @@ def report_md(plant: Plant, dz: Designer, pt: DesignPoint, doc: dict[str, Any]) 
         f"{doc['euler']['recommended_step_s']:.4g} s",
         f"- fixed point: q_sig = {doc['fixed']['q_sig']}, q_coef = {doc['fixed']['q_coef']} "
         f"(largest coefficient {doc['fixed']['coef_max']:.4g})",
+        *_flow_lines(doc.get("flow")),
         "",
         "## Appendix constants",
         "",
@@ -400,14 +408,30 @@ UINT32_MAX = 2**32 - 1
 MAX_STEP_US = 1_000_000  # firmware/src/spo.c SPO_MAX_STEP_LIMIT_US
 
 
-def firmware_timing(doc: dict[str, Any]) -> tuple[int, tuple[int, int, int]]:
+def _flow_lines(flow: dict[str, Any] | None) -> list[str]:
+    if not flow or flow["kind"] != "exact":
+        return [f"- flow: Euler sub-steps of {flow['step_us'] if flow else '—'} us"]
+    qf, qq = flow["quantisation"]["float32"], flow["quantisation"]["fixed"]
+    return [
+        f"- flow: exact, step {flow['step_us']} us, {flow['n_pow']} power-of-two tables, "
+        f"{flow['table_bytes']} B of tables (fixed point {flow['table_bytes_fixed']} B)",
+        f"- table quantisation: largest relative row error {qf['max_rel_row_quant_error']:.2e} "
+        f"(float32), {qq['max_rel_row_quant_error']:.2e} (fixed); state drift bound at full "
+        f"range {qf['drift_bound_per_s']:.2e} / {qq['drift_bound_per_s']:.2e} per s",
+    ]
+
+
+def firmware_timing(
+    doc: dict[str, Any], step_us: int | None = None
+) -> tuple[int, tuple[int, int, int]]:
     """max_step_us and mati_us of spo_config_t, checked against what the firmware accepts.
 
     The firmware counts microseconds in uint32 and rejects max_step_us outside
     1..1e6 and a zero MATI (firmware/src/spo.c). A recommended step above 1 s is
     lowered to 1 s (a smaller Euler step stays stable); a step or a MATI below
     1 us cannot be represented and is an error rather than a silently rounded
-    (unstable, or rejected) configuration.
+    (unstable, or rejected) configuration. ``step_us`` replaces the Euler step (the
+    exact flow's step, codegen.exact_step_us).
     """
     tm, eu = doc["timing"], doc["euler"]
     mati: list[int] = []
@@ -424,6 +448,8 @@ def firmware_timing(doc: dict[str, Any]) -> tuple[int, tuple[int, int, int]]:
                 f"counter ({UINT32_MAX} us)"
             )
         mati.append(us)
+    if step_us is not None:
+        return step_us, (mati[0], mati[1], mati[2])
     step = eu["recommended_step_s"]
     step_us = math.floor(step * 1e6) if math.isfinite(step) else MAX_STEP_US
     if step_us < 1:
@@ -441,11 +467,13 @@ def render_outputs(plant: Plant, dz: Designer, pt: DesignPoint) -> dict[str, byt
     arrays = config_arrays(plant, pt.gains)
     fmt = fixed_format(plant, arrays)
     doc = build_json(plant, dz, pt, fmt)
+    step_us, mati_us = firmware_timing(doc, exact_step_us(plant, doc["timing"]["tau_miati_f"]))
+    flow = firmware_flow(plant, arrays, step_us)
+    doc["flow"] = _clean(flow.summary)
     text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
     data = text.encode("utf-8")
     sha = hashlib.sha256(data).hexdigest()
-    step_us, mati_us = firmware_timing(doc)
-    header, source = generate(plant, arrays, fmt, step_us, mati_us, sha)
+    header, source = generate(plant, arrays, fmt, flow, mati_us, sha)
     return {
         "design.json": data,
         "firmware/spo_design.h": header.encode("utf-8"),
