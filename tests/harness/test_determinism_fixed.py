@@ -67,6 +67,8 @@ def test_fixed_point_tracks_float_within_stated_bound(harness, scenario, case):
 def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
     # u_s = 1000 is outside Q(31-q_sig).q_sig for the paper design (range 512):
     # the observer node clamps the packet value and counts it; the run goes on.
+    # The clamped value is beyond the design's declared input range (256), so
+    # the firmware refuses the packet (SPO_ERR_RANGE): the held input stays 0.
     d = harness.design("paper")
     assert 1000.0 * 2.0 ** d.raw["fixed"]["q_sig"] > 2**31
     text = (SCENARIOS / "profiles.toml").read_text()
@@ -79,7 +81,8 @@ def test_fixed_point_conversion_saturates_and_counts(harness, tmp_path):
     folder = harness.run_case(scenario, "big", tmp_path / "o", "--duration", "1", build="q")
     tr = read_trace(folder / "trace.csv")
     assert tr["saturations"][-1] >= 1  # the initial input packet at least
-    assert tr["u_held_0"][-1] == pytest.approx(2**31 / 2.0 ** d.raw["fixed"]["q_sig"], rel=1e-6)
+    assert 2**31 / 2.0 ** d.raw["fixed"]["q_sig"] > d.raw["ranges"]["u"]
+    assert np.all(tr["u_held_0"] == 0.0)
 
 
 def test_replaying_a_log_reproduces_its_estimates(harness):

@@ -67,7 +67,7 @@ TEXT_CASES = [
     ("unknown node key", ('name = "yf"', 'name = "yf"\nrate = 3'), ["node[1].rate", "unknown"]),
     ("duplicate key (TOML)", ("epsilon = 0.016", "epsilon = 0.016\nepsilon = 0.02"),
      ["not valid TOML"]),
-    ("negative range", ("x = 4.0", "x = -4.0"), ["ranges.x", "> 0.0"]),
+    ("negative range", ("z = 4.0", "z = -4.0"), ["ranges.z", "> 0.0"]),
     ("zero MIATI", ("tau_miati_s = 0.149", "tau_miati_s = 0.0"), ["timing.tau_miati_s", "1e-06"]),
     ("MATI beyond the uint32 us counter", ("tau_mati_s = 0.15", "tau_mati_s = 5000.0"),
      ["timing.tau_mati_s", "<= 4000"]),
