@@ -4,8 +4,12 @@ BENCH_BUILDS := m4f-f32 m4-q m0p-q
 CPU_M4       := -mcpu=cortex-m4 -mthumb
 bench_cpu     = $(if $(findstring m4f,$(1)),$(CPU_M4F),$(if $(findstring m4-,$(1)),$(CPU_M4),$(CPU_M0P)))
 bench_num     = $(if $(findstring -q,$(1)),-DSPO_FIXED=1,)
-BENCH_CFG_C  := $(BENCH_DIR)/bench_n10_config.c
-BENCH_SRCS   := $(SPO_SRCS) $(SPO_DIR)/bench/bench_main.c $(EX_DIR)/example_config.c $(BENCH_CFG_C)
+BENCH_CFG_DIR := $(BENCH_DIR)/configs
+BENCH_CFGS   := spo_bench_paper_euler spo_bench_paper_exact spo_bench_n10_euler spo_bench_n10_exact
+BENCH_CFG_C  := $(foreach c,$(BENCH_CFGS),$(BENCH_CFG_DIR)/$(c).c)
+BENCH_SRCS   := $(SPO_SRCS) $(SPO_DIR)/bench/bench_main.c $(BENCH_CFG_C)
+BENCH_GEN    := $(SPO_DIR)/tools/gen_bench_config.py $(ROOT)/host_design/codegen.py \
+                $(ROOT)/host_design/examples/paper.toml
 
 .PHONY: bench
 bench: $(foreach b,$(BENCH_BUILDS),$(BENCH_DIR)/bench-$(b).elf) cross-objs
@@ -13,14 +17,16 @@ bench: $(foreach b,$(BENCH_BUILDS),$(BENCH_DIR)/bench-$(b).elf) cross-objs
 	@echo "Flash of the library code (text of spo.o, arm-none-eabi-size):"
 	@for c in $(CROSS_CFGS); do printf '  %-12s %6s bytes\n' $$c "$$($(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | awk 'NR==2{print $$1}')"; done
 
-$(BENCH_CFG_C): $(SPO_DIR)/tools/gen_bench_config.py
+$(BENCH_CFG_DIR)/.stamp: $(BENCH_GEN)
 	@mkdir -p $(@D)
-	$(PY) $< $@
+	$(PY) $(SPO_DIR)/tools/gen_bench_config.py $(@D)
+	@touch $@
+$(BENCH_CFG_C): $(BENCH_CFG_DIR)/.stamp
 
 define bench_rules
 $(BENCH_DIR)/bench-$(1).elf: $(BENCH_SRCS) $(SPO_HDRS) $(EX_LD)
 	@mkdir -p $$(@D)
-	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(ARM_COMMON) -I$(SPO_INC) \
+	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(ARM_COMMON) -I$(SPO_INC) -I$(BENCH_CFG_DIR) \
 	  $(BENCH_SRCS) --specs=nano.specs --specs=nosys.specs -nostartfiles -T$(EX_LD) \
 	  -Wl,--gc-sections -Wl,--undefined=bench_init -Wl,--undefined=bench_receive \
 	  -Wl,--undefined=bench_advance -o $$@

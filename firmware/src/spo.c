@@ -203,22 +203,6 @@ static spo_status_t spo_rx_error(spo_observer_t *obs, int which, spo_status_t st
 
 /* ----------------------------------------------------- the flow kernels */
 
-/* The blocks of A = [[A11, A12], [A21_e, A22_e]] and of
- * M = [[B1, L1s, L1f], [B2_e, L2s_e, L2f_e]] that make up row i of w' =
- * A w + M v (`eqn: observer`; the _e rows carry the 1/eps). */
-static spo_acc_t spo_rowA(const spo_config_t *c, spo_num_t *num, spo_acc_t acc, size_t i,
-                          const spo_real_t *w)
-{
-    const size_t nx = c->n_x, nz = c->n_z;
-    if (i < nx) {
-        acc = spo_s_dot_sat(num, acc, c->A11 + i * nx, w, nx);
-        return spo_s_dot_sat(num, acc, c->A12 + i * nz, w + nx, nz);
-    }
-    i -= nx;
-    acc = spo_s_dot_sat(num, acc, c->A21_e + i * nx, w, nx);
-    return spo_s_dot_sat(num, acc, c->A22_e + i * nz, w + nx, nz);
-}
-
 /* Empty blocks (n_u = 0, ...) may be NULL: never form NULL + 0. */
 static spo_acc_t spo_dot_block(spo_num_t *num, spo_acc_t acc, const spo_coef_t *m, size_t row,
                                size_t cols, const spo_real_t *v)
@@ -226,6 +210,8 @@ static spo_acc_t spo_dot_block(spo_num_t *num, spo_acc_t acc, const spo_coef_t *
     return (cols == 0u) ? acc : spo_s_dot_sat(num, acc, m + row * cols, v, cols);
 }
 
+/* Row i of M v, M = [[B1, L1s, L1f], [B2_e, L2s_e, L2f_e]] (`eqn: observer`;
+ * the _e rows carry the 1/eps), the forcing of w' = A w + M v. */
 static spo_acc_t spo_rowM(const spo_config_t *c, spo_num_t *num, spo_acc_t acc, size_t i,
                           const spo_real_t *v)
 {
@@ -241,40 +227,123 @@ static spo_acc_t spo_rowM(const spo_config_t *c, spo_num_t *num, spo_acc_t acc, 
     return spo_dot_block(num, acc, c->L2f_e, i, nyf, v + nu + nys); /* L2f/eps r_f */
 }
 
-/* One explicit Euler step of `eqn: observer` with the held values frozen,
- * w <- w + h (A w + c), c = M v: every derivative is evaluated at the old w
- * before any state moves. */
-static void spo_euler_rows(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
-                           const spo_acc_t *force, spo_step_t h)
+/* Row i of a matrix stored as two row-major blocks: rows [0, split) in pa,
+ * rows [split, ...) in pb (the x and z rows of the Euler flow). */
+static const spo_coef_t *spo_row2(const spo_coef_t *pa, const spo_coef_t *pb, size_t split,
+                                  size_t cols, size_t i)
 {
-    const size_t n = spo_n(c);
-    spo_acc_t d[SPO_MAX_N];
+    return (i < split) ? pa + i * cols : pb + (i - split) * cols;
+}
+
+/* d = d0 + [P | Q] [x; z] for n rows, P and Q each split at row `split`
+ * between two arrays (Pa/Pb n_p wide, Qa/Qb n_q wide; n_q may be 0), four
+ * rows per pass through spo_s_dot4. */
+static void spo_matvec(spo_num_t *num, spo_acc_t *d, const spo_acc_t *d0, size_t n, size_t split,
+                       const spo_coef_t *Pa, const spo_coef_t *Pb, size_t np, const spo_real_t *x,
+                       const spo_coef_t *Qa, const spo_coef_t *Qb, size_t nq, const spo_real_t *z,
+                       int sat)
+{
+    size_t i = 0;
+    for (; i + 4u <= n; i += 4u) {
+        spo_s_dot4(num, d + i, d0 + i, spo_row2(Pa, Pb, split, np, i),
+                   spo_row2(Pa, Pb, split, np, i + 1u), spo_row2(Pa, Pb, split, np, i + 2u),
+                   spo_row2(Pa, Pb, split, np, i + 3u), x, np, sat);
+        if (nq != 0u) {
+            spo_s_dot4(num, d + i, d + i, spo_row2(Qa, Qb, split, nq, i),
+                       spo_row2(Qa, Qb, split, nq, i + 1u), spo_row2(Qa, Qb, split, nq, i + 2u),
+                       spo_row2(Qa, Qb, split, nq, i + 3u), z, nq, sat);
+        }
+    }
+    for (; i < n; i++) {
+        spo_acc_t a = spo_s_dot1(num, d0[i], spo_row2(Pa, Pb, split, np, i), x, np, sat);
+        if (nq != 0u) {
+            a = spo_s_dot1(num, a, spo_row2(Qa, Qb, split, nq, i), z, nq, sat);
+        }
+        d[i] = a;
+    }
+}
+
+/* `count` explicit Euler steps of `eqn: observer` with the held values
+ * frozen, w <- w + h (A w + c), c = M v: every derivative is formed from the
+ * old w before any state moves. Rows go four at a time through spo_s_dot4
+ * (each group's x and z parts), with the row pointers found once. */
+static void spo_euler_steps(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                            const spo_acc_t *force, spo_step_t h, uint32_t count)
+{
+    const size_t nx = c->n_x, nz = c->n_z, n = nx + nz, n4 = n & ~(size_t)3u;
+    const spo_coef_t *P[SPO_MAX_N], *Q[SPO_MAX_N];
     size_t i;
     for (i = 0; i < n; i++) {
-        d[i] = spo_rowA(c, num, force[i], i, w);
+        P[i] = spo_row2(c->A11, c->A21_e, nx, nx, i);
+        Q[i] = spo_row2(c->A12, c->A22_e, nx, nz, i);
     }
-    for (i = 0; i < n; i++) {
-        w[i] = spo_s_euler(num, w[i], &wc[i], d[i], h);
+    for (; count > 0u; count--) {
+        spo_acc_t d[SPO_MAX_N];
+        for (i = 0; i < n4; i += 4u) {
+            spo_s_dot4(num, d + i, force + i, P[i], P[i + 1u], P[i + 2u], P[i + 3u], w, nx, 1);
+            spo_s_dot4(num, d + i, d + i, Q[i], Q[i + 1u], Q[i + 2u], Q[i + 3u], w + nx, nz, 1);
+        }
+        for (; i < n; i++) {
+            d[i] = spo_s_dot1(num, spo_s_dot1(num, force[i], P[i], w, nx, 1), Q[i], w + nx, nz, 1);
+        }
+        for (i = 0; i < n4; i += 4u) {
+            w[i] = spo_s_euler(num, w[i], &wc[i], d[i], h);
+            w[i + 1u] = spo_s_euler(num, w[i + 1u], &wc[i + 1u], d[i + 1u], h);
+            w[i + 2u] = spo_s_euler(num, w[i + 2u], &wc[i + 2u], d[i + 2u], h);
+            w[i + 3u] = spo_s_euler(num, w[i + 3u], &wc[i + 3u], d[i + 3u], h);
+        }
+        for (; i < n; i++) {
+            w[i] = spo_s_euler(num, w[i], &wc[i], d[i], h);
+        }
     }
 }
 
 /* One exact piece of `eqn: observer`, w <- w + T w + F v for a table pair
- * (T = Psi(h), F = G(h), row formats q), or w <- w + T w + g with the
- * precomputed forcing g = G(h) v when F is NULL. The sums need no
- * saturation checks (row bound checked by spo_init, spo_s_dot). */
+ * (T = Psi(h), F = G(h), row formats q). The sums need no saturation checks
+ * (rows bounded by spo_init, spo_s_dot). */
 static void spo_exact_rows(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
                            const spo_real_t *v, const spo_coef_t *T, const spo_coef_t *F,
-                           const spo_acc_t *g, const uint8_t *q)
+                           const uint8_t *q)
 {
+    static const spo_acc_t zero[SPO_MAX_N] = {0};
     const size_t n = spo_n(c), m = spo_m(c);
     spo_acc_t d[SPO_MAX_N];
     size_t i;
-    for (i = 0; i < n; i++) {
-        const spo_acc_t f = (F != NULL) ? spo_s_dot(num, spo_s_acc_zero(), F + i * m, v, m) : g[i];
-        d[i] = spo_s_dot(num, f, T + i * n, w, n);
-    }
+    spo_matvec(num, d, zero, n, n, F, F, m, v, T, T, n, w, 0);
     for (i = 0; i < n; i++) {
         w[i] = spo_s_inc(num, w[i], &wc[i], d[i], (q != NULL) ? q[i] : 0u);
+    }
+}
+
+/* `count` full exact steps w <- w + Psi w + g with the forcing g = G v
+ * computed at the last jump. All increments are formed from the old w
+ * (kept in d) before any state moves; the updates go four at a time. */
+static void spo_exact_steps(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                            const spo_acc_t *g, const uint8_t *q, uint32_t count)
+{
+    static const uint8_t q0[SPO_MAX_N] = {0};
+    const size_t n = spo_n(c), n4 = n & ~(size_t)3u;
+    const spo_coef_t *T = c->Psi;
+    const uint8_t *qr = (q != NULL) ? q : q0;
+    for (; count > 0u; count--) {
+        spo_acc_t d[SPO_MAX_N];
+        size_t i;
+        for (i = 0; i < n4; i += 4u) {
+            const spo_coef_t *r = T + i * n;
+            spo_s_dot4(num, d + i, g + i, r, r + n, r + 2u * n, r + 3u * n, w, n, 0);
+        }
+        for (; i < n; i++) {
+            d[i] = spo_s_dot1(num, g[i], T + i * n, w, n, 0);
+        }
+        for (i = 0; i < n4; i += 4u) {
+            w[i] = spo_s_inc(num, w[i], &wc[i], d[i], qr[i]);
+            w[i + 1u] = spo_s_inc(num, w[i + 1u], &wc[i + 1u], d[i + 1u], qr[i + 1u]);
+            w[i + 2u] = spo_s_inc(num, w[i + 2u], &wc[i + 2u], d[i + 2u], qr[i + 2u]);
+            w[i + 3u] = spo_s_inc(num, w[i + 3u], &wc[i + 3u], d[i + 3u], qr[i + 3u]);
+        }
+        for (; i < n; i++) {
+            w[i] = spo_s_inc(num, w[i], &wc[i], d[i], qr[i]);
+        }
     }
 }
 
@@ -303,32 +372,35 @@ static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w,
     const uint32_t max_step = c->max_step_us;
     uint32_t left = dt_us;
     if (c->flow == (uint8_t)SPO_FLOW_EXACT) {
-        const uint8_t *qf = spo_qrows(c, c->n_pow);
         const size_t nn = spo_n(c) * spo_n(c), nm = spo_n(c) * spo_m(c);
+        uint32_t full = 0u;
         uint8_t k;
         while (left >= max_step) {
-            spo_exact_rows(c, num, w, wc, v, c->Psi, NULL, force, qf);
             left -= max_step;
+            full++;
         }
+        spo_exact_steps(c, num, w, wc, force, spo_qrows(c, c->n_pow), full);
         for (k = 0u; left != 0u; k++, left >>= 1) {
             if ((left & 1u) != 0u) {
-                spo_exact_rows(c, num, w, wc, v, c->Psi_pow + k * nn, c->G_pow + k * nm, NULL,
+                spo_exact_rows(c, num, w, wc, v, c->Psi_pow + k * nn, c->G_pow + k * nm,
                                spo_qrows(c, k));
             }
         }
         return;
     }
-    if (left >= max_step) {
-        /* The full step in seconds is the same for every full sub-step:
-         * convert it once, not on every step. */
-        const spo_step_t h_full = spo_s_step(max_step);
-        do {
-            spo_euler_rows(c, num, w, wc, force, h_full);
+    {
+        uint32_t full = 0u;
+        while (left >= max_step) {
             left -= max_step;
-        } while (left >= max_step);
-    }
-    if (left > 0u) {
-        spo_euler_rows(c, num, w, wc, force, spo_s_step(left));
+            full++;
+        }
+        if (full > 0u) {
+            /* the full step in seconds is converted once, not per step */
+            spo_euler_steps(c, num, w, wc, force, spo_s_step(max_step), full);
+        }
+        if (left > 0u) {
+            spo_euler_steps(c, num, w, wc, force, spo_s_step(left), 1u);
+        }
     }
 }
 
@@ -494,7 +566,7 @@ static void spo_piece_apply(const spo_config_t *c, spo_num_t *num, spo_real_t *s
     const spo_coef_t *T = (k == c->n_pow) ? c->Psi : c->Psi_pow + k * nn;
     const spo_coef_t *F = (k == c->n_pow) ? c->G : c->G_pow + k * nm;
     memset(sc, 0, sizeof sc);
-    spo_exact_rows(c, num, s, sc, v, T, F, NULL, spo_qrows(c, k));
+    spo_exact_rows(c, num, s, sc, v, T, F, spo_qrows(c, k));
 }
 
 static void spo_diff(const spo_config_t *c, spo_num_t *num, const spo_real_t *a,
@@ -620,11 +692,11 @@ static const char *spo_tables_consistent(const spo_config_t *c)
         }
         memcpy(s, w, n * sizeof *s);
         memset(sc, 0, sizeof sc);
-        spo_euler_rows(c, &num, s, sc, force, h1);
+        spo_euler_steps(c, &num, s, sc, force, h1, 1u);
         spo_diff(c, &num, s, w, b);
         memcpy(s, b, n * sizeof *s); /* s2 = h A b / 2 */
         memset(sc, 0, sizeof sc);
-        spo_euler_rows(c, &num, s, sc, zero, h1);
+        spo_euler_steps(c, &num, s, sc, zero, h1, 1u);
         spo_diff(c, &num, s, b, s2);
         for (i = 0; i < n; i++) {
 #if defined(SPO_FIXED) && SPO_FIXED

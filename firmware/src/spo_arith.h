@@ -130,17 +130,98 @@ static inline spo_acc_t spo_s_dot_sat(spo_num_t *num, spo_acc_t acc, const spo_c
  * tables: spo_init requires sum_k |r[k]| <= 2^32 - 1 over a whole table row
  * (Psi and G together), so with |v[k]| <= 2^31 the row's sum stays below
  * 2^63 in magnitude. The sum is formed modulo 2^64 (defined behaviour);
- * being below 2^63 it is the exact result. */
+ * being below 2^63 it is the exact result.
+ *
+ * On ARMv6-M the loop is written in assembly (27 instructions per product
+ * and sum instead of about 50 from C): with a = ah 2^16 + al, b = bh 2^16 +
+ * bl (ah, bh signed, al, bl unsigned 16-bit), a b = ah bh 2^32 + (ah bl +
+ * al bh) 2^16 + al bl, where each of the four 16 x 16 products fits 32 bits;
+ * the two middle ones are added as sign-extended 48-bit values. The result
+ * is the same modular sum as the C loop, which -DSPO_NO_ASM selects and
+ * size-optimised builds (-Os, where GCC cannot spare the eight low
+ * registers the loop needs) use. */
 static inline spo_acc_t spo_s_dot(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
                                   const spo_real_t *v, size_t n)
 {
     uint64_t a = (uint64_t)acc;
-    size_t k;
     (void)num;
-    for (k = 0; k < n; k++) {
-        a += spo_smul32(r[k], v[k]);
+#if defined(__GNUC__) && defined(__ARM_ARCH_6M__) && !defined(__OPTIMIZE_SIZE__) && \
+    !defined(SPO_NO_ASM)
+    if (n > 0u) {
+        uint32_t lo = (uint32_t)a, hi = (uint32_t)(a >> 32), t;
+        const spo_coef_t *end = r + n;
+        /* GCC emits Thumb-1 inline assembly in divided syntax: switch. */
+        __asm__ volatile(".syntax unified\n\t"
+                         "1:\n\t"
+                         "ldmia %[r]!, {r4}\n\t"
+                         "ldmia %[v]!, {r5}\n\t"
+                         "asrs r6, r4, #16\n\t"
+                         "uxth r4, r4\n\t"
+                         "asrs r7, r5, #16\n\t"
+                         "uxth r5, r5\n\t"
+                         "mov %[t], r6\n\t"
+                         "muls r6, r7\n\t"
+                         "adds %[hi], %[hi], r6\n\t"
+                         "muls r7, r4\n\t"
+                         "muls r4, r5\n\t"
+                         "mov r6, %[t]\n\t"
+                         "muls r5, r6\n\t"
+                         "movs r6, #0\n\t"
+                         "adds %[lo], %[lo], r4\n\t"
+                         "adcs %[hi], r6\n\t"
+                         "lsls r6, r5, #16\n\t"
+                         "asrs r5, r5, #16\n\t"
+                         "adds %[lo], %[lo], r6\n\t"
+                         "adcs %[hi], r5\n\t"
+                         "lsls r6, r7, #16\n\t"
+                         "asrs r7, r7, #16\n\t"
+                         "adds %[lo], %[lo], r6\n\t"
+                         "adcs %[hi], r7\n\t"
+                         "cmp %[r], %[end]\n\t"
+                         "bne 1b\n\t"
+                         ".syntax divided"
+                         : [r] "+l"(r), [v] "+l"(v), [lo] "+l"(lo), [hi] "+l"(hi),
+                           [t] "=&h"(t) /* scratch: a high register */
+                         : [end] "h"(end)
+                         : "r4", "r5", "r6", "r7", "cc", "memory");
+        a = ((uint64_t)hi << 32) | lo;
     }
+#else
+    {
+        size_t k;
+        for (k = 0; k < n; k++) {
+            a += spo_smul32(r[k], v[k]);
+        }
+    }
+#endif
     return spo_s_from_bits(a);
+}
+
+/* a[r] = a_in[r] + p_r . x over `cols` columns for the four rows r = 0..3
+ * (a may be a_in), one row at a time (on a Cortex-M0+ one int64 accumulator already takes two of the
+ * eight low registers); `sat` selects the saturating sums (Euler) or the
+ * plain ones of spo_s_dot (exact tables, rows bounded by spo_init). */
+static inline void spo_s_dot4(spo_num_t *num, spo_acc_t *a, const spo_acc_t *a0,
+                              const spo_coef_t *p0, const spo_coef_t *p1, const spo_coef_t *p2,
+                              const spo_coef_t *p3, const spo_real_t *x, size_t cols, int sat)
+{
+    if (sat) {
+        a[0] = spo_s_dot_sat(num, a0[0], p0, x, cols);
+        a[1] = spo_s_dot_sat(num, a0[1], p1, x, cols);
+        a[2] = spo_s_dot_sat(num, a0[2], p2, x, cols);
+        a[3] = spo_s_dot_sat(num, a0[3], p3, x, cols);
+    } else {
+        a[0] = spo_s_dot(num, a0[0], p0, x, cols);
+        a[1] = spo_s_dot(num, a0[1], p1, x, cols);
+        a[2] = spo_s_dot(num, a0[2], p2, x, cols);
+        a[3] = spo_s_dot(num, a0[3], p3, x, cols);
+    }
+}
+
+static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t *p,
+                                   const spo_real_t *x, size_t cols, int sat)
+{
+    return sat ? spo_s_dot_sat(num, a, p, x, cols) : spo_s_dot(num, a, p, x, cols);
 }
 
 /* Clamp a signed magnitude to int32, counting saturation. */
@@ -241,29 +322,60 @@ static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *c
     return out;
 }
 
+/* Arithmetic (flooring) right shift of an int32 by 0..31, without the
+ * implementation-defined shift of a negative value. */
+static inline uint32_t spo_s_asr32(uint32_t x, unsigned int sh)
+{
+    return ((x & UINT32_C(0x80000000)) != 0u) ? ~(~x >> sh) : (x >> sh);
+}
+
 /* s + acc / 2^q with error feedback, for the exact flow: acc is the
  * increment in Q(q_sig + q) (int64, |acc| < 2^63), 1 <= q <= 62, *comp the
- * carried residue of s in units of 2^-31 LSB (|*comp| <= 2^30), as in
- * spo_s_euler. The integer part I = |acc| >> q (<= 2^62) moves the state;
- * the fraction, as 31 bits (truncated when q > 31, exact when q <= 31), plus
- * the residue is rounded to k in {-1, 0, 1} and the rest carried. The state
- * saturates to int32 (counted; residue cleared). */
+ * carried residue of s in units of 2^-31 LSB, -2^30 <= *comp < 2^30.
+ *
+ *   I = floor(acc / 2^q), F = acc - I 2^q in [0, 2^q),
+ *   f = floor(F 2^31 / 2^q) in [0, 2^31)  (exact for q <= 31),
+ *   r = f + *comp, k = (r >= 2^30), *comp' = r - k 2^31, s' = s + I + k,
+ *
+ * so s + *comp 2^-31 advances by acc / 2^q up to the truncation of f
+ * (< 2^-31 LSB per update) and s stays within half an LSB of it. Formed on
+ * the 32-bit halves of acc (the Cortex-M0+ has no 64-bit shifts): for
+ * q >= 32, |I| < 2^31. The state saturates to int32 (counted; residue
+ * cleared). */
 static inline spo_real_t spo_s_inc(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t acc,
                                    unsigned int q)
 {
-    const uint64_t mag = spo_s_mag64(acc);
-    const uint64_t ipart = mag >> q;
-    const uint64_t frac = mag & ((UINT64_C(1) << q) - 1u);
-    const int64_t f31 = (int64_t)((q >= 31u) ? (frac >> (q - 31u)) : (frac << (31u - q)));
-    const int64_t r = ((acc < 0) ? -f31 : f31) + (int64_t)*comp;
-    const int64_t one = INT64_C(1) << 31, half = INT64_C(1) << 30;
-    const int64_t k = (r >= half) ? 1 : ((r <= -half) ? -1 : 0);
-    const int64_t next =
-        ((acc < 0) ? ((int64_t)s - (int64_t)ipart) : ((int64_t)s + (int64_t)ipart)) + k;
-    const uint32_t sat_before = num->sat;
-    const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
-    *comp = (num->sat == sat_before) ? (spo_real_t)(r - k * one) : 0;
-    return out;
+    const uint64_t u = (uint64_t)acc;
+    const uint32_t lo = (uint32_t)u, hi = (uint32_t)(u >> 32);
+    uint32_t f;
+    int64_t next;
+    int64_t r;
+    if (q >= 32u) {
+        const unsigned int sh = q - 32u; /* 0..30 */
+        const uint32_t ih = spo_s_asr32(hi, sh); /* I, as int32 bits */
+        const uint32_t fh = hi & ((UINT32_C(1) << sh) - 1u);
+        f = (fh << (31u - sh)) | (lo >> (sh + 1u));
+        next = (int64_t)s + (((ih & UINT32_C(0x80000000)) != 0u) ? -(int64_t)(~ih) - 1
+                                                                 : (int64_t)ih);
+    } else {
+        /* I = acc >> q on 64 bits: high word asr q, low word funnelled */
+        const uint32_t ih = spo_s_asr32(hi, q);
+        const uint32_t il = (lo >> q) | (hi << (32u - q));
+        const uint64_t iu = ((uint64_t)ih << 32) | il;
+        f = (lo & ((UINT32_C(1) << q) - 1u)) << (31u - q);
+        next = (int64_t)s + spo_s_from_bits(iu); /* |I| <= 2^62 */
+    }
+    r = (int64_t)f + (int64_t)*comp;
+    if (r >= (INT64_C(1) << 30)) {
+        r -= INT64_C(1) << 31;
+        next += 1;
+    }
+    {
+        const uint32_t sat_before = num->sat;
+        const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+        *comp = (num->sat == sat_before) ? (spo_real_t)r : 0;
+        return out;
+    }
 }
 
 /* |v| as an unsigned magnitude (|INT32_MIN| = 2^31 is representable). */
@@ -323,6 +435,70 @@ static inline spo_acc_t spo_s_dot(spo_num_t *num, spo_acc_t acc, const spo_coef_
     return acc;
 }
 
+/* a[r] += p_r . x over `cols` columns for the four rows r = 0..3: each x[j]
+ * is loaded once per four products and the four sums stay in FPU
+ * registers. On an ARMv7E-M FPU (Cortex-M4F/M7) two columns per iteration
+ * go through an assembly loop that loads each row's pair with one VLDMIA,
+ * which C cannot express; it performs exactly the C loop's fused
+ * multiply-adds in the same order, so both give the same bits.
+ * -DSPO_NO_ASM selects the C loop. a[r] = a_in[r] + p_r . x (a may be a_in). */
+static inline void spo_s_dot4(spo_num_t *num, spo_acc_t *a, const spo_acc_t *a_in,
+                              const spo_coef_t *p0, const spo_coef_t *p1, const spo_coef_t *p2,
+                              const spo_coef_t *p3, const spo_real_t *x, size_t cols, int sat)
+{
+    float a0 = a_in[0], a1 = a_in[1], a2 = a_in[2], a3 = a_in[3];
+    size_t n = cols;
+    (void)num;
+    (void)sat;
+#if defined(__GNUC__) && defined(__ARM_ARCH_7EM__) && defined(__ARM_FP) && \
+    defined(__ARM_FEATURE_FMA) && !defined(SPO_NO_ASM)
+    if (n >= 2u) {
+        size_t k = n / 2u;
+        n -= 2u * k;
+        __asm__ volatile("1:\n\t"
+                         "vldmia %[x]!, {s0-s1}\n\t"
+                         "vldmia %[p0]!, {s2-s3}\n\t"
+                         "vldmia %[p1]!, {s4-s5}\n\t"
+                         "vldmia %[p2]!, {s6-s7}\n\t"
+                         "vldmia %[p3]!, {s8-s9}\n\t"
+                         "vfma.f32 %[a0], s2, s0\n\t"
+                         "vfma.f32 %[a1], s4, s0\n\t"
+                         "vfma.f32 %[a2], s6, s0\n\t"
+                         "vfma.f32 %[a3], s8, s0\n\t"
+                         "vfma.f32 %[a0], s3, s1\n\t"
+                         "vfma.f32 %[a1], s5, s1\n\t"
+                         "vfma.f32 %[a2], s7, s1\n\t"
+                         "vfma.f32 %[a3], s9, s1\n\t"
+                         "subs %[k], %[k], #1\n\t"
+                         "bne 1b"
+                         : [a0] "+t"(a0), [a1] "+t"(a1), [a2] "+t"(a2), [a3] "+t"(a3),
+                           [p0] "+r"(p0), [p1] "+r"(p1), [p2] "+r"(p2), [p3] "+r"(p3),
+                           [x] "+r"(x), [k] "+r"(k)
+                         :
+                         : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "cc",
+                           "memory");
+    }
+#endif
+    for (; n > 0u; n--) {
+        const float v = *x++;
+        a0 = SPO_FMAF(a0, *p0++, v);
+        a1 = SPO_FMAF(a1, *p1++, v);
+        a2 = SPO_FMAF(a2, *p2++, v);
+        a3 = SPO_FMAF(a3, *p3++, v);
+    }
+    a[0] = a0;
+    a[1] = a1;
+    a[2] = a2;
+    a[3] = a3;
+}
+
+static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t *p,
+                                   const spo_real_t *x, size_t cols, int sat)
+{
+    (void)sat;
+    return spo_s_dot(num, a, p, x, cols);
+}
+
 /* Float has no saturation: the same dot product. */
 static inline spo_acc_t spo_s_dot_sat(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
                                       const spo_real_t *v, size_t n)
@@ -358,7 +534,7 @@ static inline spo_step_t spo_s_step(uint32_t dt_us) { return (float)dt_us * 1e-6
 static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
                                      spo_step_t h)
 {
-    const float inc = h * d - *comp;
+    const float inc = SPO_FMAF(-*comp, h, d);
     const float t = s + inc;
     (void)num;
     *comp = (t - s) - inc;

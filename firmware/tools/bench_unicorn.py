@@ -26,8 +26,13 @@ RAM, RAM_LEN = 0x20000000, 64 * 1024
 RET = FLASH + FLASH_LEN - 16  # return address trap, never executed
 PREFIX = os.environ.get("ARM_PREFIX", "arm-none-eabi-")
 
-# (config index in bench_init, name, node 0 block size, max_step_us)
-CONFIGS = [(0, "paper n=2", 1, 500), (1, "n=10", 5, 200)]
+# (config index in bench_init, name, flow, node 0 block size, max_step_us)
+CONFIGS = [
+    (0, "paper n=2", "euler", 1, 500),
+    (1, "paper n=2", "exact", 1, 2048),
+    (2, "n=10", "euler", 5, 200),
+    (3, "n=10", "exact", 5, 1024),
+]
 K_STEPS = 20
 
 
@@ -103,23 +108,53 @@ def ok(c: Call, what: str) -> Call:
     return c
 
 
+@dataclass
+class Costs:
+    """Instructions of the building blocks of a run, for one build and configuration."""
+
+    receive: int
+    step: float  # one full flow step
+    piece: float  # exact: one power-of-two piece (Euler: a remainder sub-step)
+    jump: int  # extra cost of applying one queued packet
+    advance0: int  # spo_advance with nothing to do
+    init: int
+    stack: int
+    size: int
+
+
+def measure(elf: str, index: int, block: int, step: int) -> Costs:
+    m = Machine(elf)
+    init = ok(m.call("bench_init", index), "spo_init")
+    empty = ok(m.call("bench_advance", 0), "spo_advance (empty)")
+    recv = ok(m.call("bench_receive", 0, 0, block), "spo_receive")
+    jump = ok(m.call("bench_advance", 0), "spo_advance (one packet)")
+    one = ok(m.call("bench_advance", step), "spo_advance (1 step)")
+    many = ok(m.call("bench_advance", step + K_STEPS * step), "spo_advance (K steps)")
+    t = step + K_STEPS * step
+    p1 = ok(m.call("bench_advance", t + 1), "spo_advance (1 us)")
+    p3 = ok(m.call("bench_advance", t + 4), "spo_advance (3 us)")
+    size = m.syms["g_obs"][1]
+    calls = (init, empty, recv, jump, one, many, p1, p3)
+    return Costs(
+        receive=recv.instructions,
+        step=(many.instructions - one.instructions) / (K_STEPS - 1),
+        piece=float(p3.instructions - p1.instructions),
+        jump=jump.instructions - empty.instructions,
+        advance0=empty.instructions,
+        init=init.instructions,
+        stack=max(c.stack for c in calls),
+        size=size,
+    )
+
+
 def bench(label: str, elf: str) -> list[str]:
     rows = []
-    for index, name, block, step in CONFIGS:
-        m = Machine(elf)
-        init = ok(m.call("bench_init", index), "spo_init")
-        empty = ok(m.call("bench_advance", 0), "spo_advance (empty)")
-        recv = ok(m.call("bench_receive", 0, 0, block), "spo_receive")
-        jump = ok(m.call("bench_advance", 0), "spo_advance (one packet)")
-        one = ok(m.call("bench_advance", step), "spo_advance (1 step)")
-        many = ok(m.call("bench_advance", step + K_STEPS * step), "spo_advance (K steps)")
-        per_step = (many.instructions - one.instructions) / (K_STEPS - 1)
-        size = m.syms["g_obs"][1]
-        stack = max(c.stack for c in (init, empty, recv, jump, one, many))
+    for index, name, flow, block, step in CONFIGS:
+        c = measure(elf, index, block, step)
         rows.append(
-            f"| {label:<8} | {name:<9} | {recv.instructions:>7} | {per_step:>9.0f} | "
-            f"{jump.instructions - empty.instructions:>7} | {empty.instructions:>8} | "
-            f"{init.instructions:>6} | {stack:>5} | {size:>6} |"
+            f"| {label:<8} | {name:<9} | {flow:<5} | {step:>5} | {c.receive:>7} | {c.step:>6.0f} "
+            f"| {c.piece:>6.0f} | {c.jump:>6} | {c.advance0:>8} | {c.init:>7} | {c.stack:>5} "
+            f"| {c.size:>6} |"
         )
     return rows
 
@@ -130,20 +165,22 @@ def main(argv: list[str]) -> int:
         return 2
     print("Instructions per call on the unicorn Cortex-M4 model (all builds -O2)")
     print(
-        "| build    | config    | receive | Euler step| jump    | advance0 "
-        "| init   | stack | sizeof |"
+        "| build    | config    | flow  | step  | receive | step   | piece  | jump   | advance0 "
+        "| init    | stack | sizeof |"
     )
     print(
-        "|----------|-----------|---------|-----------|---------|----------|--------|-------|--------|"
+        "|----------|-----------|-------|-------|---------|--------|--------|--------|----------"
+        "|---------|-------|--------|"
     )
     for spec in argv:
         label, _, elf = spec.partition("=")
         for row in bench(label, elf):
             print(row)
-    print("receive: spo_receive of a node-0 packet (1 value; 5 for n=10).")
+    print("receive: spo_receive of a node-0 packet (1 value; 5 for n=10). step: max_step_us us.")
     print(
-        f"Euler step: one sub-step of spo_advance, "
-        f"(I({K_STEPS} steps) - I(1 step)) / {K_STEPS - 1}."
+        f"step: one full flow step of spo_advance, (I({K_STEPS} steps) - I(1 step)) / "
+        f"{K_STEPS - 1}. piece: I(advance 3 us) - I(advance 1 us): one more remainder piece "
+        "(exact: a 2 us table; Euler: both are one remainder sub-step, so ~0)."
     )
     print("jump: extra cost of spo_advance applying one queued packet (drain, jump, forcing).")
     print(
