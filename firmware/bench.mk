@@ -23,12 +23,21 @@ $(BENCH_CFG_DIR)/.stamp: $(BENCH_GEN)
 	@touch $@
 $(BENCH_CFG_C): $(BENCH_CFG_DIR)/.stamp
 
+BENCH_LDFLAGS := --specs=nano.specs --specs=nosys.specs -nostartfiles -T$(EX_LD) -Wl,--gc-sections \
+  $(foreach f,init receive advance values word,-Wl,--undefined=bench_$(f))
+
+# $(1) build, $(2) image suffix, $(3) extra flags
 define bench_rules
-$(BENCH_DIR)/bench-$(1).elf: $(BENCH_SRCS) $(SPO_HDRS) $(EX_LD)
+$(BENCH_DIR)/bench-$(1)$(2).elf: $(BENCH_SRCS) $(SPO_HDRS) $(EX_LD)
 	@mkdir -p $$(@D)
-	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(ARM_COMMON) -I$(SPO_INC) -I$(BENCH_CFG_DIR) \
-	  $(BENCH_SRCS) --specs=nano.specs --specs=nosys.specs -nostartfiles -T$(EX_LD) \
-	  -Wl,--gc-sections -Wl,--undefined=bench_init -Wl,--undefined=bench_receive \
-	  -Wl,--undefined=bench_advance -o $$@
+	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(3) $(ARM_COMMON) -I$(SPO_INC) \
+	  -I$(BENCH_CFG_DIR) $(BENCH_SRCS) $(BENCH_LDFLAGS) -o $$@
 endef
-$(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b))))
+$(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b),,)))
+$(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b),-noasm,-DSPO_NO_ASM)))
+
+# The assembly inner loops (spo_arith.h) against the C loops, bit for bit, in
+# unicorn: part of `make cross` and so of `make test`.
+.PHONY: cross-check-asm
+cross-check-asm: $(foreach b,m4f-f32 m0p-q,$(BENCH_DIR)/bench-$(b).elf $(BENCH_DIR)/bench-$(b)-noasm.elf)
+	@$(PY) $(SPO_DIR)/tools/check_asm.py $^

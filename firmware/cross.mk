@@ -26,7 +26,7 @@ EX_LD       := $(EX_DIR)/cortex_m.ld
 CHECK_FP    := $(SPO_DIR)/tools/check_no_fp.sh
 
 .PHONY: cross cross-objs cross-check-fp
-cross: cross-objs cross-check-fp $(EX_ELF) $(EX_ELF_M0P)
+cross: cross-objs cross-check-fp cross-check-asm $(EX_ELF) $(EX_ELF_M0P)
 	@echo "== library object per cross build (arm-none-eabi-size)"
 	@printf '%-12s %s\n' build "   text	   data	    bss	    dec	    hex	filename"
 	@for c in $(CROSS_CFGS); do printf '%-12s ' $$c; $(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | tail -1; done

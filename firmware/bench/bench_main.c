@@ -4,6 +4,7 @@
  * Not a test; nothing here is linked into the library.
  */
 #include <stdint.h>
+#include <string.h>
 
 #include "spo/spo.h"
 
@@ -38,6 +39,42 @@ int bench_receive(uint32_t node, uint32_t t_us, uint32_t count)
 }
 
 int bench_advance(uint32_t t_us) { return (int)spo_advance(&g_obs, t_us); }
+
+/* Packet values for the next bench_receive: value k = (base + k * step) as
+ * real signal units scaled by 1/1024 (so the equivalence check can vary them). */
+int bench_values(int32_t base, int32_t step)
+{
+    uint32_t k;
+    for (k = 0; k < SPO_MAX_NODE_LEN; k++) {
+        const int32_t v = base + (int32_t)k * step;
+#if defined(SPO_FIXED) && SPO_FIXED
+        g_values[k] = (spo_real_t)(v * (1 << (g_obs.cfg->q_sig - 10u)));
+#else
+        g_values[k] = (spo_real_t)v / 1024.0f;
+#endif
+    }
+    return 0;
+}
+
+/* Raw bits of estimate entry i (x then z) and of its carried rounding, for
+ * tools/check_asm.py; -1 past the end. */
+uint32_t bench_word(uint32_t i)
+{
+    spo_real_t x[SPO_MAX_NX], z[SPO_MAX_NZ];
+    uint32_t bits;
+    const uint32_t nx = g_obs.cfg->n_x, nz = g_obs.cfg->n_z;
+    (void)spo_get_estimate(&g_obs, x, SPO_MAX_NX, z, SPO_MAX_NZ);
+    if (i < nx) {
+        memcpy(&bits, &x[i], sizeof bits);
+    } else if (i < nx + nz) {
+        memcpy(&bits, &z[i - nx], sizeof bits);
+    } else if (i < 2u * (nx + nz)) {
+        memcpy(&bits, &g_obs.wc[i - nx - nz], sizeof bits);
+    } else {
+        bits = UINT32_MAX;
+    }
+    return bits;
+}
 
 /* Never called; keeps the linker's entry symbol satisfied. */
 void Reset_Handler(void)

@@ -44,7 +44,7 @@ class Call:
 
 
 class Machine:
-    def __init__(self, elf: str) -> None:
+    def __init__(self, elf: str, count: bool = True) -> None:
         self.syms = symbols(elf)
         self.uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
         self.uc.ctl_set_cpu_model(arm.UC_CPU_ARM_CORTEX_M4)
@@ -67,7 +67,8 @@ class Machine:
                     self.uc.mem_write(addr, blob)
         self.count = 0
         self.min_sp = RAM + RAM_LEN
-        self.uc.hook_add(UC_HOOK_CODE, self._hook)
+        if count:  # a Python call per instruction: only when counting
+            self.uc.hook_add(UC_HOOK_CODE, self._hook)
 
     def _hook(self, uc: Uc, address: int, size: int, user: object) -> None:
         self.count += 1
