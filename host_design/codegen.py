@@ -8,8 +8,8 @@ Fixed-point scaling (stated again in the generated comments):
 * Euler coefficients: Q(31-q_coef).q_coef, chosen the same way from twice the
   largest stored coefficient (fast rows already divided by epsilon);
 * exact-flow tables: one format per table row (Psi and G share it), the largest
-  with twice the row's absolute sum below 2^32, so the firmware's dot products
-  cannot overflow (docs/firmware.md, "Flows").
+  with the row's absolute sum below 2^31, so the firmware's dot products cannot
+  overflow (docs/firmware.md, "Flows").
 
 The exact flow (`[firmware] flow = "exact"`): with w = (x, z), v = (u, r_s, r_f)
 held constant between receptions, `eqn: observer` is w' = A w + M v and its flow
@@ -145,15 +145,16 @@ class ExactTables:
 
 
 def row_formats(psi: np.ndarray, g: np.ndarray, what: str) -> np.ndarray:
-    """Per-row fractional bits: the most with 2 * sum|row| * 2^q <= 2^32 (so the quantised
-    integer row sum stays below 2^32 - 1 and each entry below 2^31)."""
+    """Per-row fractional bits: the most with sum|row| * 2^q < 2^31 (so each quantised entry
+    fits int32 and the integer row sum stays below 2^31 + n/2 < 2^32 - 1, the bound the
+    firmware checks)."""
     l1 = np.sum(np.abs(psi), axis=1) + np.sum(np.abs(g), axis=1)
     q = np.empty(len(l1), dtype=int)
     for i, s in enumerate(l1):
         if s == 0.0:
             q[i] = MAX_Q_TABLE
             continue
-        qi = math.floor(31.0 - math.log2(s))
+        qi = math.ceil(31.0 - math.log2(s)) - 1
         if qi < 1:
             raise DesignError(
                 f"{what}: row {i} has absolute sum {s:.3g}, too large for the fixed-point "

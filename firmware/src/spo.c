@@ -662,22 +662,22 @@ static const char *spo_tables_consistent(const spo_config_t *c)
             return SPO_CFG_MSG("Psi_pow/G_pow: table k+1 is not twice table k (not 2^k us of one system)");
         }
     }
-    memcpy(s, w, n * sizeof *s); /* full step */
-    spo_piece_apply(c, &num, s, v, c->n_pow);
-    spo_diff(c, &num, s, w, a);
-    memcpy(s, w, n * sizeof *s);
-    for (k = 0, left = c->max_step_us - 1u; left != 0u; k++, left >>= 1) {
-        if ((left & 1u) != 0u) {
-            spo_piece_apply(c, &num, s, v, k);
+    if (c->n_pow > 0u) { /* full step (with n_pow = 0 it is the 1 us table itself) */
+        memcpy(s, w, n * sizeof *s);
+        spo_piece_apply(c, &num, s, v, c->n_pow);
+        spo_diff(c, &num, s, w, a);
+        memcpy(s, w, n * sizeof *s);
+        for (k = 0, left = c->max_step_us - 1u; left != 0u; k++, left >>= 1) {
+            if ((left & 1u) != 0u) {
+                spo_piece_apply(c, &num, s, v, k);
+            }
         }
-    }
-    if (c->n_pow > 0u) {
         spo_piece_apply(c, &num, s, v, 0u);
-    }
-    spo_diff(c, &num, s, w, b);
-    spo_diff(c, &num, a, b, d);
-    if (!spo_close(c, &num, d, a, b, NULL, 10u, (spo_real_t)(4u * (c->n_pow + 2u)) * lsb)) {
-        return SPO_CFG_MSG("Psi/G: the full-step table is not max_step_us of the power-of-two tables");
+        spo_diff(c, &num, s, w, b);
+        spo_diff(c, &num, a, b, d);
+        if (!spo_close(c, &num, d, a, b, NULL, 10u, (spo_real_t)(4u * (c->n_pow + 2u)) * lsb)) {
+            return SPO_CFG_MSG("Psi/G: the full-step table is not max_step_us of the power-of-two tables");
+        }
     }
     { /* base */
         spo_acc_t force[SPO_MAX_N] = {0}, zero[SPO_MAX_N] = {0};

@@ -16,7 +16,7 @@ include $(ROOT)/firmware/spo.mk
 CC          ?= cc
 CXX         ?= c++
 OUT         := $(BUILD)/tests/firmware
-TESTS       := test_spo test_paper_run test_arith test_property test_fuzz_replay
+TESTS       := test_spo test_paper_run test_arith test_property test_fuzz_replay test_flow test_abi
 SAN         := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 # numeric build, atomics path, sanitizers
 VARIANTS    := f32-c99 q-c99 f32-c11 q-c11 f32-c99-san q-c99-san f32-c11-san q-c11-san
@@ -65,7 +65,8 @@ $(OUT)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
 	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
 	  $(call ql_flags,$(1)) -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
 
-$(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(HERE)/isr_hook.h $(SPO_HDRS)
+$(OUT)/$(1)/%.o: $(HERE)/%.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h $(HERE)/isr_hook.h \
+                 $(HERE)/exact_ref.h $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(CC) $(call std_test,$(1)) -Wall -Wextra -Wshadow -Werror -O1 -g $(call num_flags,$(1)) \
 	  $(call san_flags,$(1)) $(call ql_flags,$(1)) -DSPO_TEST_VARIANT='"$(1)"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) \
@@ -81,6 +82,30 @@ $(OUT)/$(1)/test_spo: $(OUT)/$(1)/test_spo.o $(OUT)/$(1)/paper_config.o $(OUT)/$
 	$(CXX) $(call san_flags,$(1)) $$^ -lcmocka -lm -pthread -o $$@
 
 $(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+$(OUT)/$(1)/test_flow: $(OUT)/$(1)/test_flow.o $(OUT)/$(1)/exact_ref.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
+	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
+
+# A configuration compiled with other settings than the library (capacities,
+# numeric backend) linked with it: spo_init must refuse it (SPO_ERR_ABI).
+$(OUT)/$(1)/abi_cfg_nodes.o: $(HERE)/abi_cfg.c $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_test,$(1)) -Wall -Wextra -Werror -O1 $(call num_flags,$(1)) $(call san_flags,$(1)) \
+	  -DSPO_MAX_NODES=8u -DABI_CFG_NAME=abi_cfg_other_nodes -I$(SPO_INC) -c $$< -o $$@
+
+$(OUT)/$(1)/abi_cfg_backend.o: $(HERE)/abi_cfg.c $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_test,$(1)) -Wall -Wextra -Werror -O1 $(if $(findstring q-,$(1)),,-DSPO_FIXED=1) \
+	  $(call san_flags,$(1)) -DABI_CFG_NAME=abi_cfg_other_backend -I$(SPO_INC) -c $$< -o $$@
+
+$(OUT)/$(1)/abi_cfg_same.o: $(HERE)/abi_cfg.c $(SPO_HDRS)
+	@mkdir -p $$(@D)
+	$(CC) $(call std_test,$(1)) -Wall -Wextra -Werror -O1 $(call num_flags,$(1)) $(call san_flags,$(1)) \
+	  -DABI_CFG_NAME=abi_cfg_same -I$(SPO_INC) -c $$< -o $$@
+
+$(OUT)/$(1)/test_abi: $(OUT)/$(1)/test_abi.o $(OUT)/$(1)/abi_cfg_nodes.o $(OUT)/$(1)/abi_cfg_backend.o \
+                      $(OUT)/$(1)/abi_cfg_same.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
