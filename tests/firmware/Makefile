@@ -33,7 +33,7 @@ std_test    = $(if $(findstring c11,$(1)),-std=gnu11 -DSPO_USE_C11_ATOMICS=1,-st
 ql_flags    = $(if $(findstring -ql128,$(1)),-DSPO_QUEUE_LEN=128u,$(if $(findstring -ql2,$(1)),-DSPO_QUEUE_LEN=2u,))
 san_flags   = $(if $(findstring -tsan,$(1)),-fsanitize=thread,$(if $(findstring -san,$(1)),$(SAN),))
 
-.PHONY: test build clean
+.PHONY: test build clean long
 test: build
 	@fail=0; for v in $(VARIANTS); do for t in $(TESTS); do \
 	  echo "== $$t [$$v]"; \
@@ -81,7 +81,7 @@ $(OUT)/$(1)/test_spo: $(OUT)/$(1)/test_spo.o $(OUT)/$(1)/paper_config.o $(OUT)/$
                       $(OUT)/$(1)/layout_cxx.o
 	$(CXX) $(call san_flags,$(1)) $$^ -lcmocka -lm -pthread -o $$@
 
-$(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
+$(OUT)/$(1)/test_paper_run: $(OUT)/$(1)/test_paper_run.o $(OUT)/$(1)/exact_ref.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 $(OUT)/$(1)/test_flow: $(OUT)/$(1)/test_flow.o $(OUT)/$(1)/exact_ref.o $(OUT)/$(1)/paper_config.o $(OUT)/$(1)/spo.o
@@ -111,7 +111,7 @@ $(OUT)/$(1)/test_abi: $(OUT)/$(1)/test_abi.o $(OUT)/$(1)/abi_cfg_nodes.o $(OUT)/
 $(OUT)/$(1)/test_arith: $(OUT)/$(1)/test_arith.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
-$(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/spo.o
+$(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/exact_ref.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 # the libFuzzer target's entry point, built by the test compiler
@@ -134,6 +134,21 @@ $(OUT)/$(1)/test_isr: $(OUT)/$(1)/test_isr.o $(OUT)/$(1)/paper_config.o $(OUT)/$
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 endef
 $(foreach v,$(VARIANTS) $(TSAN_VARIANTS) $(QLEN_VARIANTS),$(eval $(call variant_rules,$(v))))
+
+# The paper run for 2 h across the timer wrap, both flows, both backends
+# (not in `make test`: about a minute; `make -C firmware bench` runs it).
+LONG_VARIANTS := f32-c99 q-c99
+long: $(foreach v,$(LONG_VARIANTS),$(OUT)/$(v)/test_paper_run_long)
+	@for v in $(LONG_VARIANTS); do "$(OUT)/$$v/test_paper_run_long" || exit 1; done
+
+$(OUT)/%/test_paper_run_long.o: $(HERE)/test_paper_run.c $(HERE)/spo_test_util.h $(HERE)/paper_config.h \
+                                $(HERE)/exact_ref.h $(SPO_HDRS)
+	@mkdir -p $(@D)
+	$(CC) $(call std_test,$*) -Wall -Wextra -Wshadow -Werror -O2 -g $(call num_flags,$*) -DLONG_RUN \
+	  -DSPO_TEST_VARIANT='"$*-long"' -I$(SPO_INC) -I$(SPO_DIR)/src -I$(HERE) -c $< -o $@
+
+$(OUT)/%/test_paper_run_long: $(OUT)/%/test_paper_run_long.o $(OUT)/%/exact_ref.o $(OUT)/%/paper_config.o $(OUT)/%/spo.o
+	$(CC) $^ -lcmocka -lm -o $@
 
 clean:
 	rm -rf $(OUT)

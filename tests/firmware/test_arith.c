@@ -203,6 +203,127 @@ static void euler_sub_lsb_increments_accumulate(void **state)
     assert_true(abs(s) <= 1);
 }
 
+/* The exact flow's increment with exact 128-bit integers: I = floor(acc /
+ * 2^q), F = acc - I 2^q, f = floor(F 2^31 / 2^q), r = f + comp; one more
+ * LSB when r >= 2^30 (and r - 2^31 kept), clamp to int32. */
+static void ref_inc(int32_t s, int32_t comp, int64_t acc, unsigned q, int64_t *out,
+                    int32_t *comp_out, int *sat)
+{
+    const i128 a = acc;
+    i128 ip = a >> q; /* arithmetic shift of the compiler used for the tests: floor */
+    i128 fp, r, next;
+    if (a < 0 && (a & (((i128)1 << q) - 1)) != 0 && ip * ((i128)1 << q) > a) {
+        ip -= 1; /* never taken with an arithmetic shift; kept to state the floor */
+    }
+    fp = a - ip * ((i128)1 << q);
+    fp = (q >= 31u) ? (fp >> (q - 31u)) : (fp << (31u - q));
+    r = fp + comp;
+    next = (i128)s + ip;
+    if (r >= ((i128)1 << 30)) {
+        r -= (i128)1 << 31;
+        next += 1;
+    }
+    *sat = 0;
+    if (next > INT32_MAX) {
+        *out = INT32_MAX;
+        *sat = 1;
+    } else if (next < INT32_MIN) {
+        *out = INT32_MIN;
+        *sat = 1;
+    } else {
+        *out = (int64_t)next;
+    }
+    *comp_out = *sat ? 0 : (int32_t)r;
+}
+
+static void exact_increment_matches_exact_128_bit_arithmetic(void **state)
+{
+    uint64_t seed = UINT64_C(0xD1B54A32D192ED03);
+    int i;
+    (void)state;
+    for (i = 0; i < 200000; i++) {
+        const unsigned q = 1u + (unsigned)(rng_next(&seed) % 62u);
+        spo_num_t num = {20u, 22u, 0u};
+        const int32_t s = (int32_t)(uint32_t)rng_next(&seed);
+        const int32_t comp0 = (int32_t)(rng_next(&seed) % (UINT64_C(1) << 31)) - (1 << 30);
+        const unsigned bits = (unsigned)(rng_next(&seed) % 63u);
+        int64_t acc = (int64_t)(rng_next(&seed) >> (63u - bits)); /* |acc| < 2^63 */
+        int32_t comp = comp0, comp_ref;
+        int64_t expect;
+        int sat_ref;
+        spo_real_t got;
+        if (rng_next(&seed) & 1u) {
+            acc = -acc;
+        }
+        ref_inc(s, comp0, acc, q, &expect, &comp_ref, &sat_ref);
+        got = spo_s_inc(&num, s, &comp, acc, q);
+        if ((int64_t)got != expect || comp != comp_ref || (num.sat != 0u) != (sat_ref != 0)) {
+            print_error("s=%d comp=%d acc=%lld q=%u: got %d/%d want %lld/%d\n", s, comp0,
+                        (long long)acc, q, got, comp, (long long)expect, comp_ref);
+            fail();
+        }
+        /* the residue invariant of the next call */
+        assert_true(num.sat != 0u || (comp >= -(1 << 30) && comp < (1 << 30)));
+    }
+}
+
+/* Sub-LSB increments of the exact flow accumulate instead of rounding away:
+ * 3/8 LSB a thousand times moves the state by 375 LSB. */
+static void exact_increment_keeps_sub_lsb_increments(void **state)
+{
+    spo_num_t num = {20u, 22u, 0u};
+    spo_real_t s = 1000, comp = 0;
+    int i;
+    (void)state;
+    for (i = 0; i < 1000; i++) {
+        s = spo_s_inc(&num, s, &comp, (int64_t)3 << 37, 40u); /* 3 2^37 / 2^40 = 3/8 */
+    }
+    assert_int_equal(s, 1375);
+}
+
+/* The dot product of the exact flow (no saturation checks; rows bounded by
+ * spo_init) and its products from 16-bit halves are the exact sums. */
+static void unsaturated_dot_product_is_exact(void **state)
+{
+    uint64_t seed = UINT64_C(0x2545F4914F6CDD1D);
+    int i;
+    (void)state;
+    for (i = 0; i < 100000; i++) {
+        spo_num_t num = {20u, 22u, 0u};
+        int32_t r[8], v[8];
+        const size_t n = 1u + (size_t)(rng_next(&seed) % 8u);
+        i128 want = 0;
+        int64_t acc0;
+        size_t k;
+        uint64_t l1 = 0u;
+        for (k = 0; k < n; k++) {
+            r[k] = (int32_t)(uint32_t)rng_next(&seed);
+            v[k] = (int32_t)(uint32_t)rng_next(&seed);
+            if (rng_next(&seed) % 8u == 0u) {
+                v[k] = (rng_next(&seed) & 1u) ? INT32_MIN : INT32_MAX;
+            }
+        }
+        /* scale the row so that its integer sum stays within spo_init's bound */
+        for (k = 0; k < n; k++) {
+            r[k] = r[k] / (int32_t)n;
+            l1 += (uint64_t)(r[k] < 0 ? -(int64_t)r[k] : r[k]);
+        }
+        assert_true(l1 <= UINT32_MAX);
+        acc0 = (int64_t)(rng_next(&seed) >> 2) * ((rng_next(&seed) & 1u) ? 1 : -1) / 4;
+        want = acc0;
+        for (k = 0; k < n; k++) {
+            want += (i128)r[k] * v[k];
+        }
+        if (want > INT64_MAX || want < INT64_MIN) {
+            continue; /* the initial value is a forcing, itself bounded in the runtime */
+        }
+        assert_true(spo_s_dot(&num, acc0, r, v, n) == (int64_t)want);
+        assert_true(spo_s_from_bits(spo_smul32(r[0], v[0])) == (int64_t)((i128)r[0] * v[0]));
+        assert_true(spo_umul32((uint32_t)r[0], (uint32_t)v[0]) ==
+                    (uint64_t)((unsigned __int128)(uint32_t)r[0] * (uint32_t)v[0]));
+    }
+}
+
 #else /* float */
 
 static void finite_check_uses_exponent_bits(void **state)
@@ -239,6 +360,20 @@ static void float_euler_compensation_keeps_sub_ulp_increments(void **state)
     assert_true(fabs((double)s - 1.01) < 1e-6);
 }
 
+/* The float exact-flow increment is a Kahan-compensated addition. */
+static void float_exact_increment_compensates(void **state)
+{
+    spo_num_t num = {0u, 0u, 0u};
+    spo_real_t s = 1.0f, comp = 0.0f;
+    int i;
+    (void)state;
+    for (i = 0; i < 1000000; i++) {
+        s = spo_s_inc(&num, s, &comp, 1e-8f, 0u); /* below half an ulp of 1 */
+    }
+    assert_true(fabs((double)s - comp - 1.01) < 1e-7);
+    assert_true(fabs((double)s - 1.01) < 2e-7);
+}
+
 #endif
 
 int main(void)
@@ -253,10 +388,14 @@ int main(void)
         cmocka_unit_test(euler_update_matches_exact_128_bit_arithmetic),
         cmocka_unit_test(euler_step_of_hand_example),
         cmocka_unit_test(euler_sub_lsb_increments_accumulate),
+        cmocka_unit_test(exact_increment_matches_exact_128_bit_arithmetic),
+        cmocka_unit_test(exact_increment_keeps_sub_lsb_increments),
+        cmocka_unit_test(unsaturated_dot_product_is_exact),
 #else
         cmocka_unit_test(finite_check_uses_exponent_bits),
         cmocka_unit_test(float_euler_is_s_plus_h_f),
         cmocka_unit_test(float_euler_compensation_keeps_sub_ulp_increments),
+        cmocka_unit_test(float_exact_increment_compensates),
 #endif
     };
     return cmocka_run_group_tests_name(SPO_TEST_VARIANT, tests, NULL, NULL);

@@ -3,7 +3,8 @@
  * double-precision implementation of the same observer equations
  * (`eqn: observer` with the per-node resets of `eqn: Update rules -
  * Observer`), written here from the paper's parameters, driven by a plant
- * (`eqn: plant`) simulated here with RK4.
+ * (`eqn: plant`) simulated here with RK4; once with the Euler flow and once
+ * with the exact flow.
  *
  * Scenario: u_s = t (the paper's ramp, scenario (i)) plus slow measurement
  * noise v1 = 0.04 sin(25 t) (scenario (ii)), x_p(0) = (0.1, 0.1),
@@ -14,19 +15,33 @@
  * loop ticks every 10 ms; packets are received before the tick that
  * follows them, so each takes effect at its own instant between ticks.
  *
- * The reference uses the same Euler sub-step rule as the runtime (full
- * 500 us steps, then the remainder, split at every packet and tick): the
- * comparison then measures the arithmetic of the backend, not the Euler
- * discretisation (which euler_flow_error_against_closed_form_halves_with_step
- * in test_spo.c covers).
+ * Euler: the reference uses the same sub-step rule as the runtime (full
+ * 500 us steps, then the remainder, split at every packet and tick), so the
+ * comparison measures the arithmetic of the backend, not the Euler
+ * discretisation (euler_flow_error_against_closed_form_halves_with_step in
+ * test_spo.c covers that). Exact: the reference is the exact flow of every
+ * interval in double (exact_ref.c: matrix exponentials computed here), the
+ * firmware runs the tables of the same system rounded to its format.
+ *
+ * -DLONG_RUN builds the long version instead (make -C tests/firmware long):
+ * 2 h with u_s = 100 + 50 sin(2 pi t / 600 s), a large operating point
+ * whose slow error mode integrates any rounding bias, across the 32-bit
+ * microsecond timer's wrap (71.6 min), starting 10 s before it.
  */
 #include <string.h>
 
+#include "exact_ref.h"
 #include "paper_config.h"
 #include "spo_test_util.h"
 
+#ifdef LONG_RUN
+#define T_END_US UINT64_C(7200000000) /* 2 h */
+#define T0_US (UINT32_MAX - 10000000u)  /* the timer wraps 10 s in */
+#else
 #ifndef T_END_US
-#define T_END_US 20000000u /* -D to try longer runs */
+#define T_END_US UINT64_C(20000000) /* -D to try longer runs */
+#endif
+#define T0_US 0u
 #endif
 #define TICK_US 10000u
 #define STEP_US 500u
@@ -36,7 +51,11 @@ typedef struct {
     double x[2], z[2];
 } plant_t;
 
+#ifdef LONG_RUN
+static double input_u(double t) { return 100.0 + 50.0 * sin(2.0 * 3.14159265358979 * t / 600.0); }
+#else
 static double input_u(double t) { return t; }
+#endif
 static double noise_v1(double t) { return 0.04 * sin(25.0 * t); }
 
 /* `eqn: plant` right-hand side with the paper's matrices written out. */
@@ -78,7 +97,7 @@ static void plant_step(plant_t *p, double t, double h)
 typedef struct {
     double x[2], z[2];
     double ys, yos, yf, yof, u; /* held values, one row each */
-    uint32_t t;
+    uint64_t t;
 } ref_obs_t;
 
 static void ref_euler(ref_obs_t *o, double h)
@@ -98,29 +117,50 @@ static void ref_euler(ref_obs_t *o, double h)
     o->z[1] += h * dz[1];
 }
 
-static void ref_flow_to(ref_obs_t *o, uint32_t t)
+static xr_config_t g_exact; /* tables of the exact-flow run (large: static) */
+static int g_use_exact;
+
+static void ref_exact(ref_obs_t *o, uint32_t dt)
 {
+    double w[4] = {o->x[0], o->x[1], o->z[0], o->z[1]};
+    const double v[3] = {o->u, o->ys - o->yos, o->yf - o->yof};
+    xr_flow_ref(&g_exact, w, v, dt);
+    o->x[0] = w[0];
+    o->x[1] = w[1];
+    o->z[0] = w[2];
+    o->z[1] = w[3];
+}
+
+static void ref_flow_to(ref_obs_t *o, uint64_t t)
+{
+    if (g_use_exact) {
+        if (t > o->t) {
+            ref_exact(o, (uint32_t)(t - o->t));
+            o->t = t;
+        }
+        return;
+    }
     while (o->t < t) {
-        const uint32_t h = (t - o->t < STEP_US) ? (t - o->t) : STEP_US;
+        const uint64_t h = (t - o->t < STEP_US) ? (t - o->t) : STEP_US;
         ref_euler(o, (double)h * 1e-6);
         o->t += h;
     }
 }
 
 typedef struct {
-    uint32_t t;
+    uint64_t t;
     uint8_t node;
 } event_t;
 
 /* Next transmission instant strictly after `after`, and its node. */
-static event_t next_event(uint32_t after)
+static event_t next_event(uint64_t after)
 {
-    static const uint32_t offset[3] = {2100u, 500u, 4300u};
-    static const uint32_t period[3] = {150000u, 7000u, 150000u};
-    event_t best = {UINT32_MAX, 0u};
+    static const uint64_t offset[3] = {2100u, 500u, 4300u};
+    static const uint64_t period[3] = {150000u, 7000u, 150000u};
+    event_t best = {UINT64_MAX, 0u};
     uint8_t n;
     for (n = 0; n < 3; n++) {
-        uint32_t t = offset[n];
+        uint64_t t = offset[n];
         if (after >= offset[n]) {
             t = offset[n] + ((after - offset[n]) / period[n] + 1u) * period[n];
         }
@@ -137,18 +177,27 @@ typedef struct {
     uint32_t saturations, accepted;
 } run_result_t;
 
-static run_result_t run_paper(void)
+static run_result_t run_paper(int exact)
 {
     spo_observer_t obs;
     ref_obs_t ref;
     plant_t plant = {{0.1, 0.1}, {-0.2, -0.2}};
-    uint32_t t_plant = 0u, tick, n_packets = 0u;
+    uint64_t t_plant = 0u, tick;
+    uint32_t n_packets = 0u;
     event_t ev = next_event(0u);
     run_result_t r = {0.0, 0.0, 0.0, 0u, 0u};
+    const spo_config_t *cfg = &paper_cfg;
     spo_diag_t d;
 
+    g_use_exact = exact;
+    if (exact) {
+        xr_system_t sys;
+        xr_system_of(&paper_cfg, &sys);
+        assert_int_equal(xr_make(&paper_cfg, &sys, 2048u, &g_exact), 0);
+        cfg = &g_exact.cfg;
+    }
     memset(&ref, 0, sizeof ref);
-    assert_int_equal(spo_init(&obs, &paper_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_init(&obs, cfg, T0_US), SPO_OK);
     for (tick = TICK_US; tick <= T_END_US; tick += TICK_US) {
         double x[2], z[2];
         spo_real_t xr[2], zr[2];
@@ -174,11 +223,11 @@ static run_result_t run_paper(void)
                 ref.u = y;
             }
             v[0] = to_real(y);
-            assert_int_equal(spo_receive(&obs, ev.node, ev.t, v, 1u), SPO_OK);
+            assert_int_equal(spo_receive(&obs, ev.node, (uint32_t)(T0_US + ev.t), v, 1u), SPO_OK);
             n_packets++;
             ev = next_event(ev.t);
         }
-        assert_int_equal(spo_advance(&obs, tick), SPO_OK);
+        assert_int_equal(spo_advance(&obs, (uint32_t)(T0_US + tick)), SPO_OK);
         ref_flow_to(&ref, tick);
         assert_int_equal(spo_get_estimate(&obs, xr, 2u, zr, 2u), SPO_OK);
         for (i = 0; i < 2; i++) {
@@ -192,6 +241,7 @@ static run_result_t run_paper(void)
     assert_int_equal(spo_get_diag(&obs, &d), SPO_OK);
     assert_int_equal(d.accepted, n_packets);
     assert_int_equal(d.mati_exceeded_mask, 0u);
+    assert_int_equal(d.diverged, 0u);
     r.saturations = d.saturations;
     r.accepted = d.accepted;
     return r;
@@ -200,7 +250,7 @@ static run_result_t run_paper(void)
 /*
  * Bound. The reference and the runtime take the same Euler steps, so the
  * difference is arithmetic only. T = 20 s, S = max |state| ~ 16, the slow
- * error mode is nearly undamped (eigenvalue -0.0022, NOTES.md) so any
+ * error mode is nearly undamped (eigenvalue -0.0022, docs/firmware.md) so any
  * persistent perturbation of the derivative integrates over T:
  *  - update rounding: compensated (Kahan / 2^-31-LSB residue, spo_arith.h),
  *    so it does not accumulate: the state is within half an LSB of the
@@ -219,24 +269,48 @@ static run_result_t run_paper(void)
  */
 #define PAPER_RUN_BOUND 1e-4
 
-static void paper_example_20s_stays_within_bound_of_double_reference(void **state)
+#ifdef LONG_RUN
+/* Measured, not bounded: the long run prints its figures (the integrator's
+ * record of what compensated updates keep over 2 h) and checks they stay
+ * within the 20 s bound scaled by the duration (linear growth). */
+#define RUN_BOUND (PAPER_RUN_BOUND * 360.0)
+#else
+#define RUN_BOUND PAPER_RUN_BOUND
+#endif
+
+static void check_run(const char *flow, const run_result_t r)
 {
-    const run_result_t r = run_paper();
-    (void)state;
-    print_message("%s: %.0f s paper run, %u packets, max |state| %.3f, max err x %.3g z %.3g, "
-                  "saturations %u\n",
-                  SPO_TEST_VARIANT, (double)T_END_US * 1e-6, r.accepted, r.max_abs_ref,
+    print_message("%s: %s flow, %.0f s paper run, %u packets, max |state| %.3f, max err x %.3g "
+                  "z %.3g, saturations %u\n",
+                  SPO_TEST_VARIANT, flow, (double)T_END_US * 1e-6, r.accepted, r.max_abs_ref,
                   r.max_err_x, r.max_err_z, r.saturations);
     assert_true(r.max_abs_ref > 10.0); /* the run exercises the states */
-    assert_true(r.max_err_x <= PAPER_RUN_BOUND);
-    assert_true(r.max_err_z <= PAPER_RUN_BOUND);
+    assert_true(r.max_err_x <= RUN_BOUND);
+    assert_true(r.max_err_z <= RUN_BOUND);
     assert_int_equal(r.saturations, 0u);
+}
+
+static void paper_example_20s_stays_within_bound_of_double_reference(void **state)
+{
+    (void)state;
+    check_run("Euler", run_paper(0));
+}
+
+/* The exact flow's reference is the exact observer; the difference is the
+ * rounding of tables and states (the same terms as the bound above, with
+ * the Euler step's coefficient rounding replaced by the tables': float
+ * relative 2^-24, fixed per-row formats of >= 2^29 levels). */
+static void paper_example_20s_exact_flow_stays_within_bound_of_exact_observer(void **state)
+{
+    (void)state;
+    check_run("exact", run_paper(1));
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(paper_example_20s_stays_within_bound_of_double_reference),
+        cmocka_unit_test(paper_example_20s_exact_flow_stays_within_bound_of_exact_observer),
     };
     return cmocka_run_group_tests_name(SPO_TEST_VARIANT, tests, NULL, NULL);
 }

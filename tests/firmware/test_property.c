@@ -12,9 +12,13 @@
  * queue, advances that are zero-length, backwards, across the 2^32 us
  * wrap, and long silences up to the largest single advance (2^31 - 1 us).
  *
+ * Every other configuration flows exactly (SPO_FLOW_EXACT, tables of its
+ * own step computed by exact_ref.c); values beyond the configured range are
+ * sent now and then (SPO_ERR_RANGE).
+ *
  * The reference model is the documented semantics (docs/firmware.md) in
  * double precision: `eqn: observer` flowed with the same sub-step rule
- * (full max_step_us steps, then the remainder), the jumps of `eqn: Update
+ * (full max_step_us steps, then the remainder) or exactly, the jumps of `eqn: Update
  * rules - Observer`, a FIFO queue applied in stable timestamp order, and
  * the expected statuses, counters, ages, MATI flags and last_error. After
  * every call the library must match it: statuses, counters, ages, flags,
@@ -40,7 +44,10 @@
  * |L| <= 0.1 d, < 1 LSB in the state), and h is quantised to 2^-31 s
  * (relative <= 2^-32 s / 50 us = 4.7e-6 of each increment). Stated
  * bound, about 3x these: float 1e-5 (1 + |s|max), fixed 16 LSB + 5e-6
- * |s|max, with |s|max the largest reference state so far. The largest
+ * |s|max, with |s|max the largest reference state so far. The exact flow
+ * has the same contraction (its e^{A h} is the flow's own) and its tables
+ * are rounded like the Euler coefficients or finer (float relative 2^-24,
+ * fixed a row format of >= 2^29 levels): the same bound applies. The largest
  * ratio deviation / bound over all seeds is printed (0.02 float, 0.15
  * fixed when written).
  */
@@ -48,6 +55,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "exact_ref.h"
 #include "spo_test_util.h"
 
 #define PROP_DEFAULT_SEEDS 200u
@@ -77,6 +85,7 @@ static double rng_uniform(rng_t *r, double lo, double hi)
 /* ----------------------------------------------- random configuration */
 
 #define MAXN (SPO_MAX_NX + SPO_MAX_NZ)
+#define PROP_RANGE 400.0
 
 typedef struct {
     spo_config_t cfg;
@@ -91,6 +100,8 @@ typedef struct {
     spo_real_t x0[SPO_MAX_NX], z0[SPO_MAX_NZ];
     int long_silences; /* slow dynamics, max_step up to 1 s */
     double d_min;      /* smallest diagonal decay of the flow matrix */
+    int exact;         /* SPO_FLOW_EXACT with the tables of xr */
+    xr_config_t xr;
 } rcfg_t;
 
 /* Stored coefficient/signal <-> double, with the configuration's formats. */
@@ -264,8 +275,26 @@ static void make_config(rng_t *r, rcfg_t *rc)
     c->mati_us[SPO_CH_SLOW] = c->n_ys ? 1000u + rng_below(r, 200000u) : rng_below(r, 2u);
     c->mati_us[SPO_CH_FAST] = c->n_yf ? 100u + rng_below(r, 20000u) : rng_below(r, 2u);
     c->mati_us[SPO_CH_INPUT] = c->n_u ? 1000u + rng_below(r, 200000u) : rng_below(r, 2u);
-    /* far above every value and state of these runs (|values| <= 4, stable flows) */
-    c->range_x = c->range_z = c->range_ys = c->range_yf = c->range_u = sig_q(rc, 400.0);
+    /* far above every value and state of these runs (|values| <= 4, stable
+     * flows); values beyond it are sent on purpose (random_values) */
+    c->range_x = c->range_z = c->range_ys = c->range_yf = c->range_u = sig_q(rc, PROP_RANGE);
+    /* every other configuration flows exactly, with tables of its own step */
+    rc->exact = (rng_below(r, 2u) == 0u);
+    if (rc->exact) {
+        xr_system_t sys;
+        xr_system_of(c, &sys);
+        if (xr_make(c, &sys, c->max_step_us, &rc->xr) == 0) {
+            c->flow = rc->xr.cfg.flow;
+            c->n_pow = rc->xr.cfg.n_pow;
+            c->Psi = rc->xr.cfg.Psi;
+            c->G = rc->xr.cfg.G;
+            c->Psi_pow = rc->xr.cfg.Psi_pow;
+            c->G_pow = rc->xr.cfg.G_pow;
+            c->q_rows = rc->xr.cfg.q_rows;
+        } else {
+            rc->exact = 0;
+        }
+    }
 }
 
 /* ------------------------------------------------------ reference model */
@@ -285,7 +314,9 @@ typedef struct {
     uint64_t age[SPO_MAX_NODES]; /* unsaturated; compared as min(age, 2^32 - 1) */
     ref_pkt_t q[SPO_QUEUE_LEN];  /* in the order the library will consider them */
     unsigned nq;
-    uint32_t accepted, rej_node, rej_len, rej_nonfinite, rej_stale, overflows;
+    uint32_t accepted, rej_node, rej_len, rej_nonfinite, rej_stale, overflows, rej_range;
+    uint32_t applied[SPO_MAX_NODES];
+    uint32_t applied_t[SPO_MAX_NODES];
     spo_status_t last_error;
     double smax; /* largest |state| seen, for the bound */
 } ref_t;
@@ -341,13 +372,41 @@ static void ref_euler(ref_t *m, double h)
     }
 }
 
-/* Flow of dt us: floor(dt / max_step) full steps, then the remainder. */
+/* The exact flow of dt us in double (exact_ref.c): w <- e^{A dt} w +
+ * Gamma(dt) M v with the held v = (u, ys - yos, yf - yof). */
+static void ref_exact(ref_t *m, uint32_t dt)
+{
+    const spo_config_t *c = &m->rc->cfg;
+    double w[MAXN], v[SPO_MAX_M];
+    size_t i, k = 0;
+    for (i = 0; i < c->n_x; i++) w[i] = m->x[i];
+    for (i = 0; i < c->n_z; i++) w[c->n_x + i] = m->z[i];
+    for (i = 0; i < c->n_u; i++) v[k++] = m->u[i];
+    for (i = 0; i < c->n_ys; i++) v[k++] = m->ys[i] - m->yos[i];
+    for (i = 0; i < c->n_yf; i++) v[k++] = m->yf[i] - m->yof[i];
+    xr_flow_ref(&m->rc->xr, w, v, dt);
+    for (i = 0; i < c->n_x; i++) {
+        m->x[i] = w[i];
+        if (fabs(m->x[i]) > m->smax) m->smax = fabs(m->x[i]);
+    }
+    for (i = 0; i < c->n_z; i++) {
+        m->z[i] = w[c->n_x + i];
+        if (fabs(m->z[i]) > m->smax) m->smax = fabs(m->z[i]);
+    }
+}
+
+/* Flow of dt us: Euler, floor(dt / max_step) full steps, then the
+ * remainder; exact, the exact flow of dt. */
 static void ref_flow(ref_t *m, uint32_t dt)
 {
     const uint32_t hs = m->rc->cfg.max_step_us;
     uint32_t k, full = dt / hs, rem = dt % hs;
-    for (k = 0; k < full; k++) ref_euler(m, (double)hs * 1e-6);
-    if (rem) ref_euler(m, (double)rem * 1e-6);
+    if (m->rc->exact) {
+        ref_exact(m, dt);
+    } else {
+        for (k = 0; k < full; k++) ref_euler(m, (double)hs * 1e-6);
+        if (rem) ref_euler(m, (double)rem * 1e-6);
+    }
     for (k = 0; k < m->rc->cfg.n_nodes; k++) m->age[k] += dt;
     m->t += dt;
 }
@@ -371,6 +430,8 @@ static void ref_jump(ref_t *m, const ref_pkt_t *p)
         }
     }
     m->age[p->node] = 0u;
+    m->applied[p->node]++;
+    m->applied_t[p->node] = m->t;
     ref_forcing(m);
 }
 
@@ -409,6 +470,12 @@ static spo_status_t ref_receive(ref_t *m, uint8_t node, uint32_t t, const spo_re
                 break;
             }
 #endif
+        }
+        for (k = 0; st == SPO_OK && k < count; k++) {
+            if (fabs(sig_d(m->rc, v[k])) > PROP_RANGE) {
+                st = SPO_ERR_RANGE;
+                m->rej_range++;
+            }
         }
         if (st == SPO_OK && m->nq == SPO_QUEUE_LEN) {
             st = SPO_ERR_QUEUE_FULL;
@@ -526,6 +593,9 @@ static void check_all(ctx_t *cx, const spo_observer_t *o, const ref_t *m)
            d.rejected_nonfinite, m->rej_nonfinite);
     PCHECK(cx, d.rejected_stale == m->rej_stale, "rejected_stale %u, expected %u", d.rejected_stale, m->rej_stale);
     PCHECK(cx, d.queue_overflows == m->overflows, "queue_overflows %u, expected %u", d.queue_overflows, m->overflows);
+    PCHECK(cx, d.rejected_range == m->rej_range, "rejected_range %u, expected %u", d.rejected_range, m->rej_range);
+    PCHECK(cx, d.diverged == 0u && d.divergences == 0u, "divergence %u/%u in a stable run", d.diverged,
+           d.divergences);
     PCHECK(cx, d.saturations == 0u, "saturations %u, expected 0", d.saturations);
     PCHECK(cx, d.last_error == m->last_error, "last_error %d, expected %d", (int)d.last_error, (int)m->last_error);
     for (j = 0; j < c->n_nodes; j++) {
@@ -536,6 +606,14 @@ static void check_all(ctx_t *cx, const spo_observer_t *o, const ref_t *m)
         PCHECK(cx, spo_node_age(o, j, &age, &ex) == SPO_OK, "spo_node_age(%u) failed", j);
         PCHECK(cx, age == want, "age of node %u = %u, expected %u", j, age, want);
         PCHECK(cx, ex == ex_want, "mati_exceeded of node %u = %u, expected %u", j, ex, ex_want);
+        {
+            uint32_t at, cnt;
+            PCHECK(cx, spo_node_applied(o, j, &at, &cnt) == SPO_OK, "spo_node_applied(%u) failed", j);
+            PCHECK(cx, cnt == m->applied[j], "applied count of node %u = %u, expected %u", j, cnt,
+                   m->applied[j]);
+            PCHECK(cx, cnt == 0u || at == m->applied_t[j], "applied stamp of node %u = %u, expected %u",
+                   j, at, m->applied_t[j]);
+        }
         if (ex_want) mask |= UINT32_C(1) << j;
     }
     PCHECK(cx, d.mati_exceeded_mask == mask, "mati mask 0x%x, expected 0x%x", d.mati_exceeded_mask, mask);
@@ -561,11 +639,16 @@ static void check_all(ctx_t *cx, const spo_observer_t *o, const ref_t *m)
 
 /* ----------------------------------------------------------- the driver */
 
-/* Values of a packet: usually valid, sometimes NaN/Inf (float build). */
+/* Values of a packet: usually valid, sometimes beyond the range, sometimes
+ * NaN/Inf (float build). */
 static void random_values(rng_t *r, const rcfg_t *rc, spo_real_t *v, uint8_t count)
 {
     uint8_t k;
     for (k = 0; k < count; k++) v[k] = sig_q(rc, rng_uniform(r, -4.0, 4.0));
+    if (count > 0u && rng_below(r, 30u) == 0u) {
+        v[rng_below(r, count)] = sig_q(rc, (rng_below(r, 2u) ? 1.0 : -1.0) *
+                                               (PROP_RANGE + rng_uniform(r, 1e-3, 100.0)));
+    }
 #if !SPO_TEST_FIXED
     if (count > 0u && rng_below(r, 25u) == 0u) {
         const uint32_t kind = rng_below(r, 3u);
