@@ -2,10 +2,12 @@
 
 The firmware sources are compiled directly (firmware/spo.mk: SPO_SRCS, SPO_INC)
 with the full warning set and -Werror, once as float32 and once with
-SPO_FIXED=1. The driver (c/design_driver.c) feeds a deterministic packet
-schedule; the fixed-point trajectory must stay within FIXED_BOUND of the float
-one, and the float one within EULER_BOUND of an exact (matrix exponential)
-numpy evaluation of `eqn: observer` with the same held values.
+SPO_FIXED=1, for the example designs with the Euler flow and with the exact flow
+(`[firmware] flow = "exact"`). The driver (c/design_driver.c) feeds a
+deterministic packet schedule; the fixed-point trajectory must stay within
+FIXED_BOUND of the float one, and the float one within EULER_BOUND (Euler) or
+EXACT_BOUND (exact flow) of an exact (matrix exponential) numpy evaluation of
+`eqn: observer` with the same held values.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ INCS = _spo_mk("SPO_INC") or [str(FW / "include")]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Werror"]
 FIXED_BOUND = 1e-5  # absolute; measured 1.6e-7 (paper) and 1.5e-7 (multinode)
 EULER_BOUND = 1e-3  # relative to max |state|; measured 1.6e-4 (paper), 2.8e-5 (multinode)
+EXACT_BOUND = 1e-6  # relative to max |state|, exact flow; measured 5.6e-8 (paper)
 
 pytestmark = pytest.mark.skipif(
     shutil.which("gcc") is None or not SRCS, reason="gcc or firmware/src/*.c not available"
@@ -62,7 +65,37 @@ def _run(exe: Path) -> np.ndarray:
     return np.loadtxt(r.stdout.splitlines())
 
 
-@pytest.fixture(scope="module", params=["paper", "multinode"])
+def _exact_design(name: str, out: Path) -> dict:
+    """The example plant with `[firmware] flow = "exact"`, designed into ``out``."""
+    import json
+
+    from host_design.design import Designer
+    from host_design.output import write_outputs
+    from host_design.plant import load_plant
+
+    text = (ROOT / "host_design" / "examples" / f"{name}.toml").read_text()
+    plant_file = out / f"{name}_exact.toml"
+    out.mkdir(parents=True, exist_ok=True)
+    plant_file.write_text(text + '\n[firmware]\nflow = "exact"\n')
+    plant = load_plant(plant_file)
+    dz = Designer(plant)
+    point = dz.run()
+    write_outputs(plant, dz, point, out / "design")
+    doc = json.loads((out / "design" / "design.json").read_text())
+    return {"plant": plant, "out": out / "design", "doc": doc}
+
+
+@pytest.fixture(scope="module")
+def paper_exact(tmp_path_factory):
+    return _exact_design("paper", tmp_path_factory.mktemp("paper_exact"))
+
+
+@pytest.fixture(scope="module")
+def multinode_exact(tmp_path_factory):
+    return _exact_design("multinode", tmp_path_factory.mktemp("multinode_exact"))
+
+
+@pytest.fixture(scope="module", params=["paper", "multinode", "paper_exact", "multinode_exact"])
 def trajectories(request, tmp_path_factory):
     case = request.getfixturevalue(request.param)
     tmp = tmp_path_factory.mktemp(f"c_{request.param}")
@@ -172,7 +205,69 @@ def test_float_observer_matches_exact_reference(trajectories):
     ref = _reference(case)
     assert ref.shape == f.shape
     scale = np.max(np.abs(ref[:, 1:]))
-    assert np.max(np.abs(f[:, 1:] - ref[:, 1:])) <= EULER_BOUND * scale
+    # Euler: its discretisation error; exact flow: float32 rounding of tables and
+    # states only (measured 5.6e-8 paper, relative to the largest state)
+    bound = EXACT_BOUND if case["doc"]["flow"]["kind"] == "exact" else EULER_BOUND
+    assert np.max(np.abs(f[:, 1:] - ref[:, 1:])) <= bound * scale
+
+
+def test_exact_design_tables_are_the_matrix_exponential_within_the_reported_error(
+    paper_exact,
+):
+    """The generated float tables equal e^{A h} - I and Gamma(h) M (scipy, here) up to the
+    quantisation error design.json reports, which is float32 rounding (~2^-24)."""
+    import re
+
+    doc, c = paper_exact["doc"], (paper_exact["out"] / "firmware" / "spo_design.c").read_text()
+    fl = doc["flow"]
+    float_part = c.split("#else", 1)[1]
+
+    def array(name: str) -> np.ndarray:
+        m = re.search(rf"spo_design_{name}\[\d+\] = \{{([^}}]*)\}}", float_part)
+        assert m, name
+        return np.array([float(v.rstrip("f")) for v in m.group(1).split(",")])
+
+    pl = {k: np.array(v) for k, v in doc["plant"].items() if k != "epsilon"}
+    eps = doc["plant"]["epsilon"]
+    g = {k: np.array(doc["gains"][k]) for k in ("L1s", "L1f", "L2s", "L2f")}
+    a = np.block([[pl["A11"], pl["A12"]], [pl["A21"] / eps, pl["A22"] / eps]])
+    mm = np.block(
+        [[pl["B1"], g["L1s"], g["L1f"]], [pl["B2"] / eps, g["L2s"] / eps, g["L2f"] / eps]]
+    )
+    n, step = a.shape[0], fl["step_us"]
+    assert fl["n_pow"] == (step - 1).bit_length()
+    psi_pow, g_pow = array("Psi_pow").reshape(fl["n_pow"], n, n), array("G_pow")
+    g_pow = g_pow.reshape(fl["n_pow"], n, mm.shape[1])
+    rel = fl["quantisation"]["float32"]["max_rel_row_quant_error"]
+    assert 0 < rel < 2.0**-23
+    for k, h in [(k, 2**k * 1e-6) for k in range(fl["n_pow"])] + [(None, step * 1e-6)]:
+        phi = expm(a * h)
+        gamma = np.linalg.solve(a, phi - np.eye(n))  # A invertible for the paper plant
+        want_psi, want_g = phi - np.eye(n), gamma @ mm
+        got_psi = array("Psi").reshape(n, n) if k is None else psi_pow[k]
+        got_g = array("G").reshape(n, -1) if k is None else g_pow[k]
+        row = np.sum(np.abs(want_psi), axis=1) + np.sum(np.abs(want_g), axis=1)
+        err = np.sum(np.abs(got_psi - want_psi), axis=1) + np.sum(np.abs(got_g - want_g), axis=1)
+        # the reported bound, plus the (independent) double rounding of this check's
+        # expm-and-solve route for the smallest steps
+        assert np.all(err <= rel * row + 1e-12 * np.max(np.abs(gamma)) + 1e-15), (k, err / row)
+
+
+def test_exact_design_header_and_config_fields(paper_exact):
+    h = (paper_exact["out"] / "firmware" / "spo_design.h").read_text()
+    c = (paper_exact["out"] / "firmware" / "spo_design.c").read_text()
+    fl = paper_exact["doc"]["flow"]
+    assert '#define SPO_DESIGN_FLOW "exact"' in h
+    assert ".abi = SPO_ABI_INIT" in c and ".flow = (uint8_t)SPO_FLOW_EXACT" in c
+    assert f".n_pow = {fl['n_pow']}u" in c and f".max_step_us = {fl['step_us']}u" in c
+    # the default step: the largest power of two of microseconds not above tau_miati_f
+    tmf = paper_exact["doc"]["timing"]["tau_miati_f"] * 1e6
+    assert fl["step_us"] <= tmf < 2 * fl["step_us"] and fl["step_us"] & (fl["step_us"] - 1) == 0
+    n, m = 4, 3
+    assert fl["table_bytes"] == 4 * (fl["n_pow"] + 1) * n * (n + m)
+    q = paper_exact["doc"]["fixed"]["q_sig"]
+    ranges = paper_exact["doc"]["ranges"]
+    assert f".range_x = SPO_DESIGN_RANGE({ranges['x']:.1f}f, {round(ranges['x'] * 2**q)})" in c
 
 
 def test_generated_header_matches_contract(paper):
