@@ -11,11 +11,20 @@ BENCH_SRCS   := $(SPO_SRCS) $(SPO_DIR)/bench/bench_main.c $(BENCH_CFG_C)
 BENCH_GEN    := $(SPO_DIR)/tools/gen_bench_config.py $(ROOT)/host_design/codegen.py \
                 $(ROOT)/host_design/examples/paper.toml
 
-.PHONY: bench
-bench: $(foreach b,$(BENCH_BUILDS),$(BENCH_DIR)/bench-$(b).elf) cross-objs
+.PHONY: bench bench-flows bench-long
+bench: $(foreach b,$(BENCH_BUILDS),$(BENCH_DIR)/bench-$(b).elf) cross-objs bench-flows bench-long
 	@$(PY) $(SPO_DIR)/tools/bench_unicorn.py $(foreach b,$(BENCH_BUILDS),$(b)=$(BENCH_DIR)/bench-$(b).elf)
 	@echo "Flash of the library code (text of spo.o, arm-none-eabi-size):"
 	@for c in $(CROSS_CFGS); do printf '  %-12s %6s bytes\n' $$c "$$($(ARM_SIZE) $(CROSS_DIR)/$$c/spo.o | awk 'NR==2{print $$1}')"; done
+
+# Accuracy and cost of both flows against epsilon; table, flows.json, flows.png.
+bench-flows: $(BENCH_DIR)/bench-m4f-f32.elf $(BENCH_DIR)/bench-m0p-q.elf
+	@$(PY) $(SPO_DIR)/tools/bench_flows.py $(BENCH_DIR) $^
+
+# The 2 h paper run across the timer wrap, both flows and backends (test_paper_run -DLONG_RUN).
+bench-long:
+	@$(MAKE) --no-print-directory -C $(ROOT)/tests/firmware long 2>&1 | grep -E 'paper run|FAIL|Error'
+
 
 $(BENCH_CFG_DIR)/.stamp: $(BENCH_GEN)
 	@mkdir -p $(@D)

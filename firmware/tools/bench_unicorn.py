@@ -114,13 +114,15 @@ class Costs:
     """Instructions of the building blocks of a run, for one build and configuration."""
 
     receive: int
-    step: float  # one full flow step
-    piece: float  # exact: one power-of-two piece (Euler: a remainder sub-step)
+    step: float  # one more full flow step
+    piece: float  # exact: one more power-of-two piece (Euler: 0, one remainder either way)
     jump: int  # extra cost of applying one queued packet
     advance0: int  # spo_advance with nothing to do
     init: int
     stack: int
     size: int
+    first_step: int = 0  # a flow of one full step, over advance0 (with the per-flow setup)
+    first_piece: int = 0  # a flow of 1 us: one piece / one remainder step, over advance0
 
 
 def measure(elf: str, index: int, block: int, step: int) -> Costs:
@@ -134,6 +136,7 @@ def measure(elf: str, index: int, block: int, step: int) -> Costs:
     t = step + K_STEPS * step
     p1 = ok(m.call("bench_advance", t + 1), "spo_advance (1 us)")
     p3 = ok(m.call("bench_advance", t + 4), "spo_advance (3 us)")
+    s1 = ok(m.call("bench_advance", t + 4 + step), "spo_advance (1 step)")
     size = m.syms["g_obs"][1]
     calls = (init, empty, recv, jump, one, many, p1, p3)
     return Costs(
@@ -145,6 +148,8 @@ def measure(elf: str, index: int, block: int, step: int) -> Costs:
         init=init.instructions,
         stack=max(c.stack for c in calls),
         size=size,
+        first_step=s1.instructions - empty.instructions,
+        first_piece=p1.instructions - empty.instructions,
     )
 
 
