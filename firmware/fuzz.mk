@@ -10,7 +10,7 @@ CLANG        ?= clang
 FUZZ_SECONDS ?= 120
 FUZZ_DIR     := $(BUILD)/firmware/fuzz
 FUZZ_BUILDS  := f32 q
-FUZZ_SRC     := $(SPO_DIR)/fuzz/fuzz_spo.c
+FUZZ_SRC     := $(SPO_DIR)/fuzz/fuzz_spo.c $(ROOT)/tests/firmware/exact_ref.c
 FUZZ_FLAGS   := -std=c99 -DSPO_USE_C11_ATOMICS=0 -g -O1 -fno-omit-frame-pointer \
                 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
                 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Werror
@@ -18,10 +18,11 @@ FUZZ_FLAGS   := -std=c99 -DSPO_USE_C11_ATOMICS=0 -g -O1 -fno-omit-frame-pointer 
 .PHONY: fuzz fuzz-build
 fuzz-build: $(foreach b,$(FUZZ_BUILDS),$(FUZZ_DIR)/fuzz-$(b))
 
-$(FUZZ_DIR)/fuzz-%: $(FUZZ_SRC) $(SPO_SRCS) $(SPO_HDRS)
+$(FUZZ_DIR)/fuzz-%: $(FUZZ_SRC) $(ROOT)/tests/firmware/exact_ref.h $(SPO_SRCS) $(SPO_HDRS)
 	@command -v $(CLANG) >/dev/null || { echo "fuzz: $(CLANG) not found (apt-get install clang)" >&2; exit 2; }
 	@mkdir -p $(@D)
-	$(CLANG) $(FUZZ_FLAGS) $(if $(filter q,$*),-DSPO_FIXED=1,) -I$(SPO_INC) $(FUZZ_SRC) $(SPO_SRCS) -o $@
+	$(CLANG) $(FUZZ_FLAGS) $(if $(filter q,$*),-DSPO_FIXED=1,) -I$(SPO_INC) -I$(ROOT)/tests/firmware \
+	  $(FUZZ_SRC) $(SPO_SRCS) -lm -o $@
 
 fuzz: fuzz-build
 	@for b in $(FUZZ_BUILDS); do \

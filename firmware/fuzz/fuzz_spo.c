@@ -14,6 +14,13 @@
  * the configuration or the call claims, so any read or write past what a
  * configuration that passed validation implies is an ASan report.
  *
+ * The configuration also gets signal ranges (raw bits, small, or wide;
+ * wide when bit 6 of the first byte is set), a flow
+ * (raw byte, Euler, or exact) and, for the exact flow, tables that are
+ * either consistent (computed in double by tests/firmware/exact_ref.c for
+ * the decoded system and step) or raw bit patterns, and the call sequence
+ * includes spo_recover and spo_node_applied.
+ *
  * Invariants checked (abort on violation, so libFuzzer reports them):
  *  - spo_init accepts exactly the configurations spo_config_problem accepts,
  *    and every accepted one passes an independent re-check of the bounds
@@ -22,7 +29,12 @@
  *  - every status is a member of spo_status_t;
  *  - packets accepted by spo_receive are conserved: accepted + stale +
  *    queued == OK receives, and the queue never holds more than its length;
- *  - the observer time is the last target that was not behind it.
+ *  - the observer time is the last target that was not behind it;
+ *  - without the divergence flag the estimate is finite and within its
+ *    ranges; the flag is raised only by a flow (spo_advance then returns
+ *    SPO_ERR_DIVERGED), cleared only by a successful spo_recover, and the
+ *    divergence counter never decreases;
+ *  - the per-node applied counts add up to the accepted packets.
  * Work per input is bounded by a budget of Euler sub-steps (an advance of
  * dt costs dt / max_step_us of them), so slow-but-correct inputs do not
  * time out.
@@ -31,6 +43,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "exact_ref.h"
 #include "spo/spo.h"
 
 #define FUZZ_STEP_BUDGET 20000u
@@ -183,6 +196,118 @@ static int bounds_hold(const spo_config_t *c)
             return 0;
         }
     }
+    if (c->flow == (uint8_t)SPO_FLOW_EXACT) {
+        /* the tables the exact flow reads: n_pow pieces cover every remainder */
+        unsigned bits = 0u;
+        uint32_t v = c->max_step_us - 1u;
+        for (; v != 0u; v >>= 1) {
+            bits++;
+        }
+        if (c->n_pow != bits || c->n_pow > SPO_MAX_POW || c->Psi == NULL || c->G == NULL ||
+            (c->n_pow > 0u && (c->Psi_pow == NULL || c->G_pow == NULL))) {
+            return 0;
+        }
+#if defined(SPO_FIXED) && SPO_FIXED
+        if (c->q_rows == NULL) {
+            return 0;
+        }
+        for (j = 0; j < (c->n_pow + 1u) * (nx + nz); j++) {
+            if (c->q_rows[j] < 1u || c->q_rows[j] > 62u) {
+                return 0;
+            }
+        }
+#endif
+    } else if (c->flow != (uint8_t)SPO_FLOW_EULER) {
+        return 0;
+    }
+    return 1;
+}
+
+/* Exact-flow tables for c: consistent ones (exact_ref.c, for the decoded
+ * system, when its blocks are present and n_x + n_z <= 6, with one of a few
+ * steps from 1 us to 20 ms: larger ones cost time, not coverage), or raw
+ * values of the sizes n_pow claims (NULL sometimes). Storage is static. */
+static xr_config_t g_xr;
+unsigned long spo_fuzz_consistent; /* consistent tables built */
+static spo_coef_t g_raw[4][SPO_MAX_POW * SPO_MAX_N * SPO_MAX_M];
+static uint8_t g_rawq[(SPO_MAX_POW + 1u) * SPO_MAX_N];
+
+static void exact_tables(rd_t *r, spo_config_t *c, int consistent, int raw_npow)
+{
+    const size_t n = (size_t)c->n_x + c->n_z, m = (size_t)c->n_u + c->n_ys + c->n_yf;
+    const int dims_ok = c->n_x >= 1u && c->n_x <= SPO_MAX_NX && c->n_z >= 1u &&
+                        c->n_z <= SPO_MAX_NZ && c->n_ys <= SPO_MAX_NY && c->n_yf <= SPO_MAX_NY &&
+                        c->n_u <= SPO_MAX_NU
+#if defined(SPO_FIXED) && SPO_FIXED
+                        && c->q_coef >= 1u && c->q_coef <= 30u && c->q_sig >= 1u && c->q_sig <= 30u
+#endif
+        ;
+    const int blocks = c->A11 && c->A12 && c->A21_e && c->A22_e && (!c->n_u || (c->B1 && c->B2_e)) &&
+                       (!c->n_ys || (c->L1s && c->L2s_e)) && (!c->n_yf || (c->L1f && c->L2f_e));
+    size_t k, i;
+    if (consistent && dims_ok && blocks && n <= 6u) {
+        static const uint32_t steps[8] = {1u, 2u, 7u, 64u, 250u, 1000u, 4096u, 20000u};
+        xr_system_t s;
+        c->max_step_us = steps[rd_u8(r) % 8u];
+        xr_system_of(c, &s);
+        if (xr_make(c, &s, c->max_step_us, &g_xr) == 0) {
+            spo_fuzz_consistent++;
+            c->n_pow = g_xr.cfg.n_pow;
+            c->Psi = g_xr.cfg.Psi;
+            c->G = g_xr.cfg.G;
+            c->Psi_pow = g_xr.cfg.Psi_pow;
+            c->G_pow = g_xr.cfg.G_pow;
+            c->q_rows = g_xr.cfg.q_rows;
+            if (rd_u8(r) == 0x5Au && c->n_pow > 0u) { /* one entry corrupted */
+                g_xr.psi_pow[rd_u8(r) % (n * n)] = rd_scalar(r, 1);
+            }
+            return;
+        }
+    }
+    c->n_pow = raw_npow ? rd_u8(r) : (uint8_t)(rd_u8(r) % (SPO_MAX_POW + 1u));
+    for (k = 0; k < 4u; k++) {
+        for (i = 0; i < sizeof g_raw[k] / sizeof g_raw[k][0]; i++) {
+            g_raw[k][i] = (i < 64u) ? rd_scalar(r, (k & 1u) != 0u) : 0;
+        }
+    }
+    for (i = 0; i < sizeof g_rawq; i++) {
+        g_rawq[i] = (uint8_t)(i < 16u ? rd_u8(r) : 30u);
+    }
+    (void)m;
+    c->Psi = (rd_u8(r) == 0u) ? NULL : g_raw[0];
+    c->G = g_raw[1];
+    c->Psi_pow = g_raw[2];
+    c->G_pow = g_raw[3];
+    c->q_rows = (rd_u8(r) == 0u) ? NULL : g_rawq;
+}
+
+/* Estimate finite and within its ranges. */
+static int estimate_in_range(const spo_observer_t *o, const spo_config_t *c)
+{
+    spo_real_t x[SPO_MAX_NX], z[SPO_MAX_NZ];
+    const spo_status_t st = spo_get_estimate(o, x, SPO_MAX_NX, z, SPO_MAX_NZ);
+    size_t i;
+    if (st != SPO_OK) {
+        return 0;
+    }
+    for (i = 0; i < c->n_x; i++) {
+#if defined(SPO_FIXED) && SPO_FIXED
+        if ((x[i] < 0 ? -(int64_t)x[i] : (int64_t)x[i]) > (int64_t)c->range_x) {
+#else
+        if (!(x[i] <= c->range_x && x[i] >= -c->range_x)) {
+#endif
+            return 0;
+        }
+    }
+    for (i = 0; i < c->n_z; i++) {
+#if defined(SPO_FIXED) && SPO_FIXED
+        if ((z[i] < 0 ? -(int64_t)z[i] : (int64_t)z[i]) > (int64_t)c->range_z) {
+#else
+        if (!(z[i] <= c->range_z && z[i] >= -c->range_z)) {
+#endif
+            return 0;
+        }
+    }
     return 1;
 }
 
@@ -191,6 +316,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 /* Inputs whose configuration spo_init accepted (read by the CMocka replay,
  * tests/firmware/test_fuzz_replay.c, to show that the call sequences ran). */
 unsigned long spo_fuzz_inits_ok;
+unsigned long spo_fuzz_exact_ok; /* of which with the exact flow */
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
@@ -279,10 +405,36 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         c.q_sig = (uint8_t)(rd_u8(&r) % 32u);
         c.q_coef = (uint8_t)(rd_u8(&r) % 32u);
     }
-    c.range_x = c.range_z = c.range_ys = c.range_yf = c.range_u = (spo_real_t)1e30;
+    /* ranges: raw bits (zero, negative, NaN, subnormal...), a plausible range
+     * that signals may exceed, or wide */
+    {
+        const uint8_t rk = (mode & 0x40u) ? 0x02u : rd_u8(&r); /* bit 6 of mode: wide */
+        spo_real_t *const rg[5] = {&c.range_x, &c.range_z, &c.range_ys, &c.range_yf, &c.range_u};
+        for (i = 0; i < 5u; i++) {
+            if ((rk & 0x07u) == 0u) {
+                *rg[i] = rd_scalar(&r, 1);
+            } else if ((rk & 0x07u) == 1u) { /* small and positive: signals will exceed it */
+                const spo_real_t v = rd_scalar(&r, 0);
+                *rg[i] = (v < 0 ? -v : v) + (spo_real_t)1;
+            } else {
 #if defined(SPO_FIXED) && SPO_FIXED
-    c.range_x = c.range_z = c.range_ys = c.range_yf = c.range_u = INT32_MAX;
+                *rg[i] = INT32_MAX;
+#else
+                *rg[i] = (spo_real_t)1e6; /* the largest range a plant file may declare */
 #endif
+            }
+        }
+    }
+    /* flow: raw, Euler, or exact with consistent or raw tables */
+    {
+        const uint8_t fk = rd_u8(&r);
+        c.flow = (fk & 0x0Fu) == 0u   ? rd_u8(&r)
+                 : (fk & 0x0Fu) < 8u ? (uint8_t)SPO_FLOW_EULER
+                                      : (uint8_t)SPO_FLOW_EXACT;
+        if (c.flow == (uint8_t)SPO_FLOW_EXACT) {
+            exact_tables(&r, &c, (fk & 0x30u) != 0u, (fk & 0x40u) != 0u);
+        }
+    }
 
     /* (1) validation and init agree; a rejected init writes nothing */
     problem = spo_config_problem(&c);
@@ -293,18 +445,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     check(valid_status(st));
     check((problem == NULL) == (st == SPO_OK));
     if (st != SPO_OK) {
-        check(st == SPO_ERR_CONFIG);
+        check(st == SPO_ERR_CONFIG || st == SPO_ERR_ABI);
         check(memcmp(&obs, &before, sizeof obs) == 0);
         goto out;
     }
 
     check(bounds_hold(&c));
+    check(estimate_in_range(&obs, &c)); /* x0, z0 validated against the ranges */
     spo_fuzz_inits_ok++;
+    if (c.flow == (uint8_t)SPO_FLOW_EXACT) {
+        spo_fuzz_exact_ok++;
+    }
     /* (2) the call sequence */
     for (ops = 0u; ops < FUZZ_MAX_OPS && r.n > 0u; ops++) {
         const uint8_t op = rd_u8(&r);
-        spo_diag_t d;
-        switch (op % 8u) {
+        spo_diag_t d, d_before;
+        check(spo_get_diag(&obs, &d_before) == SPO_OK);
+        switch (op % 10u) {
         case 0:
         case 1:
         case 2: { /* receive */
@@ -344,8 +501,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             }
             dt = target - t;
             if (dt <= (uint32_t)INT32_MAX) {
-                /* forward: charge the Euler sub-steps, clamp to the budget */
-                uint32_t steps = dt / c.max_step_us + 1u;
+                /* forward: charge the sub-steps (and the exact flow's pieces),
+                 * clamp to the budget */
+                uint32_t steps = dt / c.max_step_us + 1u + c.n_pow;
                 if (steps > budget) {
                     dt = (budget == 0u) ? 0u : (budget - 1u) * c.max_step_us;
                     target = t + dt;
@@ -357,9 +515,44 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             check(valid_status(st));
             if (dt <= (uint32_t)INT32_MAX) {
                 t = target;
+                check(spo_get_diag(&obs, &d) == SPO_OK);
+                /* the flag, raised by the flow, is what the status says (a discarded
+                 * corrupt queue takes precedence) */
+                check(st == SPO_ERR_QUEUE_CORRUPT || (st == SPO_ERR_DIVERGED) == (d.diverged != 0u));
             } else {
                 check(st == SPO_ERR_STALE);
             }
+            break;
+        }
+        case 8: { /* recovery: to x0/z0, or to a given (checked) estimate */
+            const uint8_t kb = rd_u8(&r);
+            spo_real_t x[SPO_MAX_NX], z[SPO_MAX_NZ];
+            for (i = 0; i < SPO_MAX_NX; i++) {
+                x[i] = rd_scalar(&r, (kb & 0x10u) != 0u);
+            }
+            for (i = 0; i < SPO_MAX_NZ; i++) {
+                z[i] = rd_scalar(&r, (kb & 0x20u) != 0u);
+            }
+            st = spo_recover(&obs, (kb & 1u) ? x : NULL, (kb & 2u) ? z : NULL);
+            check(st == SPO_OK || st == SPO_ERR_RANGE || st == SPO_ERR_NONFINITE);
+            check(spo_get_diag(&obs, &d) == SPO_OK);
+            if (st == SPO_OK) {
+                check(d.diverged == 0u && estimate_in_range(&obs, &c));
+            } else {
+                check(d.diverged == d_before.diverged);
+            }
+            break;
+        }
+        case 9: { /* applied counts add up to the accepted packets */
+            uint32_t sum = 0u, at, cnt;
+            uint8_t j;
+            check(spo_get_diag(&obs, &d) == SPO_OK);
+            for (j = 0; j < c.n_nodes; j++) {
+                check(spo_node_applied(&obs, j, &at, &cnt) == SPO_OK);
+                sum += cnt;
+            }
+            check(sum == d.accepted);
+            check(spo_node_applied(&obs, c.n_nodes, &at, &cnt) == SPO_ERR_NODE);
             break;
         }
         case 5: { /* estimate with claimed buffer sizes */
@@ -400,6 +593,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         check(spo_get_diag(&obs, &d) == SPO_OK);
         check(valid_status(d.last_error));
         check(d.t_us == t);
+        check(d.divergences >= d_before.divergences);
+        check(d.diverged <= 1u);
+        check(d.diverged || estimate_in_range(&obs, &c));
+        if (d.diverged && !d_before.diverged) {
+            check(op % 10u == 3u || op % 10u == 4u); /* only a flow raises the flag */
+        }
+        if (!d.diverged && d_before.diverged) {
+            check(op % 10u == 8u); /* only spo_recover clears it */
+        }
         {
             const uint32_t queued = (uint8_t)(obs.head - obs.tail);
             check(queued <= SPO_QUEUE_LEN);

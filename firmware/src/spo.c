@@ -584,6 +584,24 @@ static spo_real_t spo_abs(spo_num_t *num, spo_real_t x)
     return (x < 0) ? spo_s_sub(num, 0, x) : x;
 }
 
+/* The test point flowed without overflow: every value finite (float) and
+ * no saturation (fixed point). */
+static int spo_representable(const spo_config_t *c, const spo_num_t *num, const spo_real_t *a,
+                             const spo_real_t *b)
+{
+    size_t i;
+    for (i = 0; i < spo_n(c); i++) {
+        if (!spo_s_is_finite(a[i]) || !spo_s_is_finite(b[i])) {
+            return 0;
+        }
+    }
+    return num->sat == 0u;
+}
+
+#define SPO_MSG_OVERFLOW                                                                  \
+    SPO_CFG_MSG("Psi/G: a flow of the tables overflows at half the configured ranges "  \
+                "(tables or ranges too large to be represented)")
+
 /* |d| <= (|a| + |b|) / 2^rel_shift + extra + abs_tol, elementwise, where
  * extra is given per element (or NULL). */
 static int spo_close(const spo_config_t *c, spo_num_t *num, const spo_real_t *d,
@@ -610,7 +628,7 @@ static int spo_close(const spo_config_t *c, spo_num_t *num, const spo_real_t *d,
 }
 
 /* Do the tables describe flows of 2^k us and of max_step_us of one linear
- * system, the one of A and M? Checked at the test point w = v = the
+ * system, the one of A and M? Checked at the test point w = v = half the
  * configured ranges (large, in range) with the runtime's own arithmetic:
  *  - chain: one piece of 2^(k+1) us equals two pieces of 2^k us;
  *  - full step: one full step equals the pieces of max_step_us - 1 us,
@@ -636,15 +654,15 @@ static const char *spo_tables_consistent(const spo_config_t *c)
     spo_real_t lsb = 0.0f;
 #endif
     spo_num_init(&num, c);
-    for (i = 0; i < n; i++) {
-        w[i] = (i < c->n_x) ? c->range_x : c->range_z;
+    for (i = 0; i < n; i++) { /* half the ranges: room for the increments */
+        w[i] = spo_s_half((i < c->n_x) ? c->range_x : c->range_z);
 #if !(defined(SPO_FIXED) && SPO_FIXED)
         lsb = (w[i] > lsb) ? w[i] : lsb;
 #endif
     }
     for (i = 0; i < m; i++) {
-        v[i] = (i < c->n_u) ? c->range_u
-                            : (i < (size_t)c->n_u + c->n_ys) ? c->range_ys : c->range_yf;
+        v[i] = spo_s_half((i < c->n_u) ? c->range_u
+                                       : (i < (size_t)c->n_u + c->n_ys) ? c->range_ys : c->range_yf);
     }
 #if !(defined(SPO_FIXED) && SPO_FIXED)
     lsb *= 1.2e-7f; /* one float32 ulp of the largest state */
@@ -658,6 +676,9 @@ static const char *spo_tables_consistent(const spo_config_t *c)
         spo_piece_apply(c, &num, s, v, k);
         spo_diff(c, &num, s, w, b);
         spo_diff(c, &num, a, b, d);
+        if (!spo_representable(c, &num, a, b)) {
+            return SPO_MSG_OVERFLOW;
+        }
         if (!spo_close(c, &num, d, a, b, NULL, 10u, 8 * lsb)) {
             return SPO_CFG_MSG("Psi_pow/G_pow: table k+1 is not twice table k (not 2^k us of one system)");
         }
@@ -675,6 +696,9 @@ static const char *spo_tables_consistent(const spo_config_t *c)
         spo_piece_apply(c, &num, s, v, 0u);
         spo_diff(c, &num, s, w, b);
         spo_diff(c, &num, a, b, d);
+        if (!spo_representable(c, &num, a, b)) {
+            return SPO_MSG_OVERFLOW;
+        }
         if (!spo_close(c, &num, d, a, b, NULL, 10u, (spo_real_t)(4u * (c->n_pow + 2u)) * lsb)) {
             return SPO_CFG_MSG("Psi/G: the full-step table is not max_step_us of the power-of-two tables");
         }
@@ -698,6 +722,9 @@ static const char *spo_tables_consistent(const spo_config_t *c)
         memset(sc, 0, sizeof sc);
         spo_euler_steps(c, &num, s, sc, zero, h1, 1u);
         spo_diff(c, &num, s, b, s2);
+        if (!spo_representable(c, &num, a, b) || !spo_representable(c, &num, s2, s2)) {
+            return SPO_MSG_OVERFLOW;
+        }
         for (i = 0; i < n; i++) {
 #if defined(SPO_FIXED) && SPO_FIXED
             s2[i] = (spo_real_t)(s2[i] / 2);

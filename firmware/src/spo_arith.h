@@ -391,6 +391,9 @@ static inline int spo_s_is_finite(spo_real_t v)
     return 1;
 }
 
+/* v / 2 (v > 0). */
+static inline spo_real_t spo_s_half(spo_real_t v) { return (spo_real_t)(v / 2); }
+
 /* |v| <= range (range > 0). */
 static inline int spo_s_within(spo_real_t v, spo_real_t range)
 {
@@ -562,6 +565,8 @@ static inline int spo_s_is_finite(spo_real_t v)
     memcpy(&bits, &v, sizeof bits);
     return (bits & UINT32_C(0x7F800000)) != UINT32_C(0x7F800000);
 }
+
+static inline spo_real_t spo_s_half(spo_real_t v) { return v * 0.5f; }
 
 /* |v| <= range for finite v (NaN compares false: not within). */
 static inline int spo_s_within(spo_real_t v, spo_real_t range)

@@ -115,12 +115,12 @@ $(OUT)/$(1)/test_property: $(OUT)/$(1)/test_property.o $(OUT)/$(1)/exact_ref.o $
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 # the libFuzzer target's entry point, built by the test compiler
-$(OUT)/$(1)/fuzz_spo.o: $(SPO_DIR)/fuzz/fuzz_spo.c $(SPO_HDRS)
+$(OUT)/$(1)/fuzz_spo.o: $(SPO_DIR)/fuzz/fuzz_spo.c $(HERE)/exact_ref.h $(SPO_HDRS)
 	@mkdir -p $$(@D)
 	$(CC) $(call std_lib,$(1)) $(SPO_WARN) -O1 -g $(call num_flags,$(1)) $(call san_flags,$(1)) \
-	  $(call ql_flags,$(1)) -I$(SPO_INC) -c $$< -o $$@
+	  $(call ql_flags,$(1)) -I$(SPO_INC) -I$(HERE) -c $$< -o $$@
 
-$(OUT)/$(1)/test_fuzz_replay: $(OUT)/$(1)/test_fuzz_replay.o $(OUT)/$(1)/fuzz_spo.o $(OUT)/$(1)/spo.o
+$(OUT)/$(1)/test_fuzz_replay: $(OUT)/$(1)/test_fuzz_replay.o $(OUT)/$(1)/fuzz_spo.o $(OUT)/$(1)/exact_ref.o $(OUT)/$(1)/spo.o
 	$(CC) $(call san_flags,$(1)) $$^ -lcmocka -lm -o $$@
 
 # the library with every port barrier and shared access calling the test's interrupt hook

@@ -177,27 +177,29 @@ static int quantise(const xr_system_t *s, double psi[XR_MAXN][XR_MAXN],
         for (j = 0; j < s->m; j++) {
             l1 += fabs(g[i][j]);
         }
-        q = (l1 == 0.0) ? 62 : (int)ceil(31.0 - log2(l1)) - 1; /* l1 2^q < 2^31 */
-        if (q > 62) {
-            q = 62;
-        }
-        if (q < 1) {
-            return -1;
+        {
+            const double qd = (l1 == 0.0) ? 62.0 : ceil(31.0 - log2(l1)) - 1.0; /* l1 2^q < 2^31 */
+            if (!(qd >= 1.0)) {
+                return -1; /* too large a row (or not finite) */
+            }
+            q = (qd > 62.0) ? 62 : (int)qd;
         }
 #endif
         qrow[i] = (uint8_t)q;
-        for (j = 0; j < s->n; j++) {
+        for (j = 0; j < s->n + s->m; j++) {
+            const double x = (j < s->n) ? psi[i][j] : g[i][j - s->n];
+            spo_coef_t *dst = (j < s->n) ? &qpsi[i * s->n + j] : &qg[i * s->m + j - s->n];
 #if defined(SPO_FIXED) && SPO_FIXED
-            qpsi[i * s->n + j] = (spo_coef_t)llround(ldexp(psi[i][j], q));
+            const double y = ldexp(x, q);
+            if (!(fabs(y) < 2147483647.0)) {
+                return -1; /* not representable (or not finite) */
+            }
+            *dst = (spo_coef_t)llround(y);
 #else
-            qpsi[i * s->n + j] = (spo_coef_t)psi[i][j];
-#endif
-        }
-        for (j = 0; j < s->m; j++) {
-#if defined(SPO_FIXED) && SPO_FIXED
-            qg[i * s->m + j] = (spo_coef_t)llround(ldexp(g[i][j], q));
-#else
-            qg[i * s->m + j] = (spo_coef_t)g[i][j];
+            if (!(fabs(x) <= 3.0e38)) {
+                return -1; /* beyond float32, or not finite */
+            }
+            *dst = (spo_coef_t)x;
 #endif
         }
     }

@@ -17,9 +17,9 @@
 #include "spo_test_util.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
-extern unsigned long spo_fuzz_inits_ok;
+extern unsigned long spo_fuzz_inits_ok, spo_fuzz_exact_ok;
 
-#define REPLAY_INPUTS 12000u
+#define REPLAY_INPUTS 24000u
 #define REPLAY_MAX_LEN 2048u
 
 static volatile uint32_t g_seed;
@@ -51,10 +51,11 @@ static void run_one(uint32_t seed, uint8_t *buf)
     for (i = 0; i < len; i++) {
         buf[i] = (uint8_t)mix(&s);
     }
-    /* Mostly plausible dimensions and partitions (the first byte picks raw
-     * or plausible decoding per group): keep a third of the inputs raw. */
+    /* Mostly plausible dimensions, partitions, timing and ranges (the first
+     * byte picks raw or plausible decoding per group): keep a third of the
+     * inputs raw. */
     if (len > 0u && seed % 3u != 0u) {
-        buf[0] |= 0x15u;
+        buf[0] |= 0x55u;
     }
     g_seed = seed;
     assert_int_equal(LLVMFuzzerTestOneInput(buf, len), 0);
@@ -72,13 +73,16 @@ static void seeded_hostile_inputs_keep_the_fuzz_invariants(void **state)
         return;
     }
     spo_fuzz_inits_ok = 0u;
+    spo_fuzz_exact_ok = 0u;
     for (seed = 1u; seed <= REPLAY_INPUTS; seed++) {
         run_one(seed, buf);
     }
-    print_message("%u inputs, %lu valid configurations driven through call sequences\n",
-                  REPLAY_INPUTS, spo_fuzz_inits_ok);
-    /* not vacuous: a good share reaches the call sequence */
-    assert_true(spo_fuzz_inits_ok > REPLAY_INPUTS / 20u);
+    print_message("%u inputs, %lu valid configurations (%lu with the exact flow) driven through "
+                  "call sequences\n",
+                  REPLAY_INPUTS, spo_fuzz_inits_ok, spo_fuzz_exact_ok);
+    /* not vacuous: a good share reaches the call sequence, both flows */
+    assert_true(spo_fuzz_inits_ok > REPLAY_INPUTS / 50u);
+    assert_true(spo_fuzz_exact_ok > REPLAY_INPUTS / 1000u);
     signal(SIGABRT, SIG_DFL);
 }
 
