@@ -75,9 +75,16 @@ FwInfo firmware_info() {
         f.nodes.push_back({spo_design.nodes[i].channel, spo_design.nodes[i].first, spo_design.nodes[i].count});
     }
     f.max_step_us = spo_design.max_step_us;
+    f.flow = spo_design.flow == SPO_FLOW_EXACT ? "exact" : "euler";
+    f.n_pow = spo_design.n_pow;
     for (int i = 0; i < 3; ++i) f.mati_us[i] = spo_design.mati_us[i];
     f.q_sig = spo_design.q_sig;
     f.q_coef = spo_design.q_coef;
+    f.range_x = from_real(spo_design.range_x);
+    f.range_z = from_real(spo_design.range_z);
+    f.range_ys = from_real(spo_design.range_ys);
+    f.range_yf = from_real(spo_design.range_yf);
+    f.range_u = from_real(spo_design.range_u);
     return f;
 }
 
@@ -100,6 +107,38 @@ int FwObserver::receive(int node, uint32_t t_us, const std::vector<double> &valu
 }
 
 int FwObserver::advance(uint32_t t_us) { return spo_advance(&impl_->obs, t_us); }
+
+FwDiag FwObserver::diag() const {
+    spo_diag_t d;
+    if (spo_get_diag(&impl_->obs, &d) != SPO_OK) throw HarnessError("firmware: spo_get_diag failed");
+    FwDiag f;
+    f.t_us = d.t_us;
+    f.accepted = d.accepted;
+    f.rejected_node = d.rejected_node;
+    f.rejected_length = d.rejected_length;
+    f.rejected_nonfinite = d.rejected_nonfinite;
+    f.rejected_stale = d.rejected_stale;
+    f.queue_overflows = d.queue_overflows;
+    f.saturations = d.saturations;
+    f.mati_exceeded_mask = d.mati_exceeded_mask;
+    f.rejected_range = d.rejected_range;
+    f.divergences = d.divergences;
+    f.diverged = d.diverged != 0u;
+    f.last_error = static_cast<int>(d.last_error);
+    return f;
+}
+
+std::vector<FwApplied> FwObserver::applied() const {
+    std::vector<FwApplied> out(spo_design.n_nodes);
+    for (unsigned j = 0; j < spo_design.n_nodes; ++j) {
+        if (spo_node_applied(&impl_->obs, static_cast<uint8_t>(j), &out[j].t_us, &out[j].count) != SPO_OK) {
+            throw HarnessError("firmware: spo_node_applied failed");
+        }
+    }
+    return out;
+}
+
+int FwObserver::recover() { return spo_recover(&impl_->obs, nullptr, nullptr); }
 
 void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     const spo_observer_t *o = &impl_->obs;
