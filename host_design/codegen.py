@@ -252,7 +252,7 @@ def exact_step_us(plant: Plant, tau_miati_f: float) -> int | None:
     `firmware.step_us` if given; else the largest power of two of microseconds not above
     tau_miati_f (at most 2^19 us): flows between two packets then take at most one full
     step and a few power-of-two pieces. Accuracy does not depend on it (the flow is
-    exact); cost and table flash do (docs/firmware.md, "How to choose").
+    exact); cost and table flash do (docs/firmware.md, "Flows", "Step").
     """
     if plant.firmware.flow != "exact":
         return None

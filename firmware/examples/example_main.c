@@ -71,7 +71,12 @@ int main(void)
             __asm__ volatile("wfi");
         }
         seen = g_ticks;
-        (void)spo_advance(&g_observer, TIMER_US); /* SPO_ERR_STALE: counted, continue */
+        if (spo_advance(&g_observer, TIMER_US) == SPO_ERR_DIVERGED) {
+            /* the estimate is non-finite or beyond its range: restart it from the
+             * configured initial estimate (the episode stays counted in the
+             * diagnostics); SPO_ERR_STALE and the like are counted, continue */
+            (void)spo_recover(&g_observer, NULL, NULL);
+        }
         (void)spo_get_estimate(&g_observer, g_x, SPO_MAX_NX, g_z, SPO_MAX_NZ);
         if (spo_get_diag(&g_observer, &diag) == SPO_OK && diag.mati_exceeded_mask != 0u) {
             /* a node is silent longer than its MATI: the bound no longer holds */
