@@ -280,3 +280,39 @@ def test_generated_header_matches_contract(paper):
     assert "spo_design_L2s_e[2] = {-0.625f, -0.625f}" in c
     q = paper["doc"]["fixed"]["q_coef"]
     assert f"spo_design_L2s_e[2] = {{{round(-0.625 * 2**q)}, {round(-0.625 * 2**q)}}}" in c
+
+
+@pytest.mark.parametrize(
+    ("table", "fragment"),
+    [
+        ('flow = "rk4"', "firmware.flow"),
+        ('flow = "exact"\nstep_us = 0', "firmware.step_us"),
+        ('flow = "exact"\nstep_us = 1000001', "firmware.step_us"),
+        ('flow = "exact"\nstep_us = 2.5', "firmware.step_us"),
+        ('flow = "exact"\nsubsteps = 3', "firmware.substeps"),
+    ],
+)
+def test_firmware_table_is_validated_and_names_the_field(tmp_path, table, fragment):
+    from host_design.errors import PlantFileError
+    from host_design.plant import load_plant
+
+    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[firmware]\n" + table + "\n")
+    with pytest.raises(PlantFileError) as err:
+        load_plant(bad)
+    assert fragment in str(err.value)
+
+
+def test_exact_step_and_report_follow_the_firmware_table(paper_exact, tmp_path):
+    from host_design.codegen import exact_step_us
+    from host_design.plant import load_plant
+
+    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
+    f = tmp_path / "p.toml"
+    f.write_text(text + '\n[firmware]\nflow = "exact"\nstep_us = 1000\n')
+    assert exact_step_us(load_plant(f), 0.0036) == 1000
+    assert exact_step_us(paper_exact["plant"], 0.0036) == 2048  # 2^11 <= 3.6 ms < 2^12
+    report = (paper_exact["out"] / "report.md").read_text()
+    fl = paper_exact["doc"]["flow"]
+    assert f"- flow: exact, step {fl['step_us']} us, {fl['n_pow']} power-of-two tables" in report
