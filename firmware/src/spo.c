@@ -268,7 +268,7 @@ static void spo_matvec(spo_num_t *num, spo_acc_t *d, const spo_acc_t *d0, size_t
  * old w before any state moves. Rows go four at a time through spo_s_dot4
  * (each group's x and z parts), with the row pointers found once. */
 static void spo_euler_steps(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
-                            const spo_acc_t *force, spo_step_t h, uint32_t count)
+                            const spo_acc_t *force, spo_step_t h, uint32_t count, int sat)
 {
     const size_t nx = c->n_x, nz = c->n_z, n = nx + nz, n4 = n & ~(size_t)3u;
     const spo_coef_t *P[SPO_MAX_N], *Q[SPO_MAX_N];
@@ -280,11 +280,12 @@ static void spo_euler_steps(const spo_config_t *c, spo_num_t *num, spo_real_t *w
     for (; count > 0u; count--) {
         spo_acc_t d[SPO_MAX_N];
         for (i = 0; i < n4; i += 4u) {
-            spo_s_dot4(num, d + i, force + i, P[i], P[i + 1u], P[i + 2u], P[i + 3u], w, nx, 1);
-            spo_s_dot4(num, d + i, d + i, Q[i], Q[i + 1u], Q[i + 2u], Q[i + 3u], w + nx, nz, 1);
+            spo_s_dot4(num, d + i, force + i, P[i], P[i + 1u], P[i + 2u], P[i + 3u], w, nx, sat);
+            spo_s_dot4(num, d + i, d + i, Q[i], Q[i + 1u], Q[i + 2u], Q[i + 3u], w + nx, nz, sat);
         }
         for (; i < n; i++) {
-            d[i] = spo_s_dot1(num, spo_s_dot1(num, force[i], P[i], w, nx, 1), Q[i], w + nx, nz, 1);
+            d[i] = spo_s_dot1(num, spo_s_dot1(num, force[i], P[i], w, nx, sat), Q[i], w + nx, nz,
+                              sat);
         }
         for (i = 0; i < n4; i += 4u) {
             w[i] = spo_s_euler(num, w[i], &wc[i], d[i], h);
@@ -367,7 +368,7 @@ static const uint8_t *spo_qrows(const spo_config_t *c, size_t k)
  *    2^k us; the pieces commute (functions of the same A), so the result is
  *    the exact flow of dt_us whatever their order. */
 static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
-                           const spo_real_t *v, const spo_acc_t *force, uint32_t dt_us)
+                           const spo_real_t *v, const spo_acc_t *force, uint32_t dt_us, int sat)
 {
     const uint32_t max_step = c->max_step_us;
     uint32_t left = dt_us;
@@ -396,10 +397,10 @@ static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w,
         }
         if (full > 0u) {
             /* the full step in seconds is converted once, not per step */
-            spo_euler_steps(c, num, w, wc, force, spo_s_step(max_step), full);
+            spo_euler_steps(c, num, w, wc, force, spo_s_step(max_step), full, sat);
         }
         if (left > 0u) {
-            spo_euler_steps(c, num, w, wc, force, spo_s_step(left), 1u);
+            spo_euler_steps(c, num, w, wc, force, spo_s_step(left), 1u, sat);
         }
     }
 }
@@ -434,6 +435,45 @@ static void spo_update_forcing(spo_observer_t *obs, spo_num_t *num)
 {
     spo_forcing(obs->cfg, num, obs->v, obs->c, obs->u_hat, obs->ys_hat, obs->yos_hat,
                 obs->yf_hat, obs->yof_hat);
+    if (obs->euler_bounded) {
+        size_t i;
+        for (i = 0; i < spo_n(obs->cfg); i++) {
+            obs->c[i] = spo_s_acc_clamp62(num, obs->c[i]);
+        }
+    }
+}
+
+/* Fixed point, Euler: can the derivative rows be summed without saturation
+ * checks? Every row of [A11 A12] / [A21_e A22_e] with integer sum < 2^31
+ * makes |A w| < 2^62 for any int32 state, and the forcing is clamped to
+ * 2^62, so the sum stays below 2^63. */
+static uint8_t spo_euler_rows_bounded(const spo_config_t *c)
+{
+#if defined(SPO_FIXED) && SPO_FIXED
+    const size_t nx = c->n_x, nz = c->n_z;
+    size_t i, j;
+    if (c->flow != (uint8_t)SPO_FLOW_EULER) {
+        return 0u;
+    }
+    for (i = 0; i < nx + nz; i++) {
+        const spo_coef_t *p = (i < nx) ? c->A11 + i * nx : c->A21_e + (i - nx) * nx;
+        const spo_coef_t *q = (i < nx) ? c->A12 + i * nz : c->A22_e + (i - nx) * nz;
+        uint64_t l1 = 0u;
+        for (j = 0; j < nx; j++) {
+            l1 += spo_s_mag(p[j]);
+        }
+        for (j = 0; j < nz; j++) {
+            l1 += spo_s_mag(q[j]);
+        }
+        if (l1 >= (UINT64_C(1) << 31)) {
+            return 0u;
+        }
+    }
+    return 1u;
+#else
+    (void)c;
+    return 0u;
+#endif
 }
 
 /* The estimate is usable: finite and within range_x / range_z. */
@@ -716,11 +756,11 @@ static const char *spo_tables_consistent(const spo_config_t *c)
         }
         memcpy(s, w, n * sizeof *s);
         memset(sc, 0, sizeof sc);
-        spo_euler_steps(c, &num, s, sc, force, h1, 1u);
+        spo_euler_steps(c, &num, s, sc, force, h1, 1u, 1);
         spo_diff(c, &num, s, w, b);
         memcpy(s, b, n * sizeof *s); /* s2 = h A b / 2 */
         memset(sc, 0, sizeof sc);
-        spo_euler_steps(c, &num, s, sc, zero, h1, 1u);
+        spo_euler_steps(c, &num, s, sc, zero, h1, 1u, 1);
         spo_diff(c, &num, s, b, s2);
         if (!spo_representable(c, &num, a, b) || !spo_representable(c, &num, s2, s2)) {
             return SPO_MSG_OVERFLOW;
@@ -905,7 +945,8 @@ static void spo_flow(spo_observer_t *obs, spo_num_t *num, uint32_t dt_us)
 {
     uint8_t j;
     if (dt_us > 0u) {
-        spo_flow_state(obs->cfg, num, obs->w, obs->wc, obs->v, obs->c, dt_us);
+        spo_flow_state(obs->cfg, num, obs->w, obs->wc, obs->v, obs->c, dt_us,
+                       !obs->euler_bounded);
     }
     if (!obs->main.diverged && !spo_state_ok(obs->cfg, obs->w)) {
         obs->main.diverged = 1u;
@@ -986,6 +1027,7 @@ spo_status_t spo_init(spo_observer_t *obs, const spo_config_t *cfg, uint32_t t0_
         SPO_SHARED_INIT(&obs->rx[i].errors, 0u);
         SPO_SHARED_INIT(&obs->rx[i].last_error, (uint32_t)SPO_OK);
     }
+    obs->euler_bounded = spo_euler_rows_bounded(cfg);
     /* Held values start at zero, so the forcing does too. */
     spo_num_init(&num, cfg);
     spo_update_forcing(obs, &num);

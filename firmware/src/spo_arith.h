@@ -224,6 +224,17 @@ static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t
     return sat ? spo_s_dot_sat(num, a, p, x, cols) : spo_s_dot(num, a, p, x, cols);
 }
 
+/* acc clamped to [-2^62, 2^62] (counted): the forcing of a bounded Euler row. */
+static inline spo_acc_t spo_s_acc_clamp62(spo_num_t *num, spo_acc_t acc)
+{
+    const int64_t lim = INT64_C(1) << 62;
+    if (acc > lim || acc < -lim) {
+        spo_num_sat(num);
+        return (acc > 0) ? lim : -lim;
+    }
+    return acc;
+}
+
 /* Clamp a signed magnitude to int32, counting saturation. */
 static inline spo_real_t spo_s_clamp(spo_num_t *num, int neg, uint64_t mag)
 {
@@ -289,35 +300,43 @@ static inline spo_step_t spo_s_step(uint32_t dt_us)
  * the residue carried forward, s + *comp 2^-31 follows the exact Euler
  * recurrence up to 2^-31 LSB per step and s is within half an LSB of it.
  *
- * The exact increment |d| h / 2^S (S = 31 + q_coef, 32..61) is formed from
- * 32-bit halves of |d| so that no intermediate exceeds 2^64:
- *   |d| = dh 2^32 + dl,  A = dh h < 2^62,  B = dl h < 2^63
- *   Y = (A mod 2^(S-32)) 2^32 + B < 2^61 + 2^63
- *   integer part  I = (A >> (S-32)) + (Y >> S)       (<= 2^62 + 2^2)
- *   fraction      F = (Y mod 2^S) >> q_coef          (Q31 of an LSB, truncated)
+ * The exact product P = |d| h (< 2^94) is formed as three 32-bit words from
+ * the two products of h with the halves of |d| (spo_umul32: no 64 x 64
+ * multiply, no 64-bit variable shift, which the Cortex-M0+ lacks). With
+ * S = 31 + q_coef = 32 + t, t = q_coef - 1 in 0..29:
+ *   integer part  I = P >> S            (the words p2:p1 shifted by t)
+ *   fraction      F = (P mod 2^S) >> q_coef  (31 bits: Q31 of an LSB, truncated)
  * Then with r = +/-F + *comp (|r| < 1.5 2^31) the step is I +/- k, where
  * k = round(r / 2^31) in {-1, 0, 1} (ties away from zero), and the new
- * residue is r - k 2^31. The state saturates to int32 (counted); the
- * residue of a saturated state is cleared. */
+ * residue is r - k 2^31. I >= 2^32 saturates whatever s is; otherwise
+ * s +/- I + k is formed in int64. The state saturates to int32 (counted);
+ * the residue of a saturated state is cleared. */
 static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
                                      spo_step_t h)
 {
     const uint64_t mag = spo_s_mag64(d);
-    const unsigned int shift = 31u + num->q_coef;
-    const unsigned int hi_shift = shift - 32u;
-    const uint64_t a = spo_umul32((uint32_t)(mag >> 32), h);
-    const uint64_t b = spo_umul32((uint32_t)(mag & UINT64_C(0xFFFFFFFF)), h);
-    const uint64_t y = ((a & ((UINT64_C(1) << hi_shift) - 1u)) << 32) + b;
-    const uint64_t ipart = (a >> hi_shift) + (y >> shift);
-    const int64_t fpart = (int64_t)((y & ((UINT64_C(1) << shift) - 1u)) >> num->q_coef);
-    const int64_t r = ((d < 0) ? -fpart : fpart) + (int64_t)*comp;
+    const uint64_t lo = spo_umul32((uint32_t)mag, h);         /* b1:b0 */
+    const uint64_t hi = spo_umul32((uint32_t)(mag >> 32), h); /* a1:a0 */
+    const uint32_t p0 = (uint32_t)lo;
+    const uint32_t p1 = (uint32_t)(lo >> 32) + (uint32_t)hi;
+    const uint32_t p2 = (uint32_t)(hi >> 32) + ((p1 < (uint32_t)hi) ? 1u : 0u);
+    const unsigned int t = num->q_coef - 1u;
+    const uint32_t ih = (t == 0u) ? p2 : (p2 >> t);
+    const uint32_t il = (t == 0u) ? p1 : ((p1 >> t) | (p2 << (32u - t)));
+    const uint32_t f = ((t == 0u) ? 0u : ((p1 & ((UINT32_C(1) << t) - 1u)) << (31u - t))) |
+                       (p0 >> (t + 1u));
+    const int64_t r = ((d < 0) ? -(int64_t)f : (int64_t)f) + (int64_t)*comp;
     const int64_t one = INT64_C(1) << 31, half = INT64_C(1) << 30;
     const int64_t k = (r >= half) ? 1 : ((r <= -half) ? -1 : 0);
-    /* ipart <= 2^62 + 4: s +/- ipart + k fits in int64. */
-    const int64_t next =
-        ((d < 0) ? ((int64_t)s - (int64_t)ipart) : ((int64_t)s + (int64_t)ipart)) + k;
     const uint32_t sat_before = num->sat;
-    const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    spo_real_t out;
+    if (ih != 0u) { /* |increment| >= 2^32 LSB: saturates */
+        out = spo_s_clamp(num, d < 0, UINT64_C(1) << 32);
+    } else {
+        const int64_t next =
+            ((d < 0) ? ((int64_t)s - (int64_t)il) : ((int64_t)s + (int64_t)il)) + k;
+        out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    }
     *comp = (num->sat == sat_before) ? (spo_real_t)(r - k * one) : 0;
     return out;
 }
@@ -500,6 +519,12 @@ static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t
 {
     (void)sat;
     return spo_s_dot(num, a, p, x, cols);
+}
+
+static inline spo_acc_t spo_s_acc_clamp62(spo_num_t *num, spo_acc_t acc)
+{
+    (void)num;
+    return acc;
 }
 
 /* Float has no saturation: the same dot product. */

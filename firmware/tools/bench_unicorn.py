@@ -121,6 +121,7 @@ class Costs:
     init: int
     stack: int
     size: int
+    stack_init: int = 0  # bytes, spo_init (the exact-flow table checks)
     first_step: int = 0  # a flow of one full step, over advance0 (with the per-flow setup)
     first_piece: int = 0  # a flow of 1 us: one piece / one remainder step, over advance0
 
@@ -138,7 +139,7 @@ def measure(elf: str, index: int, block: int, step: int) -> Costs:
     p3 = ok(m.call("bench_advance", t + 4), "spo_advance (3 us)")
     s1 = ok(m.call("bench_advance", t + 4 + step), "spo_advance (1 step)")
     size = m.syms["g_obs"][1]
-    calls = (init, empty, recv, jump, one, many, p1, p3)
+    calls = (empty, recv, jump, one, many, p1, p3, s1)
     return Costs(
         receive=recv.instructions,
         step=(many.instructions - one.instructions) / (K_STEPS - 1),
@@ -148,6 +149,7 @@ def measure(elf: str, index: int, block: int, step: int) -> Costs:
         init=init.instructions,
         stack=max(c.stack for c in calls),
         size=size,
+        stack_init=init.stack,
         first_step=s1.instructions - empty.instructions,
         first_piece=p1.instructions - empty.instructions,
     )
@@ -160,7 +162,7 @@ def bench(label: str, elf: str) -> list[str]:
         rows.append(
             f"| {label:<8} | {name:<9} | {flow:<5} | {step:>5} | {c.receive:>7} | {c.step:>6.0f} "
             f"| {c.piece:>6.0f} | {c.jump:>6} | {c.advance0:>8} | {c.init:>7} | {c.stack:>5} "
-            f"| {c.size:>6} |"
+            f"| {c.stack_init:>5} | {c.size:>6} |"
         )
     return rows
 
@@ -172,11 +174,11 @@ def main(argv: list[str]) -> int:
     print("Instructions per call on the unicorn Cortex-M4 model (all builds -O2)")
     print(
         "| build    | config    | flow  | step  | receive | step   | piece  | jump   | advance0 "
-        "| init    | stack | sizeof |"
+        "| init    | stack | stack init | sizeof |"
     )
     print(
         "|----------|-----------|-------|-------|---------|--------|--------|--------|----------"
-        "|---------|-------|--------|"
+        "|---------|-------|-------|--------|"
     )
     for spec in argv:
         label, _, elf = spec.partition("=")
@@ -190,7 +192,8 @@ def main(argv: list[str]) -> int:
     )
     print("jump: extra cost of spo_advance applying one queued packet (drain, jump, forcing).")
     print(
-        "advance0: spo_advance with an empty queue and no time elapsed. stack: bytes, deepest call."
+        "advance0: spo_advance with an empty queue and no time elapsed. stack: bytes, deepest "
+        "run-time call (receive, advance); stack init: spo_init, which checks the tables."
     )
     print(
         "sizeof: bytes of spo_observer_t with the default capacities (SPO_MAX_* = 10/10/10/4/16/8)."

@@ -272,6 +272,10 @@ typedef struct spo_observer {
      * G(max_step_us) v (see spo_config_t). */
     spo_real_t v[SPO_MAX_M];
     spo_acc_t c[SPO_MAX_N];
+    /* Fixed point, Euler: every row of [A11 A12] and [A21_e A22_e] has an
+     * integer sum below 2^31, so a derivative (forcing kept within 2^62)
+     * cannot overflow and is summed without saturation checks. */
+    uint8_t euler_bounded;
     uint32_t age_us[SPO_MAX_NODES]; /* time since node's last reception, saturating */
     uint32_t applied_us[SPO_MAX_NODES];  /* stamp of the node's last applied packet */
     uint32_t applied_seq[SPO_MAX_NODES]; /* packets of the node applied, mod 2^32 */
