@@ -565,6 +565,39 @@ static void new_counters_saturate_and_applied_sequence_wraps(void **state)
     assert_int_equal(diag_of(&o).divergences, UINT32_MAX);
 }
 
+#if SPO_TEST_FIXED
+/* The paper configuration, whose Euler rows are bounded (small A), with
+ * gains at INT32_MAX: the forcing of the three held terms exceeds 2^62, is
+ * clamped there and counted; the derivative still cannot overflow (UBSan
+ * in the -san builds); the state clamps and is reported as a divergence. */
+static const spo_coef_t big2[] = {INT32_MAX, INT32_MAX};
+
+static void unbounded_forcing_of_bounded_euler_rows_is_clamped_and_counted(void **state)
+{
+    spo_config_t c = paper_cfg;
+    const spo_real_t y[1] = {to_real(PAPER_RANGE)}, yf[1] = {to_real(-PAPER_RANGE)};
+    spo_observer_t o;
+    spo_diag_t d;
+    (void)state;
+    c.B1 = big2;
+    c.L1s = big2;
+    c.L1f = big2;
+    assert_int_equal(spo_init(&o, &c, 0u), SPO_OK);
+    assert_int_equal(o.euler_bounded, 1u); /* white box: the fast path is taken */
+    assert_int_equal(spo_receive(&o, PAPER_NODE_INPUT, 10u, y, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, PAPER_NODE_SLOW, 20u, y, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, PAPER_NODE_FAST, 30u, y, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 40u), SPO_OK);
+    assert_true(o.c[1] == INT64_C(1) << 62); /* B1 u + L1s r_s + L1f r_f, clamped */
+    assert_true(diag_of(&o).saturations > 0u);
+    assert_int_equal(spo_receive(&o, PAPER_NODE_FAST, 50u, yf, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 5000u), SPO_ERR_DIVERGED);
+    d = diag_of(&o);
+    assert_int_equal(d.diverged, 1u);
+    assert_int_equal(o.w[1], INT32_MAX);
+}
+#endif
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -584,6 +617,9 @@ int main(void)
         cmocka_unit_test(configuration_of_another_abi_is_refused_before_anything_is_written),
         cmocka_unit_test(node_applied_counts_only_packets_that_took_effect),
         cmocka_unit_test(new_counters_saturate_and_applied_sequence_wraps),
+#if SPO_TEST_FIXED
+        cmocka_unit_test(unbounded_forcing_of_bounded_euler_rows_is_clamped_and_counted),
+#endif
     };
     return cmocka_run_group_tests_name(SPO_TEST_VARIANT, tests, NULL, NULL);
 }
