@@ -64,13 +64,12 @@ static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
     return a + b;
 }
 
-/* Exact 32 x 32 -> 64 bit products. ARMv6-M (Cortex-M0/M0+) has only a
- * 32-bit MULS, and GCC turns a 64-bit product into a call to __aeabi_lmul
- * (a 64 x 64 multiply); four 16 x 16 products of the halves are cheaper and
- * inline. Elsewhere the compiler's own widening multiply (UMULL / SMULL, one
- * instruction on ARMv7-M) is used. All arithmetic is on unsigned values, so
- * nothing is implementation-defined; the signed product is the unsigned one
- * minus the two's complement corrections, modulo 2^64. */
+/* Exact 32 x 32 -> 64 bit unsigned product. ARMv6-M (Cortex-M0/M0+) has
+ * only a 32-bit MULS, and GCC turns a 64-bit product into a call to
+ * __aeabi_lmul (a 64 x 64 multiply); for the unsigned operands of
+ * spo_s_euler four 16 x 16 products of the halves, inline, are cheaper
+ * (paper example, Euler step: 1405 instructions against 1547). Elsewhere the
+ * compiler's widening multiply (UMULL, one instruction on ARMv7-M). */
 static inline uint64_t spo_umul32(uint32_t a, uint32_t b)
 {
 #if defined(__ARM_ARCH_6M__)
@@ -86,18 +85,13 @@ static inline uint64_t spo_umul32(uint32_t a, uint32_t b)
 #endif
 }
 
-/* c * s as the two's complement bit pattern of the exact int64 product. */
+/* c * s as the two's complement bit pattern of the exact int64 product
+ * (|c s| <= 2^62; the conversion to uint64 is modular, so defined). The
+ * compiler's signed product (SMULL on ARMv7-M, __aeabi_lmul on ARMv6-M)
+ * measured cheaper than the halves above plus sign corrections on both. */
 static inline uint64_t spo_smul32(int32_t c, int32_t s)
 {
-    const uint32_t uc = (uint32_t)c, us = (uint32_t)s;
-    uint64_t p = spo_umul32(uc, us);
-    if (c < 0) {
-        p -= (uint64_t)us << 32;
-    }
-    if (s < 0) {
-        p -= (uint64_t)uc << 32;
-    }
-    return p;
+    return (uint64_t)((int64_t)c * (int64_t)s);
 }
 
 /* Two's complement bits -> int64 without implementation-defined conversion. */
@@ -110,7 +104,7 @@ static inline int64_t spo_s_from_bits(uint64_t v)
  * the addition saturates (counted). */
 static inline spo_acc_t spo_s_mac(spo_num_t *num, spo_acc_t acc, spo_coef_t c, spo_real_t s)
 {
-    return spo_s_acc_add(num, acc, spo_s_from_bits(spo_smul32(c, s)));
+    return spo_s_acc_add(num, acc, (int64_t)c * (int64_t)s);
 }
 
 /* acc + sum_k r[k] v[k] with every addition saturating (counted): the Euler
