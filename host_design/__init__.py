@@ -26,7 +26,7 @@ from host_design.errors import (
     PlantFileError,
     SolverError,
 )
-from host_design.plant import Node, Options, Plant
+from host_design.plant import FirmwareOptions, Node, Options, Plant
 from host_design.result import Certificate, Design
 from host_design.schema import DesignDocument, read_design_json
 
@@ -37,6 +37,7 @@ __all__ = [
     "DesignDocument",
     "DesignError",
     "DesignJsonError",
+    "FirmwareOptions",
     "InfeasibleError",
     "Node",
     "NumericalError",

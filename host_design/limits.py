@@ -1,8 +1,9 @@
 """The firmware's limits, read from its public header ``firmware/include/spo/spo.h``.
 
 spo.h is the one definition of the capacities an observer instance is sized by
-(``SPO_MAX_NX`` ...) and of the largest Euler step ``spo_init`` accepts
-(``SPO_MAX_STEP_LIMIT_US``). The design tool needs the same numbers to refuse a
+(``SPO_MAX_NX`` ...), of the largest flow step ``spo_init`` accepts
+(``SPO_MAX_STEP_LIMIT_US``) and of the exact flow's table limits (``SPO_MAX_POW``,
+``SPO_MAX_Q_TABLE``). The design tool needs the same numbers to refuse a
 plant the firmware cannot hold, so it reads them from the header instead of
 keeping a copy; the generated configuration repeats the check at compile time
 (static assertions against the spo.h it is compiled with, which may override
@@ -28,6 +29,8 @@ MACROS = {
     "SPO_MAX_NODES": "max_nodes",
     "SPO_MAX_NODE_LEN": "max_node_len",
     "SPO_MAX_STEP_LIMIT_US": "max_step_us",
+    "SPO_MAX_POW": "max_pow",
+    "SPO_MAX_Q_TABLE": "max_q_table",
 }
 _DEFINE = re.compile(
     r"^[ \t]*#[ \t]*define[ \t]+(SPO_MAX_\w+)[ \t]+"
@@ -53,7 +56,11 @@ class FirmwareLimits:
     max_node_len : int
         Largest number of values one packet carries.
     max_step_us : int
-        Largest Euler step ``max_step_us`` spo_init accepts, microseconds.
+        Largest flow step ``max_step_us`` spo_init accepts, microseconds.
+    max_pow : int
+        Largest number of power-of-two tables ``n_pow`` of the exact flow.
+    max_q_table : int
+        Largest fractional bits of an exact-flow table row (fixed point).
     """
 
     max_nx: int
@@ -63,6 +70,8 @@ class FirmwareLimits:
     max_nodes: int
     max_node_len: int
     max_step_us: int
+    max_pow: int
+    max_q_table: int
 
 
 def read_limits(header: Path = SPO_H) -> FirmwareLimits:

@@ -18,6 +18,7 @@ from host_design.codegen import generate
 from host_design.plant import MATRICES
 
 if TYPE_CHECKING:
+    from host_design.codegen import FlowConfig
     from host_design.paper import PaperComparison
     from host_design.result import Design, InitialComparison
 
@@ -107,12 +108,44 @@ def design_document(d: Design) -> dict[str, Any]:
             "q_sig": d.fixed.q_sig, "q_coef": d.fixed.q_coef, "sig_range": d.fixed.sig_range,
             "coef_max": d.fixed.coef_max, "max_rel_quant_error": d.fixed.max_rel_quant_error,
         },
+        "flow": _flow_section(d.flow),
         "ranges": dict(plant.ranges),
         "search": {"evaluations": d.search.evaluations, "objective": d.search.objective,
                    "score": d.search.score},
     }  # fmt: skip
     cleaned: dict[str, Any] = _clean(doc)
     return cleaned
+
+
+_NO_TABLES: dict[str, float | None] = {
+    "max_rel_row_quant_error": None,
+    "drift_bound_per_s": None,
+    "piece_error_bound": None,
+}
+
+
+def _flow_section(flow: FlowConfig) -> dict[str, Any]:
+    """design.json ``flow``: the same keys for both flows; the Euler flow has no tables,
+    so its table sizes are 0 and its table quantisation figures null."""
+    q = flow.quantisation
+
+    def figures(build: str) -> dict[str, float | None]:
+        if q is None:
+            return dict(_NO_TABLES)
+        return {
+            "max_rel_row_quant_error": q[build].max_rel_row_quant_error,
+            "drift_bound_per_s": q[build].drift_bound_per_s,
+            "piece_error_bound": q[build].piece_error_bound,
+        }
+
+    return {
+        "kind": flow.kind,
+        "step_us": flow.step_us,
+        "n_pow": flow.n_pow,
+        "table_bytes": flow.table_bytes,
+        "table_bytes_fixed": flow.table_bytes_fixed,
+        "quantisation": {build: figures(build) for build in ("float32", "fixed")},
+    }
 
 
 def design_json(d: Design) -> str:
@@ -122,9 +155,8 @@ def design_json(d: Design) -> str:
 
 def firmware_sources(d: Design) -> dict[str, str]:
     """spo_design.h and spo_design.c (host_design.codegen) of a design."""
-    fw = d.firmware
     header, source = generate(
-        d.plant, dict(d.config), d.fixed, fw.max_step_us, fw.mati_us, d.json_sha256()
+        d.plant, d.config, d.fixed, d.flow, d.firmware.mati_us, d.json_sha256()
     )
     return {"spo_design.h": header, "spo_design.c": source}
 
@@ -204,6 +236,20 @@ def _initial_lines(cmp: InitialComparison, d: Design) -> list[str]:
     ]
 
 
+def _flow_lines(flow: FlowConfig) -> list[str]:
+    q = flow.quantisation
+    if flow.tables is None or q is None:
+        return [f"- flow: Euler sub-steps of {flow.step_us} us"]
+    qf, qq = q["float32"], q["fixed"]
+    return [
+        f"- flow: exact, step {flow.step_us} us, {flow.n_pow} power-of-two tables, "
+        f"{flow.table_bytes} B of tables (fixed point {flow.table_bytes_fixed} B)",
+        f"- table quantisation: largest relative row error {qf.max_rel_row_quant_error:.2e} "
+        f"(float32), {qq.max_rel_row_quant_error:.2e} (fixed); state drift bound at full "
+        f"range {qf.drift_bound_per_s:.2e} / {qq.drift_bound_per_s:.2e} per s",
+    ]
+
+
 def report_md(d: Design) -> str:
     """The text of report.md."""
     plant = d.plant
@@ -275,6 +321,7 @@ def report_md(d: Design) -> str:
         f"{doc['euler']['recommended_step_s']:.4g} s",
         f"- fixed point: q_sig = {doc['fixed']['q_sig']}, q_coef = {doc['fixed']['q_coef']} "
         f"(largest coefficient {doc['fixed']['coef_max']:.4g})",
+        *_flow_lines(d.flow),
         "",
         "## Appendix constants",
         "",

@@ -40,6 +40,8 @@ PROTOCOLS = ("single", "round_robin", "tod")
 OBJECTIVES = ("eps_T", "gamma", "tau_mati_s", "mati", "noise")
 # Certificate methods (theory.md A16): "auto" issues the better of the two.
 METHODS = ("auto", "direct", "singular_perturbation")
+# The firmware's flows between receptions (spo_flow_t of spo.h, docs/firmware.md "Flows").
+FLOWS = ("euler", "exact")
 
 # Capacities of the firmware, read from firmware/include/spo/spo.h (host_design.limits).
 FIRMWARE = read_limits()
@@ -50,7 +52,7 @@ MAX_NU, MAX_NODES, MAX_NODE_LEN = FIRMWARE.max_nu, FIRMWARE.max_nodes, FIRMWARE.
 MAX_ENTRY = 1e9
 
 _TOP_KEYS = {"name", "epsilon", *MATRICES, "node", "protocol", "timing", "gains", "design"}
-_TOP_KEYS |= {"ranges", "x0", "z0", "note"}
+_TOP_KEYS |= {"ranges", "x0", "z0", "note", "firmware"}
 _PARAM_RE = re.compile(r"^\s*([+-]?)\s*(?:([0-9.eE+-]+)\s*\*\s*)?([A-Za-z_][A-Za-z0-9_]*)\s*$")
 _PLAIN_KEY = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
@@ -305,6 +307,55 @@ class Options:
 
 
 @dataclass(frozen=True)
+class FirmwareOptions:
+    """The firmware's flow between receptions (the ``[firmware]`` table).
+
+    Every value is validated on construction (:class:`PlantFileError` naming
+    ``firmware.<key>``), whether it comes from a plant file or from Python.
+
+    Attributes
+    ----------
+    flow : str
+        ``"euler"`` (explicit Euler sub-steps, the default) or ``"exact"`` (the
+        matrix-exponential tables of the exact flow, docs/firmware.md "Flows").
+    step_us : int or None
+        The exact flow's full step in microseconds, 1..SPO_MAX_STEP_LIMIT_US of
+        spo.h; None: chosen by the tool (the largest power of two not above
+        tau_miati_f). Used by the exact flow only: the Euler step follows from the
+        plant's stability (design.json ``euler``).
+    """
+
+    flow: str = "euler"
+    step_us: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.flow not in FLOWS:
+            raise PlantFileError(
+                "firmware.flow", f"must be one of {list(FLOWS)}, got {_show(self.flow)}"
+            )
+        step = self.step_us
+        if step is not None:
+            limit = FIRMWARE.max_step_us
+            if not isinstance(step, int) or isinstance(step, bool) or not 1 <= step <= limit:
+                raise PlantFileError(
+                    "firmware.step_us", f"must be an integer in 1..{limit}, got {_show(step)}"
+                )
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any]) -> FirmwareOptions:
+        """Options from a ``[firmware]`` table; unknown keys are errors."""
+        if not isinstance(table, Mapping):
+            raise PlantFileError("firmware", "must be a table")
+        allowed = [f.name for f in fields(cls)]
+        unknown = sorted(set(map(str, table)) - set(allowed))
+        if unknown:
+            raise PlantFileError(
+                f"firmware.{_key(unknown[0])}", f"unknown key (allowed: {allowed})"
+            )
+        return cls(**dict(table))
+
+
+@dataclass(frozen=True)
 class Plant:
     """A validated plant.
 
@@ -337,6 +388,8 @@ class Plant:
         Initial estimates (None: zero).
     note : str
         Free text copied to design.json and report.md.
+    firmware : FirmwareOptions
+        The firmware's flow between receptions and its step (``[firmware]``).
     """
 
     name: str
@@ -353,6 +406,7 @@ class Plant:
     x0: np.ndarray | None
     z0: np.ndarray | None
     note: str = ""
+    firmware: FirmwareOptions = field(default_factory=FirmwareOptions)
 
     @property
     def n_x(self) -> int:
@@ -453,6 +507,7 @@ class Plant:
         ranges: Mapping[str, float] | None = None,
         x0: Any = None,
         z0: Any = None,
+        firmware: FirmwareOptions | Mapping[str, Any] | None = None,
     ) -> Plant:
         """A plant from matrices (numpy arrays or lists of rows) and keyword arguments.
 
@@ -487,6 +542,9 @@ class Plant:
             Largest magnitudes of ``x z y_s y_f u`` (default 10 each).
         x0, z0 : array_like, optional
             Initial estimates.
+        firmware : FirmwareOptions or Mapping, optional
+            The firmware's flow (a :class:`FirmwareOptions` or a ``[firmware]``
+            table, e.g. ``{"flow": "exact"}``); default: the Euler flow.
 
         Returns
         -------
@@ -540,6 +598,14 @@ class Plant:
             doc["design"] = options
         if ranges is not None:
             doc["ranges"] = ranges
+        if isinstance(firmware, FirmwareOptions):
+            doc["firmware"] = {
+                f.name: getattr(firmware, f.name)
+                for f in fields(FirmwareOptions)
+                if getattr(firmware, f.name) is not None
+            }
+        elif firmware is not None:
+            doc["firmware"] = firmware
         for k, v in (("x0", x0), ("z0", z0)):
             if v is not None:
                 doc[k] = np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
@@ -875,6 +941,7 @@ def parse_plant(doc: Mapping[str, Any], default_name: str = "plant") -> Plant:
     x0 = None if "x0" not in doc else _readonly(_matrix([doc["x0"]], "x0", (1, nx))[0].copy())
     z0 = None if "z0" not in doc else _readonly(_matrix([doc["z0"]], "z0", (1, nz))[0].copy())
     note = _free_text(doc.get("note", ""), "note")
+    firmware = FirmwareOptions.from_table(doc.get("firmware", {}))
     return Plant(
         name=name,
         epsilon=eps,
@@ -890,6 +957,7 @@ def parse_plant(doc: Mapping[str, Any], default_name: str = "plant") -> Plant:
         x0=x0,
         z0=z0,
         note=note,
+        firmware=firmware,
     )
 
 

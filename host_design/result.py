@@ -8,7 +8,8 @@ header) and :meth:`Design.write` (all of them into a directory, atomically).
 
 Everything a rendering prints is computed here, once, when the design is
 assembled (:func:`assemble`): the MATIs of the issued certificate, the Euler
-step, the firmware's microsecond timing, the fixed-point format. The
+step, the firmware's flow (Euler, or the exact flow's tables and their
+quantisation figures), its microsecond timing, the fixed-point format. The
 rendering modules (output.py, codegen.py, modelgen.py) only format.
 """
 
@@ -24,7 +25,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_design.appendix import Appendix
-from host_design.codegen import FixedFormat, config_arrays, fixed_format
+from host_design.codegen import (
+    FixedFormat,
+    FlowConfig,
+    config_arrays,
+    exact_step_us,
+    firmware_flow,
+    fixed_format,
+)
 from host_design.errors import DesignError, NumericalError, PlantFileError
 from host_design.lmi import LMIResult
 from host_design.matrices import ErrorMatrices
@@ -181,6 +189,9 @@ class Design:
         Largest stable and recommended Euler step.
     firmware : FirmwareTiming
         The configuration's step and MATIs in microseconds.
+    flow : FlowConfig
+        The firmware's flow between receptions (the plant's ``firmware.flow``):
+        its step and, for the exact flow, the tables and their quantisation error.
     config : Mapping[str, numpy.ndarray]
         The coefficient arrays of spo_config_t (fast rows divided by epsilon).
     fixed : FixedFormat
@@ -215,6 +226,7 @@ class Design:
     timing: Timing
     euler: EulerStep
     firmware: FirmwareTiming
+    flow: FlowConfig
     config: Mapping[str, np.ndarray]
     fixed: FixedFormat
     a11f_max_real_eig: float
@@ -318,14 +330,18 @@ def euler_steps(plant: Plant, tau_miati_f: float) -> EulerStep:
     return EulerStep(float(h_max), float(rec))
 
 
-def firmware_timing(timing: Timing, euler: EulerStep, eps: float | None = None) -> FirmwareTiming:
+def firmware_timing(
+    timing: Timing, euler: EulerStep, eps: float | None = None, step_us: int | None = None
+) -> FirmwareTiming:
     """max_step_us and mati_us of spo_config_t, checked against what the firmware accepts.
 
     The firmware counts microseconds in uint32 and rejects max_step_us outside
     1..SPO_MAX_STEP_LIMIT_US (spo.h) and a zero MATI. A recommended step above the
     limit is lowered to it (a smaller Euler step stays stable); a step or a MATI
     below 1 us cannot be represented and is an error rather than a silently
-    rounded (unstable, or rejected) configuration.
+    rounded (unstable, or rejected) configuration. ``step_us`` replaces the Euler
+    step: the exact flow's full step (codegen.exact_step_us, already within the
+    limit), whose accuracy does not depend on the Euler stability of the plant.
     """
     mati: list[int] = []
     for key in ("tau_mati_s", "tau_mati_f", "tau_mati_u"):
@@ -344,6 +360,8 @@ def firmware_timing(timing: Timing, euler: EulerStep, eps: float | None = None) 
                 f"counter ({UINT32_MAX} us)"
             )
         mati.append(us)
+    if step_us is not None:
+        return FirmwareTiming(step_us, (mati[0], mati[1], mati[2]))
     step = euler.recommended_step_s
     limit = FIRMWARE.max_step_us
     step_us = math.floor(step * 1e6) if math.isfinite(step) else limit
@@ -447,7 +465,8 @@ def assemble(
             f"{eps:g}: the Euler step of the flow matrix (fast rows divided by epsilon) "
             f"cannot be computed ({exc})",
         ) from None
-    fw = firmware_timing(timing, euler, eps)
+    fw = firmware_timing(timing, euler, eps, exact_step_us(plant, timing.tau_miati_f))
+    flow = firmware_flow(plant, arrays, fw.max_step_us)
     em = point.em
     for record in (em, point.slow, point.fast):
         _readonly(record)
@@ -474,6 +493,7 @@ def assemble(
         timing=timing,
         euler=euler,
         firmware=fw,
+        flow=flow,
         config=arrays,
         fixed=fmt,
         a11f_max_real_eig=float(np.max(np.linalg.eigvals(em.A11f).real)),

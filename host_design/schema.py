@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from host_design.errors import DesignJsonError
-from host_design.plant import CHANNELS, GAINS, MATRICES, PROTOCOLS
+from host_design.plant import CHANNELS, FIRMWARE, FLOWS, GAINS, MATRICES, PROTOCOLS
 from host_design.reading import ReadRefused, read_limited
 
 MAX_BYTES = 16 << 20  # a design of the firmware's largest size is about 100 kB
@@ -92,6 +92,9 @@ _PROTOCOL = {
     "kind": Text(PROTOCOLS), "nodes": Integer(1, 255), "a_W": _N, "abar_W": _N,
     "lambda": _N, "M": _N,
 }  # fmt: skip
+# null for the Euler flow, which has no tables
+_TABLE_QUANT = {k: _N for k in ("max_rel_row_quant_error", "drift_bound_per_s",
+                                "piece_error_bound")}  # fmt: skip
 _CONDITION = {"lambda_max": _N, "margin": _N, "solver": Text(), "P_min_eig": _N}
 _APPENDIX = (
     "eta_s1 eta_s2 eta_s3 eta_11 eta_12 a_Vs_v1 a_Vs_v2 a_s a_f a_Vs abar_Vs a_Vf abar_Vf "
@@ -152,6 +155,10 @@ SCHEMA: dict[str, Spec] = {
     "euler": {"max_stable_step_s": _N, "recommended_step_s": _N},
     "fixed": {"q_sig": Integer(0, 31), "q_coef": Integer(0, 31), "sig_range": _N,
               "coef_max": _N, "max_rel_quant_error": _N},
+    "flow": {"kind": Text(FLOWS), "step_us": Integer(1, FIRMWARE.max_step_us),
+             "n_pow": Integer(0, FIRMWARE.max_pow), "table_bytes": Integer(0, 2**53),
+             "table_bytes_fixed": Integer(0, 2**53),
+             "quantisation": {b: _TABLE_QUANT for b in ("float32", "fixed")}},
     "ranges": {k: _N for k in ("x", "z", "y_s", "y_f", "u")},
     "search": {"evaluations": Integer(0, 2**53), "objective": Text(), "score": _N},
 }  # fmt: skip

@@ -64,11 +64,169 @@ static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
     return a + b;
 }
 
+/* Exact 32 x 32 -> 64 bit unsigned product. ARMv6-M (Cortex-M0/M0+) has
+ * only a 32-bit MULS, and GCC turns a 64-bit product into a call to
+ * __aeabi_lmul (a 64 x 64 multiply); for the unsigned operands of
+ * spo_s_euler four 16 x 16 products of the halves, inline, are cheaper
+ * (paper example, Euler step: 1405 instructions against 1547). Elsewhere the
+ * compiler's widening multiply (UMULL, one instruction on ARMv7-M). */
+static inline uint64_t spo_umul32(uint32_t a, uint32_t b)
+{
+#if defined(__ARM_ARCH_6M__)
+    const uint32_t al = a & 0xFFFFu, ah = a >> 16, bl = b & 0xFFFFu, bh = b >> 16;
+    const uint32_t ll = al * bl, lh = al * bh, hl = ah * bl;
+    const uint32_t mid = lh + hl; /* may carry out of 32 bits */
+    const uint32_t carry = (mid < lh) ? 0x10000u : 0u;
+    const uint32_t lo = ll + (mid << 16);
+    const uint32_t hi = ah * bh + (mid >> 16) + carry + ((lo < ll) ? 1u : 0u);
+    return ((uint64_t)hi << 32) | lo;
+#else
+    return (uint64_t)a * b;
+#endif
+}
+
+/* c * s as the two's complement bit pattern of the exact int64 product
+ * (|c s| <= 2^62; the conversion to uint64 is modular, so defined). The
+ * compiler's signed product (SMULL on ARMv7-M, __aeabi_lmul on ARMv6-M)
+ * measured cheaper than the halves above plus sign corrections on both. */
+static inline uint64_t spo_smul32(int32_t c, int32_t s)
+{
+    return (uint64_t)((int64_t)c * (int64_t)s);
+}
+
+/* Two's complement bits -> int64 without implementation-defined conversion. */
+static inline int64_t spo_s_from_bits(uint64_t v)
+{
+    return (v <= (uint64_t)INT64_MAX) ? (int64_t)v : -(int64_t)(UINT64_MAX - v) - 1;
+}
+
 /* acc + c * s. The product of two int32 is exact in int64 (|c s| <= 2^62);
- * the addition saturates. */
+ * the addition saturates (counted). */
 static inline spo_acc_t spo_s_mac(spo_num_t *num, spo_acc_t acc, spo_coef_t c, spo_real_t s)
 {
     return spo_s_acc_add(num, acc, (int64_t)c * (int64_t)s);
+}
+
+/* acc + sum_k r[k] v[k] with every addition saturating (counted): the Euler
+ * flow's derivative, whose coefficients are not bounded by the configuration
+ * checks (one Q format, any int32 value). */
+static inline spo_acc_t spo_s_dot_sat(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
+                                      const spo_real_t *v, size_t n)
+{
+    size_t k;
+    for (k = 0; k < n; k++) {
+        acc = spo_s_mac(num, acc, r[k], v[k]);
+    }
+    return acc;
+}
+
+/* acc + sum_k r[k] v[k] without saturation checks, for the exact flow's
+ * tables: spo_init requires sum_k |r[k]| <= 2^32 - 1 over a whole table row
+ * (Psi and G together), so with |v[k]| <= 2^31 the row's sum stays below
+ * 2^63 in magnitude. The sum is formed modulo 2^64 (defined behaviour);
+ * being below 2^63 it is the exact result.
+ *
+ * On ARMv6-M the loop is written in assembly (27 instructions per product
+ * and sum instead of about 50 from C): with a = ah 2^16 + al, b = bh 2^16 +
+ * bl (ah, bh signed, al, bl unsigned 16-bit), a b = ah bh 2^32 + (ah bl +
+ * al bh) 2^16 + al bl, where each of the four 16 x 16 products fits 32 bits;
+ * the two middle ones are added as sign-extended 48-bit values. The result
+ * is the same modular sum as the C loop, which -DSPO_NO_ASM selects and
+ * size-optimised builds (-Os, where GCC cannot spare the eight low
+ * registers the loop needs) use. */
+static inline spo_acc_t spo_s_dot(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
+                                  const spo_real_t *v, size_t n)
+{
+    uint64_t a = (uint64_t)acc;
+    (void)num;
+#if defined(__GNUC__) && defined(__ARM_ARCH_6M__) && !defined(__OPTIMIZE_SIZE__) && \
+    !defined(SPO_NO_ASM)
+    if (n > 0u) {
+        uint32_t lo = (uint32_t)a, hi = (uint32_t)(a >> 32), t;
+        const spo_coef_t *end = r + n;
+        /* GCC emits Thumb-1 inline assembly in divided syntax: switch. */
+        __asm__ volatile(".syntax unified\n\t"
+                         "1:\n\t"
+                         "ldmia %[r]!, {r4}\n\t"
+                         "ldmia %[v]!, {r5}\n\t"
+                         "asrs r6, r4, #16\n\t"
+                         "uxth r4, r4\n\t"
+                         "asrs r7, r5, #16\n\t"
+                         "uxth r5, r5\n\t"
+                         "mov %[t], r6\n\t"
+                         "muls r6, r7\n\t"
+                         "adds %[hi], %[hi], r6\n\t"
+                         "muls r7, r4\n\t"
+                         "muls r4, r5\n\t"
+                         "mov r6, %[t]\n\t"
+                         "muls r5, r6\n\t"
+                         "movs r6, #0\n\t"
+                         "adds %[lo], %[lo], r4\n\t"
+                         "adcs %[hi], r6\n\t"
+                         "lsls r6, r5, #16\n\t"
+                         "asrs r5, r5, #16\n\t"
+                         "adds %[lo], %[lo], r6\n\t"
+                         "adcs %[hi], r5\n\t"
+                         "lsls r6, r7, #16\n\t"
+                         "asrs r7, r7, #16\n\t"
+                         "adds %[lo], %[lo], r6\n\t"
+                         "adcs %[hi], r7\n\t"
+                         "cmp %[r], %[end]\n\t"
+                         "bne 1b\n\t"
+                         ".syntax divided"
+                         : [r] "+l"(r), [v] "+l"(v), [lo] "+l"(lo), [hi] "+l"(hi),
+                           [t] "=&h"(t) /* scratch: a high register */
+                         : [end] "h"(end)
+                         : "r4", "r5", "r6", "r7", "cc", "memory");
+        a = ((uint64_t)hi << 32) | lo;
+    }
+#else
+    {
+        size_t k;
+        for (k = 0; k < n; k++) {
+            a += spo_smul32(r[k], v[k]);
+        }
+    }
+#endif
+    return spo_s_from_bits(a);
+}
+
+/* a[r] = a_in[r] + p_r . x over `cols` columns for the four rows r = 0..3
+ * (a may be a_in), one row at a time (on a Cortex-M0+ one int64 accumulator already takes two of the
+ * eight low registers); `sat` selects the saturating sums (Euler) or the
+ * plain ones of spo_s_dot (exact tables, rows bounded by spo_init). */
+static inline void spo_s_dot4(spo_num_t *num, spo_acc_t *a, const spo_acc_t *a0,
+                              const spo_coef_t *p0, const spo_coef_t *p1, const spo_coef_t *p2,
+                              const spo_coef_t *p3, const spo_real_t *x, size_t cols, int sat)
+{
+    if (sat) {
+        a[0] = spo_s_dot_sat(num, a0[0], p0, x, cols);
+        a[1] = spo_s_dot_sat(num, a0[1], p1, x, cols);
+        a[2] = spo_s_dot_sat(num, a0[2], p2, x, cols);
+        a[3] = spo_s_dot_sat(num, a0[3], p3, x, cols);
+    } else {
+        a[0] = spo_s_dot(num, a0[0], p0, x, cols);
+        a[1] = spo_s_dot(num, a0[1], p1, x, cols);
+        a[2] = spo_s_dot(num, a0[2], p2, x, cols);
+        a[3] = spo_s_dot(num, a0[3], p3, x, cols);
+    }
+}
+
+static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t *p,
+                                   const spo_real_t *x, size_t cols, int sat)
+{
+    return sat ? spo_s_dot_sat(num, a, p, x, cols) : spo_s_dot(num, a, p, x, cols);
+}
+
+/* acc clamped to [-2^62, 2^62] (counted): the forcing of a bounded Euler row. */
+static inline spo_acc_t spo_s_acc_clamp62(spo_num_t *num, spo_acc_t acc)
+{
+    const int64_t lim = INT64_C(1) << 62;
+    if (acc > lim || acc < -lim) {
+        spo_num_sat(num);
+        return (acc > 0) ? lim : -lim;
+    }
+    return acc;
 }
 
 /* Clamp a signed magnitude to int32, counting saturation. */
@@ -111,6 +269,13 @@ static inline spo_real_t spo_s_sub(spo_num_t *num, spo_real_t a, spo_real_t b)
     return spo_s_clamp(num, d < 0, spo_s_mag64(d));
 }
 
+/* a + b in Q(q_sig), saturating to int32. */
+static inline spo_real_t spo_s_add(spo_num_t *num, spo_real_t a, spo_real_t b)
+{
+    const int64_t d = (int64_t)a + (int64_t)b;
+    return spo_s_clamp(num, d < 0, spo_s_mag64(d));
+}
+
 /* Euler step in seconds from microseconds, 0 < dt_us <= 1e6 (checked by
  * spo_init through max_step_us). Rounded to nearest; exact to 2^-31 s. */
 static inline spo_step_t spo_s_step(uint32_t dt_us)
@@ -129,37 +294,107 @@ static inline spo_step_t spo_s_step(uint32_t dt_us)
  * the residue carried forward, s + *comp 2^-31 follows the exact Euler
  * recurrence up to 2^-31 LSB per step and s is within half an LSB of it.
  *
- * The exact increment |d| h / 2^S (S = 31 + q_coef, 32..61) is formed from
- * 32-bit halves of |d| so that no intermediate exceeds 2^64:
- *   |d| = dh 2^32 + dl,  A = dh h < 2^62,  B = dl h < 2^63
- *   Y = (A mod 2^(S-32)) 2^32 + B < 2^61 + 2^63
- *   integer part  I = (A >> (S-32)) + (Y >> S)       (<= 2^62 + 2^2)
- *   fraction      F = (Y mod 2^S) >> q_coef          (Q31 of an LSB, truncated)
+ * The exact product P = |d| h (< 2^94) is formed as three 32-bit words from
+ * the two products of h with the halves of |d| (spo_umul32: no 64 x 64
+ * multiply, no 64-bit variable shift, which the Cortex-M0+ lacks). With
+ * S = 31 + q_coef = 32 + t, t = q_coef - 1 in 0..29:
+ *   integer part  I = P >> S            (the words p2:p1 shifted by t)
+ *   fraction      F = (P mod 2^S) >> q_coef  (31 bits: Q31 of an LSB, truncated)
  * Then with r = +/-F + *comp (|r| < 1.5 2^31) the step is I +/- k, where
  * k = round(r / 2^31) in {-1, 0, 1} (ties away from zero), and the new
- * residue is r - k 2^31. The state saturates to int32 (counted); the
- * residue of a saturated state is cleared. */
+ * residue is r - k 2^31. I >= 2^32 saturates whatever s is; otherwise
+ * s +/- I + k is formed in int64. The state saturates to int32 (counted);
+ * the residue of a saturated state is cleared. */
 static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
                                      spo_step_t h)
 {
     const uint64_t mag = spo_s_mag64(d);
-    const unsigned int shift = 31u + num->q_coef;
-    const unsigned int hi_shift = shift - 32u;
-    const uint64_t a = (mag >> 32) * (uint64_t)h;
-    const uint64_t b = (mag & UINT64_C(0xFFFFFFFF)) * (uint64_t)h;
-    const uint64_t y = ((a & ((UINT64_C(1) << hi_shift) - 1u)) << 32) + b;
-    const uint64_t ipart = (a >> hi_shift) + (y >> shift);
-    const int64_t fpart = (int64_t)((y & ((UINT64_C(1) << shift) - 1u)) >> num->q_coef);
-    const int64_t r = ((d < 0) ? -fpart : fpart) + (int64_t)*comp;
+    const uint64_t lo = spo_umul32((uint32_t)mag, h);         /* b1:b0 */
+    const uint64_t hi = spo_umul32((uint32_t)(mag >> 32), h); /* a1:a0 */
+    const uint32_t p0 = (uint32_t)lo;
+    const uint32_t p1 = (uint32_t)(lo >> 32) + (uint32_t)hi;
+    const uint32_t p2 = (uint32_t)(hi >> 32) + ((p1 < (uint32_t)hi) ? 1u : 0u);
+    const unsigned int t = num->q_coef - 1u;
+    const uint32_t ih = (t == 0u) ? p2 : (p2 >> t);
+    const uint32_t il = (t == 0u) ? p1 : ((p1 >> t) | (p2 << (32u - t)));
+    const uint32_t f = ((t == 0u) ? 0u : ((p1 & ((UINT32_C(1) << t) - 1u)) << (31u - t))) |
+                       (p0 >> (t + 1u));
+    const int64_t r = ((d < 0) ? -(int64_t)f : (int64_t)f) + (int64_t)*comp;
     const int64_t one = INT64_C(1) << 31, half = INT64_C(1) << 30;
     const int64_t k = (r >= half) ? 1 : ((r <= -half) ? -1 : 0);
-    /* ipart <= 2^62 + 4: s +/- ipart + k fits in int64. */
-    const int64_t next =
-        ((d < 0) ? ((int64_t)s - (int64_t)ipart) : ((int64_t)s + (int64_t)ipart)) + k;
     const uint32_t sat_before = num->sat;
-    const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    spo_real_t out;
+    if (ih != 0u) { /* |increment| >= 2^32 LSB: saturates */
+        out = spo_s_clamp(num, d < 0, UINT64_C(1) << 32);
+    } else {
+        const int64_t next =
+            ((d < 0) ? ((int64_t)s - (int64_t)il) : ((int64_t)s + (int64_t)il)) + k;
+        out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+    }
     *comp = (num->sat == sat_before) ? (spo_real_t)(r - k * one) : 0;
     return out;
+}
+
+/* Arithmetic (flooring) right shift of an int32 by 0..31, without the
+ * implementation-defined shift of a negative value. */
+static inline uint32_t spo_s_asr32(uint32_t x, unsigned int sh)
+{
+    return ((x & UINT32_C(0x80000000)) != 0u) ? ~(~x >> sh) : (x >> sh);
+}
+
+/* s + acc / 2^q with error feedback, for the exact flow: acc is the
+ * increment in Q(q_sig + q) (int64, |acc| < 2^63), 1 <= q <= 62, *comp the
+ * carried residue of s in units of 2^-31 LSB, -2^30 <= *comp < 2^30.
+ *
+ *   I = floor(acc / 2^q), F = acc - I 2^q in [0, 2^q),
+ *   f = floor(F 2^31 / 2^q) in [0, 2^31)  (exact for q <= 31),
+ *   r = f + *comp, k = (r >= 2^30), *comp' = r - k 2^31, s' = s + I + k,
+ *
+ * so s + *comp 2^-31 advances by acc / 2^q up to the truncation of f
+ * (< 2^-31 LSB per update) and s stays within half an LSB of it. Formed on
+ * the 32-bit halves of acc (the Cortex-M0+ has no 64-bit shifts): for
+ * q >= 32, |I| < 2^31. The state saturates to int32 (counted; residue
+ * cleared). */
+static inline spo_real_t spo_s_inc(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t acc,
+                                   unsigned int q)
+{
+    const uint64_t u = (uint64_t)acc;
+    const uint32_t lo = (uint32_t)u, hi = (uint32_t)(u >> 32);
+    uint32_t f;
+    int64_t next;
+    int64_t r;
+    if (q >= 32u) {
+        const unsigned int sh = q - 32u; /* 0..30 */
+        const uint32_t ih = spo_s_asr32(hi, sh); /* I, as int32 bits */
+        const uint32_t fh = hi & ((UINT32_C(1) << sh) - 1u);
+        f = (fh << (31u - sh)) | (lo >> (sh + 1u));
+        next = (int64_t)s + (((ih & UINT32_C(0x80000000)) != 0u) ? -(int64_t)(~ih) - 1
+                                                                 : (int64_t)ih);
+    } else {
+        /* I = acc >> q on 64 bits: high word asr q, low word funnelled */
+        const uint32_t ih = spo_s_asr32(hi, q);
+        const uint32_t il = (lo >> q) | (hi << (32u - q));
+        const uint64_t iu = ((uint64_t)ih << 32) | il;
+        f = (lo & ((UINT32_C(1) << q) - 1u)) << (31u - q);
+        next = (int64_t)s + spo_s_from_bits(iu); /* |I| <= 2^62 */
+    }
+    r = (int64_t)f + (int64_t)*comp;
+    if (r >= (INT64_C(1) << 30)) {
+        r -= INT64_C(1) << 31;
+        next += 1;
+    }
+    {
+        const uint32_t sat_before = num->sat;
+        const spo_real_t out = spo_s_clamp(num, next < 0, spo_s_mag64(next));
+        *comp = (num->sat == sat_before) ? (spo_real_t)r : 0;
+        return out;
+    }
+}
+
+/* |v| as an unsigned magnitude (|INT32_MIN| = 2^31 is representable). */
+static inline uint32_t spo_s_mag(spo_real_t v)
+{
+    return (v < 0) ? (0u - (uint32_t)v) : (uint32_t)v;
 }
 
 /* Fixed-point values have no NaN/Inf. */
@@ -167,6 +402,15 @@ static inline int spo_s_is_finite(spo_real_t v)
 {
     (void)v;
     return 1;
+}
+
+/* v / 2 (v > 0). */
+static inline spo_real_t spo_s_half(spo_real_t v) { return (spo_real_t)(v / 2); }
+
+/* |v| <= range (range > 0). */
+static inline int spo_s_within(spo_real_t v, spo_real_t range)
+{
+    return spo_s_mag(v) <= (uint32_t)range;
 }
 
 #else /* float32 */
@@ -181,10 +425,107 @@ static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
     return a + b;
 }
 
+/* acc + c * s, fused (one rounding) where the FPU has a fused multiply-add
+ * (Cortex-M4F VFMA: one instruction instead of VMUL + VADD), else two
+ * roundings. Either is within the error the float tests allow. */
+#if defined(__GNUC__) && (defined(__ARM_FEATURE_FMA) || defined(__FMA__))
+#define SPO_FMAF(acc, c, s) __builtin_fmaf((c), (s), (acc))
+#else
+#define SPO_FMAF(acc, c, s) ((acc) + (c) * (s))
+#endif
+
 static inline spo_acc_t spo_s_mac(spo_num_t *num, spo_acc_t acc, spo_coef_t c, spo_real_t s)
 {
     (void)num;
-    return acc + c * s;
+    return SPO_FMAF(acc, c, s);
+}
+
+static inline spo_acc_t spo_s_dot(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
+                                  const spo_real_t *v, size_t n)
+{
+    size_t k;
+    (void)num;
+    for (k = 0; k < n; k++) {
+        acc = SPO_FMAF(acc, r[k], v[k]);
+    }
+    return acc;
+}
+
+/* a[r] += p_r . x over `cols` columns for the four rows r = 0..3: each x[j]
+ * is loaded once per four products and the four sums stay in FPU
+ * registers. On an ARMv7E-M FPU (Cortex-M4F/M7) two columns per iteration
+ * go through an assembly loop that loads each row's pair with one VLDMIA,
+ * which C cannot express; it performs exactly the C loop's fused
+ * multiply-adds in the same order, so both give the same bits.
+ * -DSPO_NO_ASM selects the C loop. a[r] = a_in[r] + p_r . x (a may be a_in). */
+static inline void spo_s_dot4(spo_num_t *num, spo_acc_t *a, const spo_acc_t *a_in,
+                              const spo_coef_t *p0, const spo_coef_t *p1, const spo_coef_t *p2,
+                              const spo_coef_t *p3, const spo_real_t *x, size_t cols, int sat)
+{
+    float a0 = a_in[0], a1 = a_in[1], a2 = a_in[2], a3 = a_in[3];
+    size_t n = cols;
+    (void)num;
+    (void)sat;
+#if defined(__GNUC__) && defined(__ARM_ARCH_7EM__) && defined(__ARM_FP) && \
+    defined(__ARM_FEATURE_FMA) && !defined(SPO_NO_ASM)
+    if (n >= 2u) {
+        size_t k = n / 2u;
+        n -= 2u * k;
+        __asm__ volatile("1:\n\t"
+                         "vldmia %[x]!, {s0-s1}\n\t"
+                         "vldmia %[p0]!, {s2-s3}\n\t"
+                         "vldmia %[p1]!, {s4-s5}\n\t"
+                         "vldmia %[p2]!, {s6-s7}\n\t"
+                         "vldmia %[p3]!, {s8-s9}\n\t"
+                         "vfma.f32 %[a0], s2, s0\n\t"
+                         "vfma.f32 %[a1], s4, s0\n\t"
+                         "vfma.f32 %[a2], s6, s0\n\t"
+                         "vfma.f32 %[a3], s8, s0\n\t"
+                         "vfma.f32 %[a0], s3, s1\n\t"
+                         "vfma.f32 %[a1], s5, s1\n\t"
+                         "vfma.f32 %[a2], s7, s1\n\t"
+                         "vfma.f32 %[a3], s9, s1\n\t"
+                         "subs %[k], %[k], #1\n\t"
+                         "bne 1b"
+                         : [a0] "+t"(a0), [a1] "+t"(a1), [a2] "+t"(a2), [a3] "+t"(a3),
+                           [p0] "+r"(p0), [p1] "+r"(p1), [p2] "+r"(p2), [p3] "+r"(p3),
+                           [x] "+r"(x), [k] "+r"(k)
+                         :
+                         : "s0", "s1", "s2", "s3", "s4", "s5", "s6", "s7", "s8", "s9", "cc",
+                           "memory");
+    }
+#endif
+    for (; n > 0u; n--) {
+        const float v = *x++;
+        a0 = SPO_FMAF(a0, *p0++, v);
+        a1 = SPO_FMAF(a1, *p1++, v);
+        a2 = SPO_FMAF(a2, *p2++, v);
+        a3 = SPO_FMAF(a3, *p3++, v);
+    }
+    a[0] = a0;
+    a[1] = a1;
+    a[2] = a2;
+    a[3] = a3;
+}
+
+static inline spo_acc_t spo_s_dot1(spo_num_t *num, spo_acc_t a, const spo_coef_t *p,
+                                   const spo_real_t *x, size_t cols, int sat)
+{
+    (void)sat;
+    return spo_s_dot(num, a, p, x, cols);
+}
+
+static inline spo_acc_t spo_s_acc_clamp62(spo_num_t *num, spo_acc_t acc)
+{
+    (void)num;
+    return acc;
+}
+
+/* Float has no saturation: the same dot product. */
+static inline spo_acc_t spo_s_dot_sat(spo_num_t *num, spo_acc_t acc, const spo_coef_t *r,
+                                      const spo_real_t *v, size_t n)
+{
+    return spo_s_dot(num, acc, r, v, n);
 }
 
 static inline spo_real_t spo_s_acc_to_real(spo_num_t *num, spo_acc_t acc)
@@ -199,6 +540,12 @@ static inline spo_real_t spo_s_sub(spo_num_t *num, spo_real_t a, spo_real_t b)
     return a - b;
 }
 
+static inline spo_real_t spo_s_add(spo_num_t *num, spo_real_t a, spo_real_t b)
+{
+    (void)num;
+    return a + b;
+}
+
 static inline spo_step_t spo_s_step(uint32_t dt_us) { return (float)dt_us * 1e-6f; }
 
 /* s + h * d with Kahan compensation: *comp carries the low-order part lost
@@ -209,9 +556,22 @@ static inline spo_step_t spo_s_step(uint32_t dt_us) { return (float)dt_us * 1e-6
 static inline spo_real_t spo_s_euler(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t d,
                                      spo_step_t h)
 {
-    const float inc = h * d - *comp;
+    const float inc = SPO_FMAF(-*comp, h, d);
     const float t = s + inc;
     (void)num;
+    *comp = (t - s) - inc;
+    return t;
+}
+
+/* s + inc with Kahan compensation, for the exact flow (inc is already the
+ * increment over the step); q is unused. */
+static inline spo_real_t spo_s_inc(spo_num_t *num, spo_real_t s, spo_real_t *comp, spo_acc_t acc,
+                                   unsigned int q)
+{
+    const float inc = acc - *comp;
+    const float t = s + inc;
+    (void)num;
+    (void)q;
     *comp = (t - s) - inc;
     return t;
 }
@@ -223,6 +583,14 @@ static inline int spo_s_is_finite(spo_real_t v)
     uint32_t bits;
     memcpy(&bits, &v, sizeof bits);
     return (bits & UINT32_C(0x7F800000)) != UINT32_C(0x7F800000);
+}
+
+static inline spo_real_t spo_s_half(spo_real_t v) { return v * 0.5f; }
+
+/* |v| <= range for finite v (NaN compares false: not within). */
+static inline int spo_s_within(spo_real_t v, spo_real_t range)
+{
+    return v <= range && v >= -range;
 }
 
 #endif /* SPO_FIXED */

@@ -26,8 +26,13 @@ RAM, RAM_LEN = 0x20000000, 64 * 1024
 RET = FLASH + FLASH_LEN - 16  # return address trap, never executed
 PREFIX = os.environ.get("ARM_PREFIX", "arm-none-eabi-")
 
-# (config index in bench_init, name, node 0 block size, max_step_us)
-CONFIGS = [(0, "paper n=2", 1, 500), (1, "n=10", 5, 200)]
+# (config index in bench_init, name, flow, node 0 block size, max_step_us)
+CONFIGS = [
+    (0, "paper n=2", "euler", 1, 500),
+    (1, "paper n=2", "exact", 1, 2048),
+    (2, "n=10", "euler", 5, 200),
+    (3, "n=10", "exact", 5, 1024),
+]
 K_STEPS = 20
 
 
@@ -39,7 +44,7 @@ class Call:
 
 
 class Machine:
-    def __init__(self, elf: str) -> None:
+    def __init__(self, elf: str, count: bool = True) -> None:
         self.syms = symbols(elf)
         self.uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
         self.uc.ctl_set_cpu_model(arm.UC_CPU_ARM_CORTEX_M4)
@@ -62,7 +67,8 @@ class Machine:
                     self.uc.mem_write(addr, blob)
         self.count = 0
         self.min_sp = RAM + RAM_LEN
-        self.uc.hook_add(UC_HOOK_CODE, self._hook)
+        if count:  # a Python call per instruction: only when counting
+            self.uc.hook_add(UC_HOOK_CODE, self._hook)
 
     def _hook(self, uc: Uc, address: int, size: int, user: object) -> None:
         self.count += 1
@@ -103,23 +109,60 @@ def ok(c: Call, what: str) -> Call:
     return c
 
 
+@dataclass
+class Costs:
+    """Instructions of the building blocks of a run, for one build and configuration."""
+
+    receive: int
+    step: float  # one more full flow step
+    piece: float  # exact: one more power-of-two piece (Euler: 0, one remainder either way)
+    jump: int  # extra cost of applying one queued packet
+    advance0: int  # spo_advance with nothing to do
+    init: int
+    stack: int
+    size: int
+    stack_init: int = 0  # bytes, spo_init (the exact-flow table checks)
+    first_step: int = 0  # a flow of one full step, over advance0 (with the per-flow setup)
+    first_piece: int = 0  # a flow of 1 us: one piece / one remainder step, over advance0
+
+
+def measure(elf: str, index: int, block: int, step: int) -> Costs:
+    m = Machine(elf)
+    init = ok(m.call("bench_init", index), "spo_init")
+    empty = ok(m.call("bench_advance", 0), "spo_advance (empty)")
+    recv = ok(m.call("bench_receive", 0, 0, block), "spo_receive")
+    jump = ok(m.call("bench_advance", 0), "spo_advance (one packet)")
+    one = ok(m.call("bench_advance", step), "spo_advance (1 step)")
+    many = ok(m.call("bench_advance", step + K_STEPS * step), "spo_advance (K steps)")
+    t = step + K_STEPS * step
+    p1 = ok(m.call("bench_advance", t + 1), "spo_advance (1 us)")
+    p3 = ok(m.call("bench_advance", t + 4), "spo_advance (3 us)")
+    s1 = ok(m.call("bench_advance", t + 4 + step), "spo_advance (1 step)")
+    size = m.syms["g_obs"][1]
+    calls = (empty, recv, jump, one, many, p1, p3, s1)
+    return Costs(
+        receive=recv.instructions,
+        step=(many.instructions - one.instructions) / (K_STEPS - 1),
+        piece=float(p3.instructions - p1.instructions),
+        jump=jump.instructions - empty.instructions,
+        advance0=empty.instructions,
+        init=init.instructions,
+        stack=max(c.stack for c in calls),
+        size=size,
+        stack_init=init.stack,
+        first_step=s1.instructions - empty.instructions,
+        first_piece=p1.instructions - empty.instructions,
+    )
+
+
 def bench(label: str, elf: str) -> list[str]:
     rows = []
-    for index, name, block, step in CONFIGS:
-        m = Machine(elf)
-        init = ok(m.call("bench_init", index), "spo_init")
-        empty = ok(m.call("bench_advance", 0), "spo_advance (empty)")
-        recv = ok(m.call("bench_receive", 0, 0, block), "spo_receive")
-        jump = ok(m.call("bench_advance", 0), "spo_advance (one packet)")
-        one = ok(m.call("bench_advance", step), "spo_advance (1 step)")
-        many = ok(m.call("bench_advance", step + K_STEPS * step), "spo_advance (K steps)")
-        per_step = (many.instructions - one.instructions) / (K_STEPS - 1)
-        size = m.syms["g_obs"][1]
-        stack = max(c.stack for c in (init, empty, recv, jump, one, many))
+    for index, name, flow, block, step in CONFIGS:
+        c = measure(elf, index, block, step)
         rows.append(
-            f"| {label:<8} | {name:<9} | {recv.instructions:>7} | {per_step:>9.0f} | "
-            f"{jump.instructions - empty.instructions:>7} | {empty.instructions:>8} | "
-            f"{init.instructions:>6} | {stack:>5} | {size:>6} |"
+            f"| {label:<8} | {name:<9} | {flow:<5} | {step:>5} | {c.receive:>7} | {c.step:>6.0f} "
+            f"| {c.piece:>6.0f} | {c.jump:>6} | {c.advance0:>8} | {c.init:>7} | {c.stack:>5} "
+            f"| {c.stack_init:>5} | {c.size:>6} |"
         )
     return rows
 
@@ -130,24 +173,27 @@ def main(argv: list[str]) -> int:
         return 2
     print("Instructions per call on the unicorn Cortex-M4 model (all builds -O2)")
     print(
-        "| build    | config    | receive | Euler step| jump    | advance0 "
-        "| init   | stack | sizeof |"
+        "| build    | config    | flow  | step  | receive | step   | piece  | jump   | advance0 "
+        "| init    | stack | stack init | sizeof |"
     )
     print(
-        "|----------|-----------|---------|-----------|---------|----------|--------|-------|--------|"
+        "|----------|-----------|-------|-------|---------|--------|--------|--------|----------"
+        "|---------|-------|-------|--------|"
     )
     for spec in argv:
         label, _, elf = spec.partition("=")
         for row in bench(label, elf):
             print(row)
-    print("receive: spo_receive of a node-0 packet (1 value; 5 for n=10).")
+    print("receive: spo_receive of a node-0 packet (1 value; 5 for n=10). step: max_step_us us.")
     print(
-        f"Euler step: one sub-step of spo_advance, "
-        f"(I({K_STEPS} steps) - I(1 step)) / {K_STEPS - 1}."
+        f"step: one full flow step of spo_advance, (I({K_STEPS} steps) - I(1 step)) / "
+        f"{K_STEPS - 1}. piece: I(advance 3 us) - I(advance 1 us): one more remainder piece "
+        "(exact: a 2 us table; Euler: both are one remainder sub-step, so ~0)."
     )
     print("jump: extra cost of spo_advance applying one queued packet (drain, jump, forcing).")
     print(
-        "advance0: spo_advance with an empty queue and no time elapsed. stack: bytes, deepest call."
+        "advance0: spo_advance with an empty queue and no time elapsed. stack: bytes, deepest "
+        "run-time call (receive, advance); stack init: spo_init, which checks the tables."
     )
     print(
         "sizeof: bytes of spo_observer_t with the default capacities (SPO_MAX_* = 10/10/10/4/16/8)."
