@@ -45,7 +45,7 @@ from gen_bench_config import sources
 from scipy.linalg import expm
 
 from host_design.codegen import config_arrays, exact_step_us, firmware_flow
-from host_design.plant import Plant, parse_plant
+from host_design.plant import FIRMWARE, Plant, parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
@@ -304,7 +304,7 @@ def main(argv: list[str]) -> int:
                 wl = tmp / f"wl_{eps:g}_{fast_of(eps)}.txt"
                 wl.write_text("\n".join(lines) + "\n")
                 if flow == "euler":
-                    steps = {"euler": max(1, min(euler_stable_us(plant), 1_000_000))}
+                    steps = {"euler": max(1, min(euler_stable_us(plant), FIRMWARE.max_step_us))}
                 else:
                     # the tool's default, and the step the cost model finds cheapest for
                     # this workload (accuracy does not depend on the step)
@@ -320,8 +320,8 @@ def main(argv: list[str]) -> int:
                         tb = 0
                         if flow == "exact":
                             arrays = config_arrays(plant, plant.gains.evaluate({}))
-                            fl = firmware_flow(plant, arrays, step).summary
-                            tb = fl["table_bytes" if build == "float32" else "table_bytes_fixed"]
+                            fl = firmware_flow(plant, arrays, step)
+                            tb = fl.table_bytes if build == "float32" else fl.table_bytes_fixed
                         c = counts(events, flow, max(step, 1))
                         k = costs[(build, flow)]
                         ips = per_second(c, k) if step else math.inf

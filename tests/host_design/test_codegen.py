@@ -69,18 +69,14 @@ def _exact_design(name: str, out: Path) -> dict:
     """The example plant with `[firmware] flow = "exact"`, designed into ``out``."""
     import json
 
-    from host_design.design import Designer
-    from host_design.output import write_outputs
-    from host_design.plant import load_plant
+    from host_design import Plant, design
 
     text = (ROOT / "host_design" / "examples" / f"{name}.toml").read_text()
     plant_file = out / f"{name}_exact.toml"
     out.mkdir(parents=True, exist_ok=True)
     plant_file.write_text(text + '\n[firmware]\nflow = "exact"\n')
-    plant = load_plant(plant_file)
-    dz = Designer(plant)
-    point = dz.run()
-    write_outputs(plant, dz, point, out / "design")
+    plant = Plant.from_toml(plant_file)
+    design(plant).write(out / "design")
     doc = json.loads((out / "design" / "design.json").read_text())
     return {"plant": plant, "out": out / "design", "doc": doc}
 
@@ -293,25 +289,25 @@ def test_generated_header_matches_contract(paper):
     ],
 )
 def test_firmware_table_is_validated_and_names_the_field(tmp_path, table, fragment):
+    from host_design import Plant
     from host_design.errors import PlantFileError
-    from host_design.plant import load_plant
 
     text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text + "\n[firmware]\n" + table + "\n")
     with pytest.raises(PlantFileError) as err:
-        load_plant(bad)
+        Plant.from_toml(bad)
     assert fragment in str(err.value)
 
 
 def test_exact_step_and_report_follow_the_firmware_table(paper_exact, tmp_path):
+    from host_design import Plant
     from host_design.codegen import exact_step_us
-    from host_design.plant import load_plant
 
     text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
     f = tmp_path / "p.toml"
     f.write_text(text + '\n[firmware]\nflow = "exact"\nstep_us = 1000\n')
-    assert exact_step_us(load_plant(f), 0.0036) == 1000
+    assert exact_step_us(Plant.from_toml(f), 0.0036) == 1000
     assert exact_step_us(paper_exact["plant"], 0.0036) == 2048  # 2^11 <= 3.6 ms < 2^12
     report = (paper_exact["out"] / "report.md").read_text()
     fl = paper_exact["doc"]["flow"]
