@@ -18,6 +18,7 @@ import pytest
 import host_design
 from host_design import (
     Design,
+    FirmwareOptions,
     NumericalError,
     Options,
     Plant,
@@ -100,12 +101,43 @@ def test_from_matrices_names_a_bad_argument_by_its_plant_file_key():
         ("note", "bell\a", "note"),
         ("options", {"grid": 1}, "design.grid"),
         ("protocol", {"slow": "token"}, "protocol.slow"),
+        ("firmware", {"flow": "rk4"}, "firmware.flow"),
+        ("firmware", {"flow": "exact", "step_us": 0}, "firmware.step_us"),
+        ("firmware", {"flow": "exact", "substeps": 3}, "firmware.substeps"),
     ):
         with pytest.raises(PlantFileError) as info:
             Plant.from_matrices(**{**kw, key: value})
         assert info.value.field == field, (key, info.value)
     with pytest.raises(PlantFileError, match=r"design\.objective"):
         Options(objective="fastest")
+    with pytest.raises(PlantFileError, match=r"firmware\.step_us"):
+        FirmwareOptions(flow="exact", step_us=True)  # type: ignore[arg-type]
+
+
+def test_the_firmware_table_from_python_designs_what_the_plant_file_designs(tmp_path):
+    """[firmware] through Plant.from_matrices (a FirmwareOptions or a dict) gives the
+    plant file's design, and the exact flow's step is the configuration's max_step_us."""
+    f = tmp_path / "paper.toml"
+    f.write_text(PAPER.read_text() + '\n[firmware]\nflow = "exact"\n')
+    from_file = design(Plant.from_toml(f))
+    opts = FirmwareOptions(flow="exact")
+    from_arrays = design(Plant.from_matrices(**_paper_kwargs(), firmware=opts))
+    assert from_arrays.plant.firmware == opts == from_file.plant.firmware
+    assert from_arrays.files() == from_file.files()
+    dict_plant = Plant.from_matrices(**_paper_kwargs(), firmware={"flow": "exact"})
+    assert dict_plant.firmware == opts
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opts.flow = "euler"  # type: ignore[misc]
+    d = from_file
+    # the tool's default: the largest power of two of microseconds not above tau_miati_f
+    assert d.flow.kind == "exact" and d.firmware.max_step_us == d.flow.step_us
+    assert d.flow.step_us <= d.timing.tau_miati_f * 1e6 < 2 * d.flow.step_us
+    assert d.flow.n_pow == (d.flow.step_us - 1).bit_length()
+    assert d.json_document()["flow"]["step_us"] == d.flow.step_us
+    euler = design(Plant.from_toml(PAPER))
+    assert euler.flow.kind == "euler" and euler.flow.tables is None
+    assert euler.flow.step_us == euler.firmware.max_step_us
+    assert euler.firmware.max_step_us == int(euler.euler.recommended_step_s * 1e6)
 
 
 def test_design_options_replace_the_plants_own():

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from host_design import Plant
+from host_design import Plant, design
 from host_design.errors import DesignError, PlantFileError
 from host_design.limits import MACROS, SPO_H, read_limits
 from host_design.plant import FIRMWARE
@@ -82,3 +82,41 @@ def test_generated_configuration_fails_to_compile_against_smaller_capacities(mul
     ):
         proc = subprocess.run([*base, f"-D{define}"], capture_output=True, text=True, check=False)
         assert proc.returncode != 0 and check in proc.stderr, (define, proc.stderr)
+
+
+@pytest.mark.skipif(CC is None, reason="needs a C compiler")
+def test_an_exact_flow_configuration_fails_to_compile_against_smaller_table_limits(tmp_path):
+    """The exact flow's tables are checked too: their number (n_pow <= SPO_MAX_POW) and
+    the formats of their rows (q_rows <= SPO_MAX_Q_TABLE), against the spo.h compiled with."""
+    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
+    (tmp_path / "p.toml").write_text(text + '\n[firmware]\nflow = "exact"\n')
+    d = design(Plant.from_toml(tmp_path / "p.toml"))
+    assert d.flow.tables is not None
+    n_pow, q_max = d.flow.n_pow, int(d.flow.tables.q_rows.max())
+    for name, src in d.firmware_sources().items():
+        (tmp_path / name).write_text(src)
+    c = (tmp_path / "spo_design.c").read_text()
+    assert f"typedef char spo_design_fits_n_pow[({n_pow}u <= SPO_MAX_POW) ? 1 : -1];" in c
+    assert f"typedef char spo_design_fits_q_rows[({q_max}u <= SPO_MAX_Q_TABLE) ? 1 : -1];" in c
+
+    def compiles(header_text: str, where: Path) -> subprocess.CompletedProcess[str]:
+        (where / "spo").mkdir(parents=True)
+        (where / "spo" / "spo.h").write_text(header_text)
+        (where / "spo" / "spo_scalar.h").write_text(
+            (ROOT / "firmware" / "include" / "spo" / "spo_scalar.h").read_text()
+        )
+        cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
+               str(tmp_path / "spo_design.c"), "-I", str(where), "-I", str(tmp_path),
+               "-o", str(where / "x.o")]  # fmt: skip
+        return subprocess.run(cmd, capture_output=True, text=True, check=False)
+
+    header = SPO_H.read_text()
+    assert compiles(header, tmp_path / "same").returncode == 0
+    for macro, value, check in (
+        ("SPO_MAX_POW", n_pow - 1, "spo_design_fits_n_pow"),
+        ("SPO_MAX_Q_TABLE", q_max - 1, "spo_design_fits_q_rows"),
+    ):
+        smaller, count = re.subn(rf"#define {macro} \d+u", f"#define {macro} {value}u", header)
+        assert count == 1, macro
+        proc = compiles(smaller, tmp_path / macro)
+        assert proc.returncode != 0 and check in proc.stderr, (macro, proc.stderr)
