@@ -82,7 +82,7 @@ u = 256.0
 BIG = "1" + "0" * 400  # 10**400: an integer no float holds
 ALLOWED_TOP = (
     "['A11', 'A12', 'A21', 'A22', 'B1', 'B2', 'C1s', 'C2f', 'C2s', 'design', 'epsilon', "
-    "'gains', 'name', 'node', 'note', 'protocol', 'ranges', 'timing', 'x0', 'z0']"
+    "'firmware', 'gains', 'name', 'node', 'note', 'protocol', 'ranges', 'timing', 'x0', 'z0']"
 )
 
 
