@@ -156,6 +156,8 @@ def test_resume_runs_only_what_changed(tmp_path):
     assert more.table.column("run").to_pylist() == list(range(6))
 
 
+# u_s = 100 keeps the plant inside the paper design's [ranges] for the 200 s
+# (u_s = t would reach y_s = 316 > 256 there, and the firmware refuses such packets).
 LONG = """\
 name = "long"
 design = "paper"
@@ -163,7 +165,7 @@ batch = 2
 
 [scenario]
 file = "{scenario}"
-cases = ["u_t"]
+cases = ["u_100"]
 set = {{ network = {{ timing = "uniform" }} }}
 
 [axes]

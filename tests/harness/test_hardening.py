@@ -6,7 +6,9 @@ run header, and a packet rate that would flood the run."""
 from __future__ import annotations
 
 import json
+import re
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -14,8 +16,10 @@ import sys
 import lcm
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIOS, one_line_error
+from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
 from spo_harness.lcmlog import read_log
+
+from host_design import Plant, design
 
 PROFILES = (SCENARIOS / "profiles.toml").read_text()
 
@@ -167,18 +171,47 @@ def test_absurd_plant_values_are_explained_as_non_finite_rejections(harness, tmp
     assert line["status"].startswith("|xi|_E is not finite at t = ")
 
 
-def summary_lines(harness, path, *args, rc=0, build="f32"):
-    proc = harness.cmd("run", "--scenario", str(path), "--summary", *args, build=build)
+def summary_lines(harness, path, *args, rc=0, build="f32", design="paper"):
+    proc = harness.cmd("run", "--scenario", str(path), "--summary", *args, build=build,
+                       design=design)  # fmt: skip
     assert proc.returncode == rc, proc.stdout + proc.stderr
     return [json.loads(x) for x in proc.stdout.splitlines()]
 
 
-def test_a_diverged_estimate_is_detected_and_its_records_counted(harness, tmp_path):
-    # Slow packets up to FLT_MAX (noise of that size): finite, so the float
-    # firmware accepts them, and its estimate becomes NaN about a second in.
+WIDE = "paper_wide"
+
+
+@pytest.fixture(scope="module")
+def wide_design() -> str:
+    """The paper design with the float build's slow-output range widened to FLT_MAX, built
+    into the harness (spo-harness-paper_wide-f32).
+
+    Every configuration the design tool writes refuses packets beyond the plant file's
+    [ranges] (SPO_ERR_RANGE; ranges are at most 1e6), so noise that makes the float
+    estimate overflow never reaches its flow. This configuration lets such packets
+    through, so that the harness's own detection of a non-finite estimate is exercised."""
+    out = DESIGNS / WIDE
+    shutil.rmtree(out, ignore_errors=True)
+    design(Plant.from_toml(ROOT / "host_design" / "examples" / "paper.toml")).write(out)
+    src = out / "firmware" / "spo_design.c"
+    text, n = re.subn(r"\.range_ys = SPO_DESIGN_RANGE\([^,]+,",
+                      ".range_ys = SPO_DESIGN_RANGE(3.40282347e38f,", src.read_text())  # fmt: skip
+    assert n == 1
+    src.write_text(text)
+    target = ROOT / "build" / "harness" / "bin" / f"spo-harness-{WIDE}-f32"
+    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={WIDE}",
+                           str(target)], capture_output=True, text=True, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return WIDE
+
+
+def test_a_diverged_estimate_is_detected_and_its_records_counted(harness, wide_design, tmp_path):
+    # Slow packets up to FLT_MAX (noise of that size): finite and within the widened
+    # range, so the float firmware accepts them, and its estimate becomes NaN about a
+    # second in.
     text = PROFILES.replace("bound = 0.01", "bound = 3.4e38")
     path = scenario(tmp_path, text)
-    (line,) = summary_lines(harness, path, "--case", "step_uniform", rc=1)
+    (line,) = summary_lines(harness, path, "--case", "step_uniform", rc=1, design=wide_design)
     assert line["diverged"] is True and line["status"].startswith("diverged at t = ")
     t_div = line["diverged_at_s"]
     assert 0 < t_div < 6
@@ -186,7 +219,7 @@ def test_a_diverged_estimate_is_detected_and_its_records_counted(harness, tmp_pa
     # The full record shows it: every estimate from then on carries the
     # sticky flag, the first has a non-finite state, and no trace row is written after it.
     proc = harness.cmd("run", "--scenario", str(path), "--case", "step_uniform",
-                       "--out", str(tmp_path / "o"))  # fmt: skip
+                       "--out", str(tmp_path / "o"), design=wide_design)  # fmt: skip
     assert (
         proc.returncode == 1 and "because the estimate was not finite (divergence)" in proc.stdout
     )
