@@ -55,8 +55,8 @@ deps-apt:
 
 # The venv is rebuilt only when requirements.txt or pyproject.toml changes: the
 # pinned requirements first, then the project itself in editable mode (the
-# packages host_design and spo_harness, the console scripts spo-design,
-# spo-harness-demo and spo-harness-live). The build backend (setuptools, wheel)
+# packages host_design and spo_harness and the console scripts pyproject.toml
+# names). The build backend (setuptools, wheel)
 # is among the pinned requirements, so the project install downloads nothing.
 # A venv made before the project was installable holds an spo.pth that put the
 # source tree on sys.path; it is removed so that only the installed packages count.

@@ -6,8 +6,10 @@ wall time of the whole `run_campaign` call: Dask start-up, tasks, the table,
 the figures and summary.md. Then the same with 1 worker, and reports the
 speed-up of the run phase (tasks only; start-up does not scale with workers)
 and of the whole call. Prints one JSON line per measurement with the load
-average before and after (the machine may be shared) and exits 1 below a
-target: whole campaign <= 30 s, run-phase speed-up >= 1.7. `cpu_share` (the
+average before and after (the machine may be shared), then a verdict line
+against the targets (whole campaign <= 30 s, run-phase speed-up >= 1.7); it
+exits 0 either way, like every benchmark, and 2 only if the campaign itself
+fails. `cpu_share` (the
 harness processes' CPU time over the workers' wall time) tells a loaded machine
 from a slow campaign: on an idle machine it is near 1.
 """
@@ -107,10 +109,15 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     )
-    ok = two["wall_s"] <= TARGET_WALL_S and speedup_run >= TARGET_SPEEDUP
-    if not ok:
-        print("spo_harness.campaign_bench: below target", file=sys.stderr)
-        return 1
+    # A benchmark reports its verdict and does not fail: on a shared machine the scaling figure
+    # depends on what else runs, and `make bench` must print every benchmark's figures.
+    wall_ok = two["wall_s"] <= TARGET_WALL_S
+    scale_ok = speedup_run >= TARGET_SPEEDUP
+    print(
+        f"campaign: {two['runs']} runs in {two['wall_s']:.1f} s with 2 workers, target <= "
+        f"{TARGET_WALL_S:g} s: {'met' if wall_ok else 'MISSED'}; 1 -> 2 workers "
+        f"{speedup_run:.2f}x, target >= {TARGET_SPEEDUP:g}x: {'met' if scale_ok else 'MISSED'}"
+    )
     return 0
 
 

@@ -16,6 +16,7 @@ SCRIPTS = {
     "spo-design": "host_design.cli:main",
     "spo-harness-demo": "spo_harness.demo:main",
     "spo-harness-live": "spo_harness.live:main",
+    "spo-campaign": "spo_harness.campaign:main",
 }
 
 
@@ -72,7 +73,7 @@ def test_design_tool_runs_outside_the_repository(tmp_path):
 
 
 def test_harness_scripts_run_outside_the_repository(tmp_path):
-    for name in ("spo-harness-demo", "spo-harness-live"):
+    for name in ("spo-harness-demo", "spo-harness-live", "spo-campaign"):
         proc = subprocess.run(
             [str(Path(sys.executable).parent / name), "--help"],
             cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, check=False,
