@@ -188,6 +188,16 @@ def _fraction(v: object, fieldname: str) -> float:
     return _bounded(v, fieldname, lo=1e-6, lo_open=False, hi=1.0, hi_open=True)
 
 
+def _table_keys(table: object, name: str, allowed: list[str]) -> dict[str, Any]:
+    """The keys of the option table ``name``, refusing a non-table and any key not allowed."""
+    if not isinstance(table, Mapping):
+        raise PlantFileError(name, "must be a table")
+    unknown = sorted(set(map(str, table)) - set(allowed))
+    if unknown:
+        raise PlantFileError(f"{name}.{_key(unknown[0])}", f"unknown key (allowed: {allowed})")
+    return dict(table)
+
+
 @dataclass(frozen=True)
 class Options:
     """Design options (the ``[design]`` table); None means "chosen by the tool".
@@ -297,13 +307,7 @@ class Options:
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> Options:
         """Options from a ``[design]`` table; unknown keys are errors."""
-        if not isinstance(table, Mapping):
-            raise PlantFileError("design", "must be a table")
-        allowed = [f.name for f in fields(cls)]
-        unknown = sorted(set(map(str, table)) - set(allowed))
-        if unknown:
-            raise PlantFileError(f"design.{_key(unknown[0])}", f"unknown key (allowed: {allowed})")
-        return cls(**dict(table))
+        return cls(**_table_keys(table, "design", [f.name for f in fields(cls)]))
 
 
 @dataclass(frozen=True)
@@ -344,15 +348,7 @@ class FirmwareOptions:
     @classmethod
     def from_table(cls, table: Mapping[str, Any]) -> FirmwareOptions:
         """Options from a ``[firmware]`` table; unknown keys are errors."""
-        if not isinstance(table, Mapping):
-            raise PlantFileError("firmware", "must be a table")
-        allowed = [f.name for f in fields(cls)]
-        unknown = sorted(set(map(str, table)) - set(allowed))
-        if unknown:
-            raise PlantFileError(
-                f"firmware.{_key(unknown[0])}", f"unknown key (allowed: {allowed})"
-            )
-        return cls(**dict(table))
+        return cls(**_table_keys(table, "firmware", [f.name for f in fields(cls)]))
 
 
 @dataclass(frozen=True)
