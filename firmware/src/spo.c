@@ -1236,6 +1236,32 @@ static uint8_t spo_mati_exceeded(const spo_observer_t *obs, uint8_t node)
     return (uint8_t)(obs->age_us[node] > obs->cfg->mati_us[nd->channel]);
 }
 
+/* The certificate bounds the time between two transmissions of a channel
+ * (`eqn: Stefan timer - Observer`), whichever node sends: the channel's age
+ * is the youngest of its nodes' ages. A channel without nodes is never
+ * flagged. */
+static uint32_t spo_mati_channel_mask(const spo_observer_t *obs)
+{
+    uint32_t age[SPO_N_CHANNELS] = {UINT32_MAX, UINT32_MAX, UINT32_MAX};
+    uint8_t has[SPO_N_CHANNELS] = {0u, 0u, 0u};
+    uint32_t mask = 0u;
+    uint8_t j;
+
+    for (j = 0; j < obs->cfg->n_nodes; j++) {
+        const uint8_t ch = obs->cfg->nodes[j].channel;
+        has[ch] = 1u;
+        if (obs->age_us[j] < age[ch]) {
+            age[ch] = obs->age_us[j];
+        }
+    }
+    for (j = 0; j < SPO_N_CHANNELS; j++) {
+        if (has[j] && age[j] > obs->cfg->mati_us[j]) {
+            mask |= UINT32_C(1) << j;
+        }
+    }
+    return mask;
+}
+
 spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
 {
     spo_rx_snap_t rx;
@@ -1268,6 +1294,7 @@ spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
     diag->rejected_range = rx.rejected_range;
     diag->divergences = obs->main.divergences;
     diag->diverged = obs->main.diverged;
+    diag->mati_channel_mask = spo_mati_channel_mask(obs);
     /* A receive error newer than the main context's last one wins. */
     if (rx.errors != obs->main.rx_errors_seen) {
         diag->last_error = (spo_status_t)rx.last_error;

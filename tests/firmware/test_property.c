@@ -617,6 +617,22 @@ static void check_all(ctx_t *cx, const spo_observer_t *o, const ref_t *m)
         if (ex_want) mask |= UINT32_C(1) << j;
     }
     PCHECK(cx, d.mati_exceeded_mask == mask, "mati mask 0x%x, expected 0x%x", d.mati_exceeded_mask, mask);
+    {
+        /* the channel flag: the youngest node of the channel older than its MATI */
+        uint32_t ch_mask = 0u;
+        unsigned ch;
+        for (ch = 0; ch < SPO_N_CHANNELS; ch++) {
+            uint64_t youngest = UINT64_MAX;
+            for (j = 0; j < c->n_nodes; j++) {
+                if (c->nodes[j].channel == ch && m->age[j] < youngest) youngest = m->age[j];
+            }
+            if (youngest != UINT64_MAX && (youngest > UINT32_MAX ? UINT32_MAX : youngest) > c->mati_us[ch]) {
+                ch_mask |= UINT32_C(1) << ch;
+            }
+        }
+        PCHECK(cx, d.mati_channel_mask == ch_mask, "channel mati mask 0x%x, expected 0x%x", d.mati_channel_mask,
+               ch_mask);
+    }
 
     PCHECK(cx, spo_get_estimate(o, x, c->n_x, z, c->n_z) == SPO_OK, "spo_get_estimate failed");
     for (i = 0; i < c->n_x; i++) check_near(cx, m, "x", i, sig_d(rc, x[i]), m->x[i]);

@@ -872,6 +872,68 @@ static void node_age_exceeding_channel_mati_sets_flag_until_reception(void **sta
     assert_int_equal(age, 143000u);
 }
 
+/* Round robin over a channel's two nodes, one packet per channel MATI: the
+ * channel never goes a MATI without a packet, so its flag (the certificate's
+ * assumption) stays clear, while each node is silent for two MATIs and its
+ * per-node flag is set. The multinode configuration: slow nodes 0 and 3,
+ * fast nodes 1 and 4 (MATI 100 ms, 5 ms), input node 2 (100 ms). */
+static void round_robin_at_the_channel_mati_keeps_the_channel_flag_clear(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v1[1] = {to_real(0.1)}, v2[2] = {to_real(0.1), to_real(-0.1)};
+    const uint8_t fast[2] = {1u, 4u}, slow[2] = {0u, 3u};
+    uint32_t t, k = 0u, node_flagged = 0u, slow_k = 0u;
+    spo_diag_t d;
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    for (t = 5000u; t <= 1000000u; t += 5000u, k++) {
+        assert_int_equal(spo_receive(&o, fast[k % 2u], t, v1, 1u), SPO_OK);
+        if (t % 100000u == 0u) {
+            const uint8_t s = slow[slow_k++ % 2u];
+            assert_int_equal(spo_receive(&o, s, t, v2, s == 0u ? 2u : 1u), SPO_OK);
+            assert_int_equal(spo_receive(&o, 2u, t, v2, 2u), SPO_OK);
+        }
+        assert_int_equal(spo_advance(&o, t), SPO_OK);
+        d = diag_of(&o);
+        assert_int_equal(d.mati_channel_mask, 0u);
+        /* one tick before the next packet: every channel at most its MATI old */
+        assert_int_equal(spo_advance(&o, t + 4999u), SPO_OK);
+        d = diag_of(&o);
+        assert_int_equal(d.mati_channel_mask, 0u);
+        if (t >= 10000u) {
+            /* the fast node that did not just send is 9.999 ms old, beyond 5 ms */
+            assert_true((d.mati_exceeded_mask & (1u << fast[(k + 1u) % 2u])) != 0u);
+            node_flagged++;
+        }
+    }
+    assert_int_equal(node_flagged, 199u);
+    assert_int_equal(diag_of(&o).accepted, 200u + 2u * 10u);
+}
+
+/* A channel none of whose nodes sends: flagged exactly once its youngest
+ * node is older than the channel's MATI, and cleared by one packet of any
+ * of its nodes. */
+static void silent_channel_sets_the_channel_flag(void **state)
+{
+    spo_observer_t o;
+    const spo_real_t v1[1] = {to_real(0.1)};
+    (void)state;
+    assert_int_equal(spo_init(&o, &multinode_cfg, 0u), SPO_OK);
+    assert_int_equal(spo_receive(&o, 1u, 1000u, v1, 1u), SPO_OK);
+    assert_int_equal(spo_receive(&o, 4u, 2000u, v1, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 7000u), SPO_OK); /* youngest fast node: 5 ms, the MATI */
+    assert_int_equal(diag_of(&o).mati_channel_mask, 0u);
+    assert_int_equal(diag_of(&o).mati_exceeded_mask, 1u << 1u); /* node 1: 6 ms */
+    assert_int_equal(spo_advance(&o, 7001u), SPO_OK);
+    assert_int_equal(diag_of(&o).mati_channel_mask, 1u << SPO_CH_FAST);
+    assert_int_equal(spo_advance(&o, 100001u), SPO_OK); /* slow and input: 100.001 ms since t0 */
+    assert_int_equal(diag_of(&o).mati_channel_mask, 0x7u);
+    assert_int_equal(spo_receive(&o, 4u, 100001u, v1, 1u), SPO_OK);
+    assert_int_equal(spo_advance(&o, 100001u), SPO_OK);
+    assert_int_equal(diag_of(&o).mati_channel_mask, (1u << SPO_CH_SLOW) | (1u << SPO_CH_INPUT));
+    assert_int_equal(diag_of(&o).mati_exceeded_mask, 0x1fu & ~(1u << 4u));
+}
+
 static const spo_node_cfg_t idle_nodes[] = {{SPO_CH_SLOW, 0, 1}};
 static const spo_coef_t idle_zero[] = {SPO_COEF(0.0)};
 static const spo_config_t idle_cfg =
@@ -1203,6 +1265,8 @@ int main(void)
         cmocka_unit_test(advance_to_earlier_time_is_rejected_and_state_untouched),
         cmocka_unit_test(last_error_reports_the_most_recent_failure_of_either_context),
         cmocka_unit_test(node_age_exceeding_channel_mati_sets_flag_until_reception),
+        cmocka_unit_test(round_robin_at_the_channel_mati_keeps_the_channel_flag_clear),
+        cmocka_unit_test(silent_channel_sets_the_channel_flag),
         cmocka_unit_test(node_age_saturates_over_silences_longer_than_the_timer),
         cmocka_unit_test(counters_saturate_instead_of_wrapping),
         cmocka_unit_test(state_overflow_saturates_and_is_counted),

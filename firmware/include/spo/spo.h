@@ -184,11 +184,15 @@ typedef struct {
     uint32_t rejected_stale;     /* timestamp before t_us */
     uint32_t queue_overflows;    /* packets dropped because the queue was full */
     uint32_t saturations;        /* fixed-point results clamped to range */
-    uint32_t mati_exceeded_mask; /* bit j: node j silent for longer than its channel's MATI */
+    uint32_t mati_exceeded_mask; /* bit j: node j silent for longer than its channel's MATI
+                                  * (information: under round robin or TOD a node is silent
+                                  * for several MATIs by design; see mati_channel_mask) */
     spo_status_t last_error;     /* most recent non-OK status of any call */
     uint32_t rejected_range;     /* a value beyond its channel's configured range */
     uint32_t divergences;        /* times the estimate was found non-finite or beyond range */
     uint32_t diverged;           /* 1 from a divergence until spo_recover (sticky), else 0 */
+    uint32_t mati_channel_mask;  /* bit ch (spo_channel_t): no packet of channel ch applied for
+                                  * longer than mati_us[ch], the certificate's assumption */
 } spo_diag_t;
 
 /* The instance type spo_observer_t is defined by the implementation below
