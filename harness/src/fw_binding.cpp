@@ -125,6 +125,7 @@ FwDiag FwObserver::diag() const {
     f.rejected_range = d.rejected_range;
     f.divergences = d.divergences;
     f.diverged = d.diverged != 0u;
+    f.mati_channel_mask = d.mati_channel_mask;
     f.last_error = static_cast<int>(d.last_error);
     return f;
 }
@@ -170,6 +171,10 @@ void FwObserver::fill_estimate(spo_lcm::spo_estimate_t &e) const {
     e.saturations = static_cast<int64_t>(d.saturations);
     e.mati_exceeded_mask = static_cast<int32_t>(d.mati_exceeded_mask);
     e.last_error = static_cast<int32_t>(d.last_error);
+    e.rejected_range = static_cast<int64_t>(d.rejected_range);
+    e.divergences = static_cast<int64_t>(d.divergences);
+    e.fw_diverged = d.diverged != 0u ? 1 : 0;
+    e.mati_channel_mask = static_cast<int32_t>(d.mati_channel_mask);
     e.harness_saturations = static_cast<int64_t>(harness_saturations_);
 }
 

@@ -38,6 +38,7 @@ struct FwDiag {
     uint32_t t_us, accepted, rejected_node, rejected_length, rejected_nonfinite, rejected_stale;
     uint32_t queue_overflows, saturations, mati_exceeded_mask, rejected_range, divergences;
     bool diverged;  // sticky until recover()
+    uint32_t mati_channel_mask;  // bit ch: channel ch past its certified MATI
     int last_error;
 };
 

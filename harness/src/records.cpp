@@ -102,10 +102,15 @@ TraceWriter::TraceWriter(const Design &d, const std::string &path) : file_(path)
         {"rejected", -1,
          [](const R &r, CsvLine &o) {
              const auto &e = r.est;
-             o.integer(e.rejected_node + e.rejected_length + e.rejected_nonfinite + e.rejected_stale + e.queue_overflows +
-                       e.rejected_messages);
+             o.integer(e.rejected_node + e.rejected_length + e.rejected_nonfinite + e.rejected_range + e.rejected_stale +
+                       e.queue_overflows + e.rejected_messages);
          }},
         {"saturations", -1, [](const R &r, CsvLine &o) { o.integer(r.est.saturations + r.est.harness_saturations); }},
+        {"rejected_range", -1, [](const R &r, CsvLine &o) { o.integer(r.est.rejected_range); }},
+        {"divergences", -1, [](const R &r, CsvLine &o) { o.integer(r.est.divergences); }},
+        {"fw_diverged", -1, [](const R &r, CsvLine &o) { o.integer(r.est.fw_diverged); }},
+        {"mati_channel_mask", -1, [](const R &r, CsvLine &o) { o.integer(r.est.mati_channel_mask); }},
+        {"mati_node_mask", -1, [](const R &r, CsvLine &o) { o.integer(r.est.mati_exceeded_mask); }},
     };
     file_.header(cols_);
 }
@@ -156,7 +161,10 @@ void Tally::add(const Record &r) {
     saturations = e.saturations;
     harness_saturations = e.harness_saturations;
     rejected_messages = e.rejected_messages;
-    if (e.mati_exceeded_mask != 0 && last_us >= 0) mati_flag_us += r.t_us - last_us;
+    rejected_range = e.rejected_range;
+    divergences = e.divergences;
+    if (e.mati_channel_mask != 0 && last_us >= 0) mati_flag_us += r.t_us - last_us;
+    if (e.mati_exceeded_mask != 0 && last_us >= 0) mati_node_flag_us += r.t_us - last_us;
     // Records are at most 2^31 us apart: a smaller tick than the last one is one wrap.
     if (last_us >= 0 && e.fw_t_us < fw_tick) ++fw_wraps;
     fw_tick = e.fw_t_us;
@@ -197,6 +205,9 @@ WindowWriter::WindowWriter(const Design &, const RunInfo &info, double window_s,
         {"rejected_messages", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.rejected_messages); }},
         {"unwritten", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.unwritten); }},
         {"mati_flag_time", -1, [](const R &r, CsvLine &o) { o.fixed6(us_to_s(r.tally.mati_flag_us)); }},
+        {"mati_node_flag_time", -1, [](const R &r, CsvLine &o) { o.fixed6(us_to_s(r.tally.mati_node_flag_us)); }},
+        {"rejected_range", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.rejected_range); }},
+        {"divergences", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.divergences); }},
         {"fw_tick", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.fw_tick); }},
         {"fw_wraps", -1, [](const R &r, CsvLine &o) { o.integer(r.tally.fw_wraps); }},
     };
@@ -280,6 +291,10 @@ void RunFigures::record(const Record &r) {
         diverged_ = true;
         diverged_us_ = r.t_us;
     }
+    if (r.est.fw_diverged && !fw_diverged_) {
+        fw_diverged_ = true;
+        fw_diverged_us_ = r.t_us;
+    }
 }
 
 std::string RunFigures::status(const MonitorCore &m) const {
@@ -288,6 +303,7 @@ std::string RunFigures::status(const MonitorCore &m) const {
         std::snprintf(buf, sizeof buf, "diverged at t = %.6f s: the estimate is not finite", us_to_s(diverged_us_));
         return buf;
     }
+
     if (all_.written == 0) return "no record written: " + m.unwritten_causes();
     if (!std::isfinite(all_.xi_max)) {
         std::snprintf(buf, sizeof buf, "|xi|_E is not finite at t = %.6f s (the plant state or a held value overflowed)",
@@ -354,7 +370,10 @@ nlohmann::ordered_json RunFigures::json(const CaseSpec &c, const RunCounts &k, c
     j["saturations"] = tally_.saturations;
     j["harness_saturations"] = tally_.harness_saturations;
     j["rejected_messages"] = tally_.rejected_messages;
+    j["rejected_range"] = tally_.rejected_range;
+    j["divergences"] = tally_.divergences;
     j["mati_flag_time_s"] = us_to_s(tally_.mati_flag_us);
+    j["mati_node_flag_time_s"] = us_to_s(tally_.mati_node_flag_us);
     j["fw_wraps"] = tally_.fw_wraps;
     j["records"] = all_.records;
     j["records_written"] = all_.written;
@@ -364,6 +383,8 @@ nlohmann::ordered_json RunFigures::json(const CaseSpec &c, const RunCounts &k, c
     j["unpaired"] = unpaired;
     j["diverged"] = diverged_;
     j["diverged_at_s"] = num_or_null(diverged_, us_to_s(diverged_us_));
+    j["fw_diverged"] = fw_diverged_;
+    j["fw_diverged_at_s"] = num_or_null(fw_diverged_, us_to_s(fw_diverged_us_));
     j["status"] = status(m);
     return j;
 }

@@ -98,7 +98,9 @@ struct Tally {
     int64_t sent[3] = {0, 0, 0}, delivered[3] = {0, 0, 0};
     int64_t accepted = 0, rejected_node = 0, rejected_length = 0, rejected_nonfinite = 0, rejected_stale = 0;
     int64_t queue_overflows = 0, saturations = 0, harness_saturations = 0, rejected_messages = 0;
-    int64_t mati_flag_us = 0;  // recorded time with a MATI-exceeded flag set
+    int64_t rejected_range = 0, divergences = 0;
+    int64_t mati_flag_us = 0;       // recorded time with a channel MATI flag set (the certificate's)
+    int64_t mati_node_flag_us = 0;  // recorded time with a per-node MATI flag set (information)
     int64_t unwritten = 0;
     int64_t fw_tick = 0, fw_wraps = 0;  // the firmware's 32-bit tick and how often it wrapped
     int64_t last_us = -1;
@@ -160,8 +162,10 @@ class RunFigures : public RecordSink {
     Tally tally_;
     bool have_xi0_ = false;
     double xi0_ = 0, xi_final_ = 0;
-    bool diverged_ = false;
+    bool diverged_ = false;  // the estimate was not finite (harness)
     int64_t diverged_us_ = -1;
+    bool fw_diverged_ = false;  // the firmware's divergence flag was set (non-finite or beyond range)
+    int64_t fw_diverged_us_ = -1;
 };
 
 }  // namespace spoh

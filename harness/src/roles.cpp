@@ -345,6 +345,11 @@ ObserverCore::ObserverCore(const Design &d, uint32_t t0_tick, bool drain_on_arri
     applied_seq_.assign(d.nodes.size(), -1);
     received_seq_.assign(d.nodes.size(), -1);
     fate_.assign(d.nodes.size(), kFateNone);
+    queued_.resize(d.nodes.size());
+    applied_count_.assign(d.nodes.size(), 0);
+    const FwDiag g = obs_.diag();
+    fw_accepted_ = g.accepted;
+    fw_stale_ = g.rejected_stale;
 }
 
 void ObserverCore::refuse(const std::string &why, int node, int32_t seq) {
@@ -378,11 +383,9 @@ void ObserverCore::packet(const spo_lcm::spo_packet_t &p) {
     // Node index, block length, NaN (float build) and stale timestamps are
     // the firmware's to reject: its counters show them in SPO_ESTIMATE.
     const int st = obs_.receive(p.node, fw_tick(t0_, p.arrival_utime), p.values);
-    Fate fate = fate_of_receive(st);
-    if (fate == kFatePending) {
-        if (p.arrival_utime < fw_t_us_) fate = kFateStale;  // spo_advance will reject it
-        else queued_.push_back({p.arrival_utime, p.node, p.seq});
-    }
+    const Fate fate = fate_of_receive(st);
+    // Queued: whether it takes effect is the firmware's to say (settle()).
+    if (fate == kFatePending) queued_.at(static_cast<size_t>(p.node)).push_back({p.arrival_utime, p.seq});
     if (static_cast<size_t>(p.node) < fate_.size()) {
         received_seq_[static_cast<size_t>(p.node)] = p.seq;
         fate_[static_cast<size_t>(p.node)] = fate;
@@ -403,18 +406,64 @@ void ObserverCore::offer(const spo_lcm::spo_packet_t &p) {
 
 void ObserverCore::advance_to(int64_t t_us) {
     obs_.advance(fw_tick(t0_, t_us));
-    if (t_us < fw_t_us_) return;  // refused by the firmware (it cannot flow backwards)
+    if (t_us < fw_t_us_) return;  // refused by the firmware (it cannot flow backwards): nothing changed
     fw_t_us_ = t_us;
-    if (queued_.empty()) return;
-    std::stable_sort(queued_.begin(), queued_.end(), [](const Queued &a, const Queued &b) { return a.t_us < b.t_us; });
-    size_t k = 0;
-    for (; k < queued_.size() && queued_[k].t_us <= t_us; ++k) {
-        const size_t node = static_cast<size_t>(queued_[k].node);
-        if (node >= applied_seq_.size()) continue;  // the firmware rejected it (unknown node)
-        applied_seq_[node] = queued_[k].seq;
-        if (received_seq_[node] == queued_[k].seq) fate_[node] = kFateApplied;
+    settle();
+}
+
+// What the advance did to the queued packets, from the firmware's own
+// report: spo_advance consumes every queued packet stamped up to its
+// instant; of a node's consumed packets, taken in stamp order (stable, as
+// the firmware takes them), the last `count` increments of spo_node_applied
+// took effect and the ones before were stale. The last applied one must
+// carry the stamp spo_node_applied reports, and the totals must match the
+// firmware's accepted and rejected_stale counters: otherwise the harness
+// would record packets the firmware did not apply, and the run stops.
+void ObserverCore::settle() {
+    const std::vector<FwApplied> app = obs_.applied();
+    const FwDiag g = obs_.diag();
+    uint32_t applied_total = 0, stale_total = 0;
+    for (size_t j = 0; j < queued_.size(); ++j) {
+        std::vector<Queued> &q = queued_[j];
+        const uint32_t n_applied = app[j].count - applied_count_[j];  // mod 2^32
+        applied_count_[j] = app[j].count;
+        auto done = std::stable_partition(q.begin(), q.end(), [this](const Queued &p) { return p.t_us <= fw_t_us_; });
+        const size_t consumed = static_cast<size_t>(done - q.begin());
+        if (n_applied > consumed) {
+            throw HarnessError("internal error: the firmware applied " + std::to_string(n_applied) + " packets of node " +
+                               std::to_string(j) + ", the harness handed it " + std::to_string(consumed) + " that were due");
+        }
+        std::stable_sort(q.begin(), done, [](const Queued &a, const Queued &b) { return a.t_us < b.t_us; });
+        const size_t first_applied = consumed - n_applied;
+        if (n_applied > 0) {
+            const Queued &last = q[consumed - 1];
+            if (fw_tick(t0_, last.t_us) != app[j].t_us) {
+                throw HarnessError("internal error: the firmware's last applied packet of node " + std::to_string(j) +
+                                   " is stamped " + std::to_string(app[j].t_us) + ", the harness expected " +
+                                   std::to_string(fw_tick(t0_, last.t_us)));
+            }
+            applied_seq_[j] = last.seq;
+        }
+        // The last packet received from the node, if it was queued and is now
+        // consumed (a duplicate shares its seq: the later stamp decides).
+        if (fate_[j] == kFatePending) {
+            for (size_t k = 0; k < consumed; ++k) {
+                if (q[k].seq == received_seq_[j]) fate_[j] = k >= first_applied ? kFateApplied : kFateStale;
+            }
+        }
+        applied_total += n_applied;
+        stale_total += static_cast<uint32_t>(first_applied);
+        q.erase(q.begin(), done);
     }
-    queued_.erase(queued_.begin(), queued_.begin() + static_cast<std::ptrdiff_t>(k));
+    // The firmware's counters saturate at 2^32 - 1 instead of wrapping: checked until then.
+    const bool saturated = g.accepted == UINT32_MAX || g.rejected_stale == UINT32_MAX;
+    if (!saturated && (g.accepted - fw_accepted_ != applied_total || g.rejected_stale - fw_stale_ != stale_total)) {
+        throw HarnessError("internal error: the firmware applied " + std::to_string(g.accepted - fw_accepted_) + " and rejected " +
+                           std::to_string(g.rejected_stale - fw_stale_) + " stale packets, the harness accounts for " +
+                           std::to_string(applied_total) + " and " + std::to_string(stale_total));
+    }
+    fw_accepted_ = g.accepted;
+    fw_stale_ = g.rejected_stale;
 }
 
 const spo_lcm::spo_estimate_t &ObserverCore::estimate(int64_t t_us) {
@@ -528,6 +577,8 @@ int64_t MonitorCore::incomplete() const {
 // they are the observer's only if it applied the very packet of every output
 // node. The input node does not matter: e_us uses the firmware's own u_held.
 Unwritten MonitorCore::why_incomplete(const spo_lcm::spo_truth_t &tr, const spo_lcm::spo_estimate_t &es) const {
+    // Only a non-finite estimate: one the firmware flags as beyond its range
+    // (fw_diverged) is still what it holds, and its error is recorded.
     if (es.diverged || !all_finite(es.x_o) || !all_finite(es.z_o)) return Unwritten::kDivergence;
     for (size_t i = 0; i < d_.nodes.size(); ++i) {
         if (d_.nodes[i].channel == kInput || tr.delivered_seq[i] == es.applied_seq[i]) continue;

@@ -137,12 +137,13 @@ class ObserverCore {
     void quiet() { reject_reports_ = kMaxRejectReports; }
 
   private:
+    // A packet the firmware queued (spo_receive returned SPO_OK).
     struct Queued {
-        int64_t t_us;
-        int node;
+        int64_t t_us;  // its stamp (arrival), run clock
         int32_t seq;
     };
     void advance_to(int64_t t_us);
+    void settle();
     void check_tick_span(int64_t t_us, const char *what) const;
 
     FwInfo fw_;
@@ -152,12 +153,13 @@ class ObserverCore {
     static constexpr int32_t kMaxRejectReports = 20;
     int32_t rejected_ = 0;
     int32_t reject_reports_ = 0;
-    // Which packet of each node the firmware holds, mirrored from its rules:
-    // spo_receive queues (unless the queue is full), spo_advance applies the
-    // queued packets stamped up to its instant in time order and rejects
-    // those stamped before the time already processed.
+    // Which packet of each node the firmware holds, from the firmware itself
+    // (settle()): per node, the packets it queued, in arrival order, until
+    // its applied count and stamp (spo_node_applied) say which took effect.
     int64_t fw_t_us_ = 0;
-    std::vector<Queued> queued_;
+    std::vector<std::vector<Queued>> queued_;
+    std::vector<uint32_t> applied_count_;  // spo_node_applied count last seen
+    uint32_t fw_accepted_ = 0, fw_stale_ = 0;  // spo_diag_t counters last seen
     std::vector<int32_t> applied_seq_, received_seq_;
     std::vector<int8_t> fate_;
     bool diverged_ = false;

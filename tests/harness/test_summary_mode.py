@@ -22,7 +22,8 @@ KEYS = {
     "rejected_length", "rejected_nonfinite", "rejected_stale", "queue_overflows", "saturations",
     "harness_saturations", "rejected_messages", "mati_flag_time_s", "fw_wraps", "records",
     "records_written", "unwritten", "unpaired", "diverged", "diverged_at_s", "status", "wall_s",
-    "cpu_s",
+    "cpu_s", "rejected_range", "divergences", "mati_node_flag_time_s", "fw_diverged",
+    "fw_diverged_at_s",
 }  # fmt: skip
 
 
@@ -74,11 +75,25 @@ def test_summary_and_full_record_give_identical_figures(
         assert line["packets"][ch] == run.columns[f"sent_{ch}"][-1] == run.meta["sent"][ch]
     log = read_log(folder / "run.lcmlog")
     last = log["SPO_ESTIMATE"][-1]
-    for k in ("accepted", "rejected_nonfinite", "rejected_stale", "queue_overflows", "saturations"):
+    for k in ("accepted", "rejected_nonfinite", "rejected_stale", "queue_overflows", "saturations",
+              "rejected_range", "divergences"):  # fmt: skip
         assert line[k] == getattr(last, k), k
+    assert line["fw_diverged"] is False and line["fw_diverged_at_s"] is None
     stamps = np.array([e.utime for e in log["SPO_ESTIMATE"]]) * 1e-6
-    flagged = np.array([e.mati_exceeded_mask != 0 for e in log["SPO_ESTIMATE"]])
-    assert line["mati_flag_time_s"] == pytest.approx(np.sum(np.diff(stamps)[flagged[1:]]), abs=1e-9)
+    # mati_flag_time_s: the channel flag (the certificate's); the per-node one on its own key.
+    for key, field in (("mati_flag_time_s", "mati_channel_mask"),
+                       ("mati_node_flag_time_s", "mati_exceeded_mask")):  # fmt: skip
+        flagged = np.array([getattr(e, field) != 0 for e in log["SPO_ESTIMATE"]])
+        assert line[key] == pytest.approx(np.sum(np.diff(stamps)[flagged[1:]]), abs=1e-9), key
+    assert np.array_equal(run.columns["mati_channel_mask"],
+                          [e.mati_channel_mask for e in log["SPO_ESTIMATE"]])  # fmt: skip
+    if case == "design_ramp_noise":
+        # Inside the certified box every channel gets a packet within its MATI:
+        # never flagged, although each node, one slot in l, is silent longer.
+        assert line["mati_flag_time_s"] == 0.0
+        assert line["mati_node_flag_time_s"] > 0.5 * line["duration_s"]
+    if case == "round_robin_lossy":  # lost packets leave a channel past its MATI
+        assert line["mati_flag_time_s"] > 0
     if design == "multinode":
         assert line["design_certified"] is True
         ratio = xi / run.columns["diss_bound"]

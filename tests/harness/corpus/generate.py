@@ -51,6 +51,11 @@ SCENARIOS: dict[str, tuple[str, str] | list[tuple[str, str]]] = {
         ('v1 = { kind = "uniform", bound = 0.01 }', 'v1 = { kind = "uniform", bound = 3.4e38 }'),
         ("duration_s = 0.2", "duration_s = 2.0"),
     ],
+    # just beyond the range y_f = 4 of the paper design (not FLT_MAX): refused in both builds
+    "fast_noise_beyond_range": (
+        'v1 = { kind = "uniform", bound = 0.01 }',
+        'v1 = { kind = "uniform", bound = 0.01 }\nv2 = { kind = "uniform", bound = 8.0 }',
+    ),
     "packet_flood": ("tau_mati_f = 0.007\ntau_miati_f = 0.0035\n", "tau_mati_f = 2e-6\n"),
     # names, probabilities, times
     "name_with_slash": ('name = "corpus"', 'name = "a/b"'),
