@@ -75,6 +75,7 @@ const std::vector<OptionSpec> &options() {
         {"--peer-timeout", "S", Kind::kNumber, 0, kInf, false, {{"live", kOptional}}},
         {"--tolerance", "X", Kind::kNumber, 0, kInf, false, {{"replay", kOptional}}},
         {"--allow-headerless", nullptr, Kind::kFlag, 0, 0, false, {{"replay", kOptional}}},
+        {"--log-out", "FILE", Kind::kText, 0, 0, false, {{"replay", kOptional}}},
     };
     return t;
 }
@@ -611,13 +612,20 @@ int cmd_check_log(const Args &a) {
 // the logged ones: a log recorded with one firmware (or build) replayed
 // against another. The log's run header names its design (checked) and the
 // firmware's start tick; a log without one is refused unless
-// --allow-headerless says to replay it unchecked.
+// --allow-headerless says to replay it unchecked. --log-out FILE writes the
+// replay as a log of its own: the input's run header, packets and truths and
+// the replayed SPO_ESTIMATE messages (what the firmware did with them).
 int cmd_replay(const Args &a) {
     const std::string path = a.positional[0];
     const double tol = a.has("--tolerance") ? a.num("--tolerance") : 0.0;
     const Design d = load_checked_design(a);
     LogReader log(path);
     Bus bus("memq://");
+    std::optional<StagedFile> out;
+    if (a.has("--log-out")) {
+        out.emplace(a.get("--log-out", ""));
+        bus.open_log(out->path(), true);
+    }
     std::optional<ObserverRole> observer;
     std::map<int64_t, spo_lcm::spo_estimate_t> replayed, logged;
     bus.subscribe(kChEstimate, [&replayed](const std::string &ch, const void *data, size_t len, int64_t) {
@@ -673,6 +681,10 @@ int cmd_replay(const Args &a) {
         for (size_t i = 0; i < x.x_o.size(); ++i) worst = std::max(worst, std::fabs(x.x_o[i] - y.x_o[i]));
         for (size_t i = 0; i < x.z_o.size(); ++i) worst = std::max(worst, std::fabs(x.z_o[i] - y.z_o[i]));
         ++compared;
+    }
+    if (out) {
+        bus.close_log();
+        out->commit();
     }
     std::printf("replay: %ld estimates compared, max |estimate - logged| = %.3e (%s build), rejected %d\n", compared, worst,
                 firmware_info().build.c_str(), observer ? observer->rejected_messages() : 0);

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fcntl.h>
+#include <unistd.h>
 #include <vector>
 
 #include "common.hpp"
@@ -60,6 +61,36 @@ void StagedDir::commit() {
         fs::rename(tmp_, dest_, ec);
         if (ec) throw HarnessError("cannot move the results into " + dest_.string() + ": " + ec.message());
     }
+    committed_ = true;
+}
+
+StagedFile::StagedFile(const fs::path &dest) : dest_(dest) {
+    if (dest_.filename().empty() || dest_.filename() == "." || dest_.filename() == "..") {
+        throw HarnessError("output " + dest_.string() + " must name a file");
+    }
+    std::error_code ec;
+    if (fs::is_directory(fs::symlink_status(dest_, ec))) throw HarnessError("output " + dest_.string() + " is a folder");
+    const fs::path parent = dest_.parent_path().empty() ? fs::path(".") : dest_.parent_path();
+    std::string tmpl = (parent / ("." + dest_.filename().string() + ".tmp-XXXXXX")).string();
+    std::vector<char> buf(tmpl.begin(), tmpl.end());
+    buf.push_back('\0');
+    const int fd = ::mkstemp(buf.data());
+    if (fd < 0) throw HarnessError("cannot create a file in " + parent.string() + ": " + std::strerror(errno));
+    ::close(fd);
+    tmp_ = buf.data();
+}
+
+StagedFile::~StagedFile() {
+    if (committed_) return;
+    std::error_code ec;
+    fs::remove(tmp_, ec);
+}
+
+void StagedFile::commit() {
+    if (committed_) return;
+    std::error_code ec;
+    fs::rename(tmp_, dest_, ec);  // replaces a file or a symlink itself, never its target
+    if (ec) throw HarnessError("cannot write " + dest_.string() + ": " + ec.message());
     committed_ = true;
 }
 

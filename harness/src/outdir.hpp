@@ -29,4 +29,21 @@ class StagedDir {
     bool committed_ = false;
 };
 
+// One output file written the same way: a fresh temporary file beside the
+// destination (mkstemp), renamed over it once complete (a symlink there is
+// replaced, not followed); removed if never committed.
+class StagedFile {
+  public:
+    explicit StagedFile(const std::filesystem::path &dest);
+    ~StagedFile();
+    StagedFile(const StagedFile &) = delete;
+    StagedFile &operator=(const StagedFile &) = delete;
+    std::string path() const { return tmp_.string(); }
+    void commit();
+
+  private:
+    std::filesystem::path dest_, tmp_;
+    bool committed_ = false;
+};
+
 }  // namespace spoh
