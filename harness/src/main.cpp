@@ -707,6 +707,10 @@ int cmd_info() {
     j["max_step_us"] = f.max_step_us;
     j["q_sig"] = f.q_sig;
     j["q_coef"] = f.q_coef;
+    j["flow"] = f.flow;
+    j["mati_us"] = {f.mati_us[0], f.mati_us[1], f.mati_us[2]};
+    // packets beyond these are refused, estimates beyond them flagged (plant units)
+    j["ranges"] = {{"x", f.range_x}, {"z", f.range_z}, {"y_s", f.range_ys}, {"y_f", f.range_yf}, {"u", f.range_u}};
     std::printf("%s\n", j.dump(2).c_str());
     return 0;
 }

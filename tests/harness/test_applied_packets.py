@@ -32,11 +32,10 @@ def recorded(harness, tmp_path_factory):
 
 def last_arrived(packets, node, t_us):
     """The seq of the node's packet with the latest arrival stamp up to t_us (-1: none)."""
-    best = None
-    for p in packets:
-        if p.node == node and p.arrival_utime <= t_us and (best is None or p.arrival_utime >= best.arrival_utime):
-            best = p
-    return -1 if best is None else best.seq
+    mine = [(p.arrival_utime, k, p.seq) for k, p in enumerate(packets)
+            if p.node == node and p.arrival_utime <= t_us]  # fmt: skip
+    # the latest stamp; of equal stamps the one delivered last
+    return max(mine)[2] if mine else -1
 
 
 def test_applied_seq_of_a_run_is_the_last_packet_stamped_up_to_each_record(recorded):
@@ -58,11 +57,12 @@ def test_refused_packets_are_never_recorded_as_applied(harness, recorded, tmp_pa
     log = read_log(recorded)
     packets = log["SPO_PACKET"]
     dt = log["SPO_TRUTH"][1].utime - log["SPO_TRUTH"][0].utime
+
     # A recording instant after which no slow or input packet arrives before the next.
-    t_inj = next(
-        tr.utime for tr in log["SPO_TRUTH"][1:]
-        if not any(p.node in (SLOW, INPUT) and tr.utime < p.arrival_utime <= tr.utime + dt for p in packets)
-    )  # fmt: skip
+    def quiet(t):
+        return not any(p.node in (SLOW, INPUT) and t < p.arrival_utime <= t + dt for p in packets)
+
+    t_inj = next(tr.utime for tr in log["SPO_TRUTH"][1:] if quiet(tr.utime))
     template = {p.node: p for p in packets}
 
     def packet(node, seq, stamp, values):

@@ -6,7 +6,6 @@ run header, and a packet rate that would flood the run."""
 from __future__ import annotations
 
 import json
-import re
 import resource
 import shutil
 import signal
@@ -178,48 +177,64 @@ def summary_lines(harness, path, *args, rc=0, build="f32", design="paper"):
     return [json.loads(x) for x in proc.stdout.splitlines()]
 
 
-WIDE = "paper_wide"
+UNSTABLE = "paper_unstable"
 
 
 @pytest.fixture(scope="module")
-def wide_design() -> str:
-    """The paper design with the float build's slow-output range widened to FLT_MAX, built
-    into the harness (spo-harness-paper_wide-f32).
+def unstable_design(tmp_path_factory) -> str:
+    """A design whose observer, run beyond its certified slow MATI, diverges: the paper
+    plant with a slow gain L1s = (1, 40) (A11^r stays Hurwitz: the design tool accepts
+    it) certified for tau_mati_s = 5 ms, built into the harness
+    (spo-harness-paper_unstable-f32) from a plant file written here.
 
-    Every configuration the design tool writes refuses packets beyond the plant file's
-    [ranges] (SPO_ERR_RANGE; ranges are at most 1e6), so noise that makes the float
-    estimate overflow never reaches its flow. This configuration lets such packets
-    through, so that the harness's own detection of a non-finite estimate is exercised."""
-    out = DESIGNS / WIDE
+    At the scenario's 0.15 s slow interval (beyond_certificate) each slow jump
+    multiplies the error by about 1 - 0.15 * 40 * 1.9 = -10, so the float estimate
+    passes the design's ranges within a second (the firmware's divergence flag)
+    and overflows to inf and NaN a few seconds later (the harness's own check)."""
+    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
+    for old, new in (
+        ("L1s = [[0.02], [0.0]]", "L1s = [[1.0], [40.0]]"),
+        ("tau_mati_s = 0.15\n", "tau_mati_s = 0.005\n"),
+        ("tau_miati_s = 0.149 ", "tau_miati_s = 0.004 "),
+    ):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    plant_file = tmp_path_factory.mktemp("plant") / f"{UNSTABLE}.toml"
+    plant_file.write_text(text)
+    out = DESIGNS / UNSTABLE
     shutil.rmtree(out, ignore_errors=True)
-    design(Plant.from_toml(ROOT / "host_design" / "examples" / "paper.toml")).write(out)
-    src = out / "firmware" / "spo_design.c"
-    text, n = re.subn(r"\.range_ys = SPO_DESIGN_RANGE\([^,]+,",
-                      ".range_ys = SPO_DESIGN_RANGE(3.40282347e38f,", src.read_text())  # fmt: skip
-    assert n == 1
-    src.write_text(text)
-    target = ROOT / "build" / "harness" / "bin" / f"spo-harness-{WIDE}-f32"
-    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={WIDE}",
+    design(Plant.from_toml(plant_file)).write(out)
+    target = ROOT / "build" / "harness" / "bin" / f"spo-harness-{UNSTABLE}-f32"
+    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={UNSTABLE}",
                            str(target)], capture_output=True, text=True, check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    return WIDE
+    return UNSTABLE
 
 
-def test_a_diverged_estimate_is_detected_and_its_records_counted(harness, wide_design, tmp_path):
-    # Slow packets up to FLT_MAX (noise of that size): finite and within the widened
-    # range, so the float firmware accepts them, and its estimate becomes NaN about a
-    # second in.
-    text = PROFILES.replace("bound = 0.01", "bound = 3.4e38")
+BEYOND_SLOW_MATI = "tau_mati_s = 0.15\ntau_miati_s = 0.1\nbeyond_certificate = true\n"
+
+
+def test_a_diverged_estimate_is_detected_and_its_records_counted(
+    harness, unstable_design, tmp_path
+):
+    # Slow packets every 0.15 s to an observer certified for 5 ms: its estimate
+    # grows tenfold per slow packet, beyond range first, then not finite.
+    fast = "tau_miati_f = 0.0035\n"
+    text = PROFILES.replace(fast, fast + BEYOND_SLOW_MATI, 1)
     path = scenario(tmp_path, text)
-    (line,) = summary_lines(harness, path, "--case", "step_uniform", rc=1, design=wide_design)
+    (line,) = summary_lines(harness, path, "--case", "step_uniform", rc=1, design=unstable_design)
     assert line["diverged"] is True and line["status"].startswith("diverged at t = ")
     t_div = line["diverged_at_s"]
     assert 0 < t_div < 6
     assert line["unwritten"]["divergence"] == line["records"] - line["records_written"] > 0
+    # The firmware's flag (beyond range) comes first and is reported on its own keys;
+    # only the harness's (not finite) fails the run and leaves records unwritten.
+    assert line["fw_diverged"] is True and 0 < line["fw_diverged_at_s"] < t_div
+    assert line["divergences"] == 1 and line["rejected_range"] == 0
     # The full record shows it: every estimate from then on carries the
     # sticky flag, the first has a non-finite state, and no trace row is written after it.
     proc = harness.cmd("run", "--scenario", str(path), "--case", "step_uniform",
-                       "--out", str(tmp_path / "o"), design=wide_design)  # fmt: skip
+                       "--out", str(tmp_path / "o"), design=unstable_design)  # fmt: skip
     assert (
         proc.returncode == 1 and "because the estimate was not finite (divergence)" in proc.stdout
     )
@@ -231,6 +246,18 @@ def test_a_diverged_estimate_is_detected_and_its_records_counted(harness, wide_d
     assert est.utime * 1e-6 == pytest.approx(t_div)
     assert not np.all(np.isfinite(est.x_o + est.z_o))
     assert max(m.utime for m in log["SPO_ERROR"]) < est.utime
+    # the firmware's flag: sticky from the first estimate beyond range_x / range_z, which
+    # is finite and whose record is written
+    fw = np.array([e.fw_diverged for e in log["SPO_ESTIMATE"]])
+    fw_first = int(np.argmax(fw))
+    assert fw[fw_first:].all() and not fw[:fw_first].any() and fw_first < first
+    e_fw = log["SPO_ESTIMATE"][fw_first]
+    assert e_fw.utime * 1e-6 == pytest.approx(line["fw_diverged_at_s"])
+    assert np.all(np.isfinite(e_fw.x_o + e_fw.z_o))
+    assert any(m.utime == e_fw.utime for m in log["SPO_ERROR"])
+    info = json.loads(harness.cmd("info", design=unstable_design).stdout)
+    rx, rz = info["ranges"]["x"], info["ranges"]["z"]
+    assert np.max(np.abs(e_fw.x_o)) > rx or np.max(np.abs(e_fw.z_o)) > rz
 
 
 def test_a_full_queue_is_the_cause_when_it_is(harness, tmp_path):
