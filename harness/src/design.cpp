@@ -71,8 +71,8 @@ Design compiled_design() {
     d.tau_mati_f = spo_model_tau_mati_f;
     d.tau_miati_f = spo_model_tau_miati_f;
     d.tau_mati_u = spo_model_tau_mati_u;
-    d.protocol_slow = protocol_kind_name(protocol_kind_from_name(SPO_MODEL_PROTOCOL_SLOW, "protocol.slow.kind"));
-    d.protocol_fast = protocol_kind_name(protocol_kind_from_name(SPO_MODEL_PROTOCOL_FAST, "protocol.fast.kind"));
+    d.protocol_slow = protocol_kind_from_name(SPO_MODEL_PROTOCOL_SLOW, "protocol.slow.kind");
+    d.protocol_fast = protocol_kind_from_name(SPO_MODEL_PROTOCOL_FAST, "protocol.fast.kind");
     d.gamma_v1 = spo_model_gamma_v1;
     d.gamma_v2 = spo_model_gamma_v2;
     d.gamma_udot = spo_model_gamma_udot;

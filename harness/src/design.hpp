@@ -45,7 +45,7 @@ struct Design {
     Mat Hx, Hys, Hus, Hv2;
     std::vector<NodeSpec> nodes;  // firmware node order
     double tau_mati_s = 0, tau_miati_s = 0, tau_mati_f = 0, tau_miati_f = 0, tau_mati_u = 0;
-    std::string protocol_slow, protocol_fast;  // one of kProtocolKindNames
+    ProtocolKind protocol_slow = ProtocolKind::kSingle, protocol_fast = ProtocolKind::kSingle;
     double gamma_v1 = 0, gamma_v2 = 0, gamma_udot = 0, diss_k = 0, diss_rate = 0;
     // The certificate: eps_certified (eps <= eps*) and diss.certified; the
     // bound of eqn: DISS may assume v2 = 0 (diss.assumes_v2_zero).

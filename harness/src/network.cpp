@@ -157,20 +157,18 @@ Instant OutputSchedule::next() {
     return i;
 }
 
-Protocol::Protocol(std::string kind, std::vector<int> nodes, const std::string &channel_name)
-    : kind_(std::move(kind)), nodes_(std::move(nodes)) {
+Protocol::Protocol(ProtocolKind kind, std::vector<int> nodes, const std::string &channel_name)
+    : kind_(kind), nodes_(std::move(nodes)) {
     if (nodes_.empty()) throw HarnessError("network: the " + channel_name + " channel has no node");
-    if (kind_ == "single" && nodes_.size() != 1) {
-        throw HarnessError("network: protocol 'single' on the " + channel_name + " channel, which has " +
-                           std::to_string(nodes_.size()) + " nodes; use round_robin or tod");
-    }
-    if (kind_ != "single" && kind_ != "round_robin" && kind_ != "tod") {
-        throw HarnessError("network: unknown protocol '" + kind_ + "'");
+    if (kind_ == ProtocolKind::kSingle && nodes_.size() != 1) {
+        throw HarnessError(std::string("network: protocol '") + protocol_kind_name(kind_) + "' on the " + channel_name +
+                           " channel, which has " + std::to_string(nodes_.size()) + " nodes; use " +
+                           protocol_kind_name(ProtocolKind::kRoundRobin) + " or " + protocol_kind_name(ProtocolKind::kTod));
     }
 }
 
 int Protocol::pick(const std::vector<double> &err) {
-    if (kind_ == "tod") {
+    if (kind_ == ProtocolKind::kTod) {
         // Try-once-discard: the node with the largest network-induced error
         // wins; ties go to the lowest index.
         size_t best = 0;

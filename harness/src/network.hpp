@@ -62,14 +62,14 @@ class OutputSchedule {
 // Which node of a channel transmits at an instant of that channel.
 class Protocol {
   public:
-    Protocol(std::string kind, std::vector<int> nodes, const std::string &channel_name);
-    // err[i]: |network-induced error| of nodes()[i] now (used by "tod").
+    Protocol(ProtocolKind kind, std::vector<int> nodes, const std::string &channel_name);
+    // err[i]: |network-induced error| of nodes()[i] now (used by try-once-discard).
     int pick(const std::vector<double> &err);
     const std::vector<int> &nodes() const { return nodes_; }
-    const std::string &kind() const { return kind_; }
+    ProtocolKind kind() const { return kind_; }
 
   private:
-    std::string kind_;
+    ProtocolKind kind_;
     std::vector<int> nodes_;
     size_t turn_ = 0;
 };

@@ -251,9 +251,13 @@ Coverage coverage(const Design &d, const CaseSpec &c) {
     if (!d.eps_certified) return why("design " + d.name + " is not certified (eps_certified = false: eps > eps*)");
     if (!d.diss_certified) return why("design " + d.name + " is not certified (diss.certified = false)");
     const NetworkSpec &n = c.network;
-    const std::string used_s = n.slow_protocol.value_or(d.protocol_slow), used_f = n.fast_protocol.value_or(d.protocol_fast);
-    if (used_s != d.protocol_slow) return why("slow protocol " + used_s + ", certified for " + d.protocol_slow);
-    if (used_f != d.protocol_fast) return why("fast protocol " + used_f + ", certified for " + d.protocol_fast);
+    const ProtocolKind used_s = n.slow_protocol.value_or(d.protocol_slow), used_f = n.fast_protocol.value_or(d.protocol_fast);
+    if (used_s != d.protocol_slow) {
+        return why(std::string("slow protocol ") + protocol_kind_name(used_s) + ", certified for " + protocol_kind_name(d.protocol_slow));
+    }
+    if (used_f != d.protocol_fast) {
+        return why(std::string("fast protocol ") + protocol_kind_name(used_f) + ", certified for " + protocol_kind_name(d.protocol_fast));
+    }
     const std::pair<const char *, double> outside[] = {{"loss", n.loss}, {"duplicate", n.duplicate}, {"delay_s", n.delay_s}, {"jitter_s", n.jitter_s}};
     for (const auto &[k, v] : outside) {
         char buf[32];

@@ -249,10 +249,13 @@ void parse_network(const toml::table &t, NetworkSpec &n, const std::string &path
     for (const char *k : {"slow_protocol", "fast_protocol"}) {
         if (!t.get(k)) continue;
         const std::string v = get_str(t, k, path, w);
-        if (v != "single" && v != "round_robin" && v != "tod") {
-            fail(path, "'" + w + k + "' is '" + v + "', expected single, round_robin or tod");
+        ProtocolKind kind;
+        try {
+            kind = protocol_kind_from_name(v, "'" + w + k + "'");
+        } catch (const HarnessError &e) {
+            fail(path, e.what());
         }
-        (std::string(k) == "slow_protocol" ? n.slow_protocol : n.fast_protocol) = v;
+        (std::string(k) == "slow_protocol" ? n.slow_protocol : n.fast_protocol) = kind;
     }
     n.loss = get_probability(t, "loss", path, w, n.loss);
     n.duplicate = get_probability(t, "duplicate", path, w, n.duplicate);

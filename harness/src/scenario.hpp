@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "design.hpp"
 #include "signals.hpp"
 
 namespace spoh {
@@ -17,7 +18,7 @@ struct NetworkSpec {
     std::optional<double> slow_period_s, fast_period_s;  // periodic mode; default: the MATIs
     // schedule mode: transmission intervals per channel, used cyclically.
     std::vector<double> slow_intervals_s, fast_intervals_s;
-    std::optional<std::string> slow_protocol, fast_protocol;  // default: design.json
+    std::optional<ProtocolKind> slow_protocol, fast_protocol;  // default: design.json
     double loss = 0;        // probability a transmission is lost
     double duplicate = 0;   // probability a delivered packet arrives twice
     double delay_s = 0;     // constant transmission-to-arrival delay

@@ -105,6 +105,13 @@ SCENARIO_ERRORS = {
         TIMING + "slow_period_s = 0.1\n",
         'apply only to timing = "periodic"',
     ),
+    # protocols (the names of ProtocolKind in harness/src/design.hpp)
+    "unknown protocol": (
+        TIMING,
+        TIMING + 'slow_protocol = "token"\n',
+        "'network.slow_protocol' is 'token', expected single, round_robin or tod",
+    ),
+    "protocol not a string": (TIMING, TIMING + "fast_protocol = 2\n", "'network.fast_protocol'"),
     # cases
     "bad slug": (CASE0, 'slug = "Bad Slug"\n', "'cases[0].slug' must be non-empty"),
     "duplicate slug": ('slug = "sine_gauss"', 'slug = "step_uniform"', "two cases have the slug"),
