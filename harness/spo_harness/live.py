@@ -120,9 +120,15 @@ def main(argv: list[str] | None = None) -> int:
         if r.returncode != 0:
             # 3: a role lost a peer; anything else (bad input, killed): 2.
             status = max(status, 3 if r.returncode == 3 else 2)
-    # The monitor writes its folder when it ends or loses a peer (3), not on bad input.
-    if results["monitor"].returncode in (0, 3):
-        print(f"live: run.lcmlog and trace.csv in {args.out / args.case}")
+    # Only where the monitor says it moved its folder into place ("monitor: ... -> DIR",
+    # when it ends or loses a peer); after bad input or a kill nothing was written.
+    written = [
+        line.rsplit(" -> ", 1)[1]
+        for line in results["monitor"].stdout.splitlines()
+        if line.startswith("monitor: ") and " -> " in line
+    ]
+    if results["monitor"].returncode in (0, 3) and written:
+        print(f"live: run.lcmlog and trace.csv in {written[-1]}")
     return status
 
 

@@ -106,10 +106,10 @@ SCENARIO_ERRORS = {
         'apply only to timing = "periodic"',
     ),
     # protocols (the names of ProtocolKind in harness/src/design.hpp)
-    "unknown protocol": (
+    "misspelt fast protocol": (
         TIMING,
-        TIMING + 'slow_protocol = "token"\n',
-        "'network.slow_protocol' is 'token', expected single, round_robin or tod",
+        TIMING + 'fast_protocol = "round robin"\n',
+        "'network.fast_protocol' is 'round robin', expected single, round_robin or tod",
     ),
     "protocol not a string": (TIMING, TIMING + "fast_protocol = 2\n", "'network.fast_protocol'"),
     # cases
@@ -381,6 +381,14 @@ def test_live_tool_refuses_bad_arguments(harness, tmp_path):
                                       str(SCENARIOS / "live.toml"), "--case", "u_ramp",
                                       "--url", "udpm://239.255.76.67:7667"))  # fmt: skip
     assert "ttl=0" in line
+    # A case the scenario does not have: every role refuses it before opening the bus,
+    # and the tool does not claim results it did not write.
+    proc = python_tool("spo_harness.live", "--bin", exe, "--scenario", str(SCENARIOS / "live.toml"),
+                       "--case", "nope", "--out", str(tmp_path / "out"))  # fmt: skip
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "live monitor: spo-harness: error: " in proc.stdout and "nope" in proc.stdout
+    assert "run.lcmlog and trace.csv in" not in proc.stdout
+    assert not (tmp_path / "out").exists()
 
 
 def test_truncated_or_foreign_run_folders(harness, tmp_path):

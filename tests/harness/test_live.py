@@ -68,6 +68,7 @@ def test_live_run_over_udp_multicast(harness, netns, tmp_path):
     # Paced to the wall clock: 5 s simulated at x10 take about half a second.
     assert wall > duration / speed
     folder = tmp_path / "u_ramp"
+    assert f"live: run.lcmlog and trace.csv in {folder}\n" in out
     tr = read_trace(folder / "trace.csv")
     expected_rows = int(duration / 0.02) + 1
     assert len(tr["t"]) >= 0.9 * expected_rows
