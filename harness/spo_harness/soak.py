@@ -39,7 +39,15 @@ DAY_S = 86400.0
 # Columns of windows.csv that depend on the timer's start, not on the run.
 TIMER_COLUMNS = ("fw_tick", "fw_wraps")
 # Firmware counters saturate at 2^32 - 1 (docs/firmware.md); reaching it would hide counts.
-FW_COUNTERS = ("accepted", "rejected_nonfinite", "rejected_stale", "queue_overflows", "saturations")
+FW_COUNTERS = (
+    "accepted",
+    "rejected_nonfinite",
+    "rejected_stale",
+    "queue_overflows",
+    "saturations",
+    "rejected_range",
+    "divergences",
+)
 FW_SATURATED = 2**32 - 1
 
 
