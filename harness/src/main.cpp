@@ -394,6 +394,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         bool failed = true;
         try {
             ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+            obs.recover_on_divergence(c.recover_on_divergence);
             MonitorCore mon(d, {&figures});
             DirectLink link(obs, mon);
             PlantRole plant(d, c, info, link);
@@ -423,6 +424,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         Bus bus("memq://");
         bus.open_log(dir.file("run.lcmlog"), true);
         ObserverRole observer(d, bus, false, a.get("--drain", "arrival") == "arrival", info.t0_tick);
+        observer.recover_on_divergence(c.recover_on_divergence);
         TraceWriter trace(d, dir.file("trace.csv"));
         ErrorPublisher errors(bus);
         MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&trace, &errors, &figures});
@@ -437,6 +439,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         unpaired = monitor.unpaired();
     } else {
         ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+        obs.recover_on_divergence(c.recover_on_divergence);
         WindowWriter windows(d, info, c.record.window_s, dir.file("windows.csv"));
         MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&windows, &figures});
         DirectLink link(obs, mon);
@@ -526,6 +529,7 @@ int cmd_live(const Args &a) {
     std::snprintf(late, sizeof late, "no end of the run (SPO_RUN phase 1) within %.1f s of wall time", limit_s);
     if (role == "observer") {
         ObserverRole observer(d, bus, true, true, info.t0_tick);
+        observer.recover_on_divergence(c.recover_on_divergence);
         while (!observer.done() && !expired()) {
             bus.handle_timeout(100);
             if (!observer.done()) watch.check(from_plant, "plant");

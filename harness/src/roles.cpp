@@ -473,6 +473,14 @@ const spo_lcm::spo_estimate_t &ObserverCore::estimate(int64_t t_us) {
     spo_lcm::spo_estimate_t &e = est_;
     e.utime = t_us;
     obs_.fill_estimate(e);
+    // The firmware's flag (non-finite or beyond range) or the harness's own
+    // check (not finite): the estimate restarts from the configuration's
+    // initial one, and the record shows the recovered estimate.
+    if (recover_ && (obs_.diag().diverged || !all_finite(e.x_o) || !all_finite(e.z_o))) {
+        const int st = obs_.recover();
+        if (st != 0) throw HarnessError("firmware: spo_recover failed (status " + std::to_string(st) + ")");
+        obs_.fill_estimate(e);
+    }
     e.rejected_messages = rejected_;
     e.n_nodes = static_cast<int16_t>(applied_seq_.size());
     e.applied_seq = applied_seq_;

@@ -135,6 +135,8 @@ class ObserverCore {
     uint32_t t0_tick() const { return t0_; }
     // No stderr line for refused messages (the fuzz target sends thousands).
     void quiet() { reject_reports_ = kMaxRejectReports; }
+    // spo_recover at every recording instant where the estimate has diverged.
+    void recover_on_divergence(bool on) { recover_ = on; }
 
   private:
     // A packet the firmware queued (spo_receive returned SPO_OK).
@@ -163,6 +165,7 @@ class ObserverCore {
     std::vector<int32_t> applied_seq_, received_seq_;
     std::vector<int8_t> fate_;
     bool diverged_ = false;
+    bool recover_ = false;
     spo_lcm::spo_estimate_t est_;
 };
 
@@ -278,6 +281,7 @@ class ObserverRole {
     bool done() const { return done_; }
     bool aborted() const { return aborted_; }
     int32_t rejected_messages() const { return core_->rejected_messages(); }
+    void recover_on_divergence(bool on) { core_->recover_on_divergence(on); }
 
   private:
     Bus &bus_;

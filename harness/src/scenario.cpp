@@ -297,6 +297,7 @@ void parse_settings(const toml::table &t, CaseSpec &c, const std::string &path, 
     if (t.get("record_dt_s")) c.record_dt_s = get_num(t, "record_dt_s", path, w);
     c.seed = get_seed(t, path, w, c.seed);
     if (t.get("feedback")) c.feedback = get_matrix(t, "feedback", path, w);
+    c.recover_on_divergence = get_bool(t, "recover_on_divergence", path, w, c.recover_on_divergence);
     if (const toml::table *init = get_table(t, "initial", path, w)) parse_initial(*init, c, path, w + "initial.");
     if (const toml::table *n = get_table(t, "network", path, w)) parse_network(*n, c.network, path, w + "network.");
     if (const toml::table *r = get_table(t, "record", path, w)) parse_record(*r, c.record, path, w + "record.");
@@ -342,7 +343,7 @@ Scenario load_scenario(const std::string &path) {
     // "baseline" (a case slug) is for the analysis side: the demo plots every
     // other case's difference from it.
     check_keys(root, {"name", "title", "design", "duration_s", "record_dt_s", "seed", "initial", "network", "record",
-                      "feedback", "defaults", "cases", "baseline"},
+                      "feedback", "recover_on_divergence", "defaults", "cases", "baseline"},
                path, "");
     Scenario s;
     s.path = path;
@@ -373,7 +374,8 @@ Scenario load_scenario(const std::string &path) {
         const std::string w = "cases[" + std::to_string(i++) + "].";
         const toml::table *t = e.as_table();
         if (!t) fail(path, "'cases' must be an array of tables");
-        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial", "record", "feedback"},
+        check_keys(*t, {"name", "slug", "u", "v1", "v2", "network", "duration_s", "record_dt_s", "seed", "initial", "record", "feedback",
+                        "recover_on_divergence"},
                    path, w);
         CaseSpec c = base;
         c.name = get_str(*t, "name", path, w);

@@ -57,6 +57,9 @@ struct CaseSpec {
     // (empty: open loop).
     std::vector<std::vector<double>> feedback;
     RecordSpec record;
+    // spo_recover at a recording instant where the estimate has diverged
+    // (the firmware's flag or a non-finite estimate); docs/harness.md.
+    bool recover_on_divergence = false;
 };
 
 struct Scenario {

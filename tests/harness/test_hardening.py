@@ -260,6 +260,35 @@ def test_a_diverged_estimate_is_detected_and_its_records_counted(
     assert np.max(np.abs(e_fw.x_o)) > rx or np.max(np.abs(e_fw.z_o)) > rz
 
 
+def test_recover_on_divergence_restarts_the_estimate_at_each_divergence(
+    harness, unstable_design, tmp_path
+):
+    # The same diverging observer with recover_on_divergence: at each recording
+    # instant where the firmware's flag is set, spo_recover restarts the estimate
+    # from the configuration's initial one (0: the plant file gives none), so the
+    # run never reaches a non-finite estimate and every record is written.
+    fast = "tau_miati_f = 0.0035\n"
+    text = PROFILES.replace(fast, fast + BEYOND_SLOW_MATI, 1)
+    text = text.replace("seed = 11\n", "seed = 11\nrecover_on_divergence = true\n", 1)
+    path = scenario(tmp_path, text)
+    (line,) = summary_lines(harness, path, "--case", "step_uniform", design=unstable_design)
+    assert line["status"] == "ok" and line["diverged"] is False
+    assert line["records_written"] == line["records"]
+    assert line["divergences"] >= 2
+    folder = harness.run_case(path, "step_uniform", tmp_path / "o", design=unstable_design)
+    est = read_log(folder / "run.lcmlog")["SPO_ESTIMATE"]
+    div = np.array([e.divergences for e in est])
+    assert div[-1] == line["divergences"] and np.all(np.diff(div) >= 0)
+    restarts = [e for e, d0, d1 in zip(est[1:], div[:-1], div[1:], strict=True) if d1 > d0]
+    assert len(restarts) == line["divergences"]
+    for e in restarts:
+        # recovered at this very instant: the initial estimate, zero innovation
+        assert list(e.x_o) == [0.0, 0.0] and list(e.z_o) == [0.0, 0.0]
+        assert list(e.yos_held) == list(e.ys_held) and list(e.yof_held) == list(e.yf_held)
+    assert not any(e.fw_diverged or e.diverged for e in est)
+    assert all(np.all(np.isfinite(list(e.x_o) + list(e.z_o))) for e in est)
+
+
 def test_a_full_queue_is_the_cause_when_it_is(harness, tmp_path):
     text = (
         (SCENARIOS / "multinode.toml")

@@ -112,6 +112,11 @@ SCENARIO_ERRORS = {
         "'network.fast_protocol' is 'round robin', expected single, round_robin or tod",
     ),
     "protocol not a string": (TIMING, TIMING + "fast_protocol = 2\n", "'network.fast_protocol'"),
+    "recover not a bool": (
+        "seed = 11",
+        'seed = 11\nrecover_on_divergence = "yes"',
+        "'recover_on_divergence' must be true or false",
+    ),
     # cases
     "bad slug": (CASE0, 'slug = "Bad Slug"\n', "'cases[0].slug' must be non-empty"),
     "duplicate slug": ('slug = "sine_gauss"', 'slug = "step_uniform"', "two cases have the slug"),
