@@ -75,6 +75,7 @@ const std::vector<OptionSpec> &options() {
         {"--peer-timeout", "S", Kind::kNumber, 0, kInf, false, {{"live", kOptional}}},
         {"--tolerance", "X", Kind::kNumber, 0, kInf, false, {{"replay", kOptional}}},
         {"--allow-headerless", nullptr, Kind::kFlag, 0, 0, false, {{"replay", kOptional}}},
+        {"--log-out", "FILE", Kind::kText, 0, 0, false, {{"replay", kOptional}}},
     };
     return t;
 }
@@ -393,6 +394,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         bool failed = true;
         try {
             ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+            obs.recover_on_divergence(c.recover_on_divergence);
             MonitorCore mon(d, {&figures});
             DirectLink link(obs, mon);
             PlantRole plant(d, c, info, link);
@@ -422,6 +424,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         Bus bus("memq://");
         bus.open_log(dir.file("run.lcmlog"), true);
         ObserverRole observer(d, bus, false, a.get("--drain", "arrival") == "arrival", info.t0_tick);
+        observer.recover_on_divergence(c.recover_on_divergence);
         TraceWriter trace(d, dir.file("trace.csv"));
         ErrorPublisher errors(bus);
         MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&trace, &errors, &figures});
@@ -436,6 +439,7 @@ bool run_case(const Scenario &s, const CaseSpec &c, const Design &d, const Args 
         unpaired = monitor.unpaired();
     } else {
         ObserverCore obs(d, info.t0_tick, a.get("--drain", "arrival") == "arrival");
+        obs.recover_on_divergence(c.recover_on_divergence);
         WindowWriter windows(d, info, c.record.window_s, dir.file("windows.csv"));
         MonitorCore &mon = mon_holder.emplace(d, std::vector<RecordSink *>{&windows, &figures});
         DirectLink link(obs, mon);
@@ -525,6 +529,7 @@ int cmd_live(const Args &a) {
     std::snprintf(late, sizeof late, "no end of the run (SPO_RUN phase 1) within %.1f s of wall time", limit_s);
     if (role == "observer") {
         ObserverRole observer(d, bus, true, true, info.t0_tick);
+        observer.recover_on_divergence(c.recover_on_divergence);
         while (!observer.done() && !expired()) {
             bus.handle_timeout(100);
             if (!observer.done()) watch.check(from_plant, "plant");
@@ -611,13 +616,20 @@ int cmd_check_log(const Args &a) {
 // the logged ones: a log recorded with one firmware (or build) replayed
 // against another. The log's run header names its design (checked) and the
 // firmware's start tick; a log without one is refused unless
-// --allow-headerless says to replay it unchecked.
+// --allow-headerless says to replay it unchecked. --log-out FILE writes the
+// replay as a log of its own: the input's run header, packets and truths and
+// the replayed SPO_ESTIMATE messages (what the firmware did with them).
 int cmd_replay(const Args &a) {
     const std::string path = a.positional[0];
     const double tol = a.has("--tolerance") ? a.num("--tolerance") : 0.0;
     const Design d = load_checked_design(a);
     LogReader log(path);
     Bus bus("memq://");
+    std::optional<StagedFile> out;
+    if (a.has("--log-out")) {
+        out.emplace(a.get("--log-out", ""));
+        bus.open_log(out->path(), true);
+    }
     std::optional<ObserverRole> observer;
     std::map<int64_t, spo_lcm::spo_estimate_t> replayed, logged;
     bus.subscribe(kChEstimate, [&replayed](const std::string &ch, const void *data, size_t len, int64_t) {
@@ -674,6 +686,10 @@ int cmd_replay(const Args &a) {
         for (size_t i = 0; i < x.z_o.size(); ++i) worst = std::max(worst, std::fabs(x.z_o[i] - y.z_o[i]));
         ++compared;
     }
+    if (out) {
+        bus.close_log();
+        out->commit();
+    }
     std::printf("replay: %ld estimates compared, max |estimate - logged| = %.3e (%s build), rejected %d\n", compared, worst,
                 firmware_info().build.c_str(), observer ? observer->rejected_messages() : 0);
     return worst <= tol ? 0 : 1;
@@ -695,6 +711,10 @@ int cmd_info() {
     j["max_step_us"] = f.max_step_us;
     j["q_sig"] = f.q_sig;
     j["q_coef"] = f.q_coef;
+    j["flow"] = f.flow;
+    j["mati_us"] = {f.mati_us[0], f.mati_us[1], f.mati_us[2]};
+    // packets beyond these are refused, estimates beyond them flagged (plant units)
+    j["ranges"] = {{"x", f.range_x}, {"z", f.range_z}, {"y_s", f.range_ys}, {"y_f", f.range_yf}, {"u", f.range_u}};
     std::printf("%s\n", j.dump(2).c_str());
     return 0;
 }
