@@ -1306,17 +1306,29 @@ spo_status_t spo_get_diag(const spo_observer_t *obs, spo_diag_t *diag)
     return SPO_OK;
 }
 
-spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age_us,
-                          uint8_t *mati_exceeded)
+/* The checks every per-node query makes after its NULL checks, in the order the API documents. */
+static spo_status_t spo_node_query(const spo_observer_t *obs, uint8_t node)
 {
-    if (obs == NULL || age_us == NULL || mati_exceeded == NULL) {
-        return SPO_ERR_NULL;
-    }
     if (!spo_is_init(obs)) {
         return SPO_ERR_NOT_INIT;
     }
     if (node >= obs->cfg->n_nodes) {
         return SPO_ERR_NODE;
+    }
+    return SPO_OK;
+}
+
+spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age_us,
+                          uint8_t *mati_exceeded)
+{
+    spo_status_t st;
+
+    if (obs == NULL || age_us == NULL || mati_exceeded == NULL) {
+        return SPO_ERR_NULL;
+    }
+    st = spo_node_query(obs, node);
+    if (st != SPO_OK) {
+        return st;
     }
     *age_us = obs->age_us[node];
     *mati_exceeded = spo_mati_exceeded(obs, node);
@@ -1326,14 +1338,14 @@ spo_status_t spo_node_age(const spo_observer_t *obs, uint8_t node, uint32_t *age
 spo_status_t spo_node_applied(const spo_observer_t *obs, uint8_t node, uint32_t *t_us,
                               uint32_t *count)
 {
+    spo_status_t st;
+
     if (obs == NULL || t_us == NULL || count == NULL) {
         return SPO_ERR_NULL;
     }
-    if (!spo_is_init(obs)) {
-        return SPO_ERR_NOT_INIT;
-    }
-    if (node >= obs->cfg->n_nodes) {
-        return SPO_ERR_NODE;
+    st = spo_node_query(obs, node);
+    if (st != SPO_OK) {
+        return st;
     }
     *t_us = obs->applied_us[node];
     *count = obs->applied_seq[node];
