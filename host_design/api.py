@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from host_design.conservatism import measure
 from host_design.design import Designer, DesignPoint
 from host_design.errors import DesignError
 from host_design.numerics import named, strict
@@ -28,7 +29,12 @@ def _initial(plant: Plant, dz: Designer) -> InitialComparison:
     return InitialComparison(init, complete=True, point=point)
 
 
-def design(plant: Plant, options: Options | Mapping[str, Any] | None = None) -> Design:
+def design(
+    plant: Plant,
+    options: Options | Mapping[str, Any] | None = None,
+    *,
+    conservatism: bool = False,
+) -> Design:
     """Design the observer for ``plant``: gains, certificates, MATIs, DISS gains.
 
     Runs the design procedure of the paper (docs/design.md, "Procedure"): the
@@ -43,6 +49,12 @@ def design(plant: Plant, options: Options | Mapping[str, Any] | None = None) -> 
     options : Options or Mapping, optional
         Design options replacing the plant's own (an :class:`Options`, or a
         ``[design]`` table validated as in a plant file).
+    conservatism : bool
+        Also measure the conservatism of the certified boxes (periodic-sampling
+        region by exact monodromy, box edges, falsification of the direct boxes;
+        docs/theory.md A18-A19): design.json ``conservatism``, report.md's "Measured
+        conservatism" and conservatism.png. Costs about 1 s on the paper design and
+        5-10 s on multinode; the command line does it unless ``--no-conservatism``.
 
     Returns
     -------
@@ -87,6 +99,9 @@ def design(plant: Plant, options: Options | Mapping[str, Any] | None = None) -> 
             point = dz.run()
         with named("design (derived quantities)"):
             result = assemble(plant, dz.ps, dz.pf, point)
+        if conservatism:
+            with named("design (measured conservatism)"):
+                result = replace(result, measured=measure(plant, dz.ps, dz.pf, point))
         if is_paper_plant(plant):
             with named("design (comparison with the paper)"):
                 result = replace(result, paper=compare(result))

@@ -45,6 +45,12 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("plant", type=Path, help="plant file (TOML)")
     d.add_argument("--out", required=True, help="output directory (created or replaced)")
     d.add_argument("--quiet", action="store_true", help="print nothing on success")
+    d.add_argument(
+        "--no-conservatism",
+        action="store_true",
+        help="skip the measured conservatism (periodic-sampling region, falsification, "
+        "conservatism.png)",
+    )
     return p
 
 
@@ -56,18 +62,24 @@ def main(argv: list[str] | None = None) -> int:
         if args.out == "":
             raise DesignError("--out: must be a non-empty path")
         plant = load_plant(args.plant)
-        result = design(plant)
+        result = design(plant, conservatism=not args.no_conservatism)
         result.write(args.out)  # everything is computed: only now touch the output directory
     except DesignError as exc:
         sys.stderr.write(f"host_design: error: {_one_line(str(exc))}\n")
         return 2
     if not args.quiet:
-        cert = result.certificate
-        flag = "certified" if cert.certified else "NOT CERTIFIED (eps > eps*)"
+        iss = result.issued
+        sp = result.certificates["singular_perturbation"]
+        if iss.certified:
+            flag = (
+                f"certified by {iss.method} at eps={plant.epsilon:g}: tau_mati_s="
+                f"{iss.tau_mati_s:.4g}s tau_mati_f={iss.tau_mati_f:.4g}s"
+            )
+        else:
+            flag = f"NOT CERTIFIED at eps={plant.epsilon:g} (see report.md)"
         print(
-            f"{plant.name}: gamma_s={result.slow.gamma:.4g} gamma_f={result.fast.gamma:.4g}"
-            f" T_s={result.T_s:.4g}s T*={result.T_star:.4g} eps*={cert.eps_star:.3g} "
-            f"eps={plant.epsilon:g} {flag}; wrote {args.out} "
+            f"{plant.name}: {flag}; repaired chain eps*={sp.eps_star:.3g}, paper chain "
+            f"eps*={result.appendix.eps_star:.3g}; wrote {args.out} "
             f"({time.perf_counter() - t0:.2f} s)"
         )
     return 0

@@ -19,15 +19,25 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from host_design.falsify import Falsification, falsify
 from host_design.monodromy import Periodic, growth
-from host_design.plain import PlainSystem
+from host_design.plain import PlainSystem, plain_system
+
+if TYPE_CHECKING:
+    from host_design.design import DesignPoint
+    from host_design.plant import Plant
+    from host_design.protocol import ProtocolConstants
 
 EDGE_RTOL = 0.01  # boundary periods located to 1 %
 H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
+FIGURE_NAME = "conservatism.png"  # what the design tool writes into --out
+DESIGN_POINTS = 16  # grid points per axis for a design (multinode: about 5 s)
+FALSIFY_STEPS = 300  # transmissions per attacked sequence for a design
 
 
 @dataclass(frozen=True)
@@ -166,17 +176,83 @@ def conservatism(
     )  # fmt: skip
 
 
-def write_figure(c: Conservatism, path: Path, title: str) -> Path:
-    """Draw ``c`` into the PNG ``path`` (log axes); written to a temporary file, then renamed.
+@dataclass(frozen=True)
+class Measured:
+    """The measured conservatism of one design (design.json ``conservatism``).
 
-    A symlink at ``path`` is replaced, never followed.
+    Attributes
+    ----------
+    conservatism : Conservatism
+        Region and edges; each edge's ``box.label`` is the method key of its box
+        (``direct``, ``direct_max``, ``singular_perturbation``).
+    falsification : Mapping[str, Falsification]
+        The attack on each direct box, by method key.
     """
+
+    conservatism: Conservatism
+    falsification: dict[str, Falsification]
+
+    def edge(self, method: str) -> Edge | None:
+        """The edge of the box of ``method``, or None when it had no certified box."""
+        return next((e for e in self.conservatism.edges if e.box.label == method), None)
+
+    @property
+    def stable_fraction(self) -> float:
+        """Fraction of the grid's (h_s, h_f) where periodic sampling converges."""
+        g = np.array(self.conservatism.growth)
+        return float(np.mean(np.where(np.isnan(g), 0.0, g < 0.0)))
+
+
+def measure(
+    plant: Plant,
+    prot_s: ProtocolConstants,
+    prot_f: ProtocolConstants,
+    point: DesignPoint,
+    points: int = DESIGN_POINTS,
+    seed: int = 0,
+) -> Measured | None:
+    """The conservatism of every certified box of ``point`` and the falsification of the
+    direct boxes (theory.md A18, A19); None when no method certified a box."""
+    s = plain_system(plant, point.gains)
+    boxes: list[Box] = []
+    fals: dict[str, Falsification] = {}
+    for key, c in (("direct", point.direct), ("direct_max", point.direct_max)):
+        if c is not None:
+            boxes.append(Box(key, c.tau_mati_s, c.tau_mati_f))
+            fals[key] = falsify(s, c, prot_s, prot_f, seed=seed, steps=FALSIFY_STEPS)
+    ch = point.chain
+    if ch is not None and ch.certified:
+        boxes.append(Box("singular_perturbation", ch.tau_mati_s, ch.tau_mati_f))
+    if not boxes:
+        return None
+    return Measured(conservatism(s, (prot_s.kind, prot_f.kind), boxes, points), fals)
+
+
+def figure_png(c: Conservatism, title: str) -> bytes:
+    """The PNG of :func:`write_figure`, as bytes (the design tool writes it atomically
+    with its other files)."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    path = Path(path)
+    fig = _figure(c, title)
+    try:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def _figure(c: Conservatism, title: str) -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     hs, hf = np.array(c.h_s), np.array(c.h_f)
     g = np.array(c.growth).T  # rows: h_f
     stable = np.where(np.isnan(g), np.nan, np.where(g < 0, 1.0, 0.0))
@@ -199,6 +275,21 @@ def write_figure(c: Conservatism, path: Path, title: str) -> Path:
     ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
+    return fig
+
+
+def write_figure(c: Conservatism, path: Path, title: str) -> Path:
+    """Draw ``c`` into the PNG ``path`` (log axes); written to a temporary file, then renamed.
+
+    A symlink at ``path`` is replaced, never followed.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    fig = _figure(c, title)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".conservatism-", suffix=".png", dir=path.parent)
     try:

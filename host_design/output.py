@@ -15,12 +15,14 @@ import numpy as np
 
 from host_design import __version__
 from host_design.codegen import generate
+from host_design.conservatism import FIGURE_NAME
 from host_design.plant import MATRICES
+from host_design.schema import FALSIFIED_BOXES, MEASURED_BOXES
 
 if TYPE_CHECKING:
     from host_design.codegen import FlowConfig
     from host_design.paper import PaperComparison
-    from host_design.result import Design, InitialComparison
+    from host_design.result import Certificate, Design, InitialComparison
 
 
 def _rows(m: np.ndarray) -> list[list[float]]:
@@ -46,6 +48,7 @@ def _clean(obj: Any) -> Any:
 def design_document(d: Design) -> dict[str, Any]:
     """design.json as a dict (keys documented in docs/design.md, read by host_design.schema)."""
     plant, em, app, cert, tm = d.plant, d.matrices, d.appendix, d.certificate, d.timing
+    iss = d.issued
     doc: dict[str, Any] = {
         "name": plant.name,
         "tool": {"name": "host_design", "version": __version__},
@@ -65,23 +68,29 @@ def design_document(d: Design) -> dict[str, Any]:
         "mati": {
             "L_s": em.L_s, "L_f": em.L_f, "T_s": d.T_s, "tau_mati_s": plant.tau_mati_s,
             "lambda_s_star": d.lambda_s_star, "eta_s": d.eta_s, "T_star": d.T_star,
-            "lambda_f_star": d.lambda_f_star, "eps_star": cert.eps_star,
-            "tau_mati_f": tm.tau_mati_f, "eps_star_T_star": cert.eps_star * d.T_star,
+            "lambda_f_star": d.lambda_f_star, "eps_star": app.eps_star,
+            "tau_mati_f": plant.epsilon * d.T_star, "eps_star_T_star": app.eps_star * d.T_star,
         },
         "timing": {
             "tau_mati_s": tm.tau_mati_s, "tau_miati_s": tm.tau_miati_s,
             "tau_mati_f": tm.tau_mati_f, "tau_miati_f": tm.tau_miati_f,
             "tau_mati_u": tm.tau_mati_u, "a": tm.a, "input_with_slow": tm.input_with_slow,
         },
-        "eps_star": cert.eps_star,
+        "certificate": {
+            "method": iss.method, "eps": iss.eps, "certified": iss.certified,
+            "tau_mati_s": iss.tau_mati_s, "tau_mati_f": iss.tau_mati_f,
+            "tau_mati_u": iss.tau_mati_u, "k": iss.k, "rate": iss.rate,
+            "gamma_v1": iss.gamma_v1, "gamma_v2": iss.gamma_v2, "gamma_udot": iss.gamma_udot,
+            "reason": iss.reason,
+            "refusals": {m: c.reason for m, c in d.certificates.items()},
+        },
         "eps_certified": cert.certified,
         "diss": {
             "gamma_v1": cert.gamma_v1, "gamma_v2": cert.gamma_v2,
             "gamma_udot": cert.gamma_udot, "k": cert.k, "rate": cert.rate,
-            "k_sharp": cert.k_sharp, "rate_sharp": cert.rate_sharp,
             "certified": cert.certified, "assumes_v2_zero": cert.assumes_v2_zero,
         },
-        "appendix": dict(cert.constants),
+        "appendix": app.as_dict(),
         "coords": {"Hx": em.Hx, "Hys": em.Hys, "Hus": em.Hus, "Hv2": em.Hv2},
         "matrices": {
             "A11f": em.A11f, "D": em.D, "A11r": em.A11r, "A12r": em.A12r, "A13r": em.A13r,
@@ -101,7 +110,9 @@ def design_document(d: Design) -> dict[str, Any]:
                             "residual": d.fall_time - plant.tau_mati_s},
             "tau_mati_s_below_T_s": bool(plant.tau_mati_s < d.T_s),
             "A11f_max_real_eig": d.a11f_max_real_eig,
+            **{m: _method_section(c) for m, c in d.certificates.items()},
         },
+        "conservatism": _conservatism_section(d),
         "euler": {"max_stable_step_s": d.euler.max_stable_step_s,
                   "recommended_step_s": d.euler.recommended_step_s},
         "fixed": {
@@ -115,6 +126,60 @@ def design_document(d: Design) -> dict[str, Any]:
     }  # fmt: skip
     cleaned: dict[str, Any] = _clean(doc)
     return cleaned
+
+
+def _method_section(c: Certificate) -> dict[str, Any]:
+    """design.json ``certificates.<method>``: what the method certifies and its numbers."""
+    return {
+        "certified": c.certified, "eps_star": c.eps_star, "tau_mati_s": c.tau_mati_s,
+        "tau_mati_f": c.tau_mati_f, "tau_mati_u": c.tau_mati_u, "k": c.k, "rate": c.rate,
+        "gamma_v1": c.gamma_v1, "gamma_v2": c.gamma_v2, "gamma_udot": c.gamma_udot,
+        "assumes_v2_zero": c.assumes_v2_zero, "reason": c.reason, **dict(c.constants),
+    }  # fmt: skip
+
+
+def _conservatism_section(d: Design) -> dict[str, Any]:
+    """design.json ``conservatism``; ``measured`` false (and every number null) when it
+    was not asked for or no method certified a box."""
+    m = d.measured
+    nan = math.nan
+    boxes: dict[str, Any] = {}
+    for key in MEASURED_BOXES:
+        e = m.edge(key) if m is not None else None
+        if e is None:
+            boxes[key] = {"measured": False, "tau_s": nan, "tau_f": nan, "h_s_max": nan,
+                          "h_f_max": nan, "s_open": False, "f_open": False, "ratio_s": nan,
+                          "ratio_f": nan, "box_stable": False}  # fmt: skip
+        else:
+            boxes[key] = {"measured": True, "tau_s": e.box.tau_s, "tau_f": e.box.tau_f,
+                          "h_s_max": e.h_s_max, "h_f_max": e.h_f_max, "s_open": e.s_open,
+                          "f_open": e.f_open, "ratio_s": e.ratio_s, "ratio_f": e.ratio_f,
+                          "box_stable": e.box_stable}  # fmt: skip
+    fals: dict[str, Any] = {}
+    for key in FALSIFIED_BOXES:
+        f = m.falsification.get(key) if m is not None else None
+        if f is None:
+            fals[key] = {"measured": False, "holds": False, "flow_excess": nan,
+                         "jump_excess": nan, "growth_margin": nan, "worst_growth": nan,
+                         "steps": 0}  # fmt: skip
+        else:
+            fals[key] = {"measured": True, "holds": f.holds, "flow_excess": f.flow_excess,
+                         "jump_excess": f.jump_excess, "growth_margin": f.growth_margin,
+                         "worst_growth": f.worst_growth, "steps": f.steps}  # fmt: skip
+    c = m.conservatism if m is not None else None
+    return {
+        "measured": m is not None,
+        "exact": bool(c.exact) if c is not None else False,
+        "figure": FIGURE_NAME if m is not None else "",
+        "grid_points": len(c.h_s) if c is not None else 0,
+        "h_s_min": c.h_s[0] if c is not None else nan,
+        "h_s_max": c.h_s[-1] if c is not None else nan,
+        "h_f_min": c.h_f[0] if c is not None else nan,
+        "h_f_max": c.h_f[-1] if c is not None else nan,
+        "stable_fraction": m.stable_fraction if m is not None else nan,
+        "boxes": boxes,
+        "falsification": fals,
+    }
 
 
 _NO_TABLES: dict[str, float | None] = {
@@ -250,25 +315,133 @@ def _flow_lines(flow: FlowConfig) -> list[str]:
     ]
 
 
+_METHOD_NAMES = {
+    "direct": "direct, at the reference / required pair (theory.md A12-A14)",
+    "direct_max": "direct, largest box (theory.md A13)",
+    "singular_perturbation": "repaired singular-perturbation chain (theory.md A15)",
+    "paper_chain": "the paper's chain, made sound (theory.md A5-A10)",
+}
+
+
+def _num(v: float | None, unit: str = "") -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.4g}{unit}"
+
+
+def _certificate_lines(d: Design) -> list[str]:
+    """The opening of report.md: the issued certificate, the methods, the refusals."""
+    iss, eps = d.issued, d.plant.epsilon
+    out = ["## The issued certificate", ""]
+    if iss.certified:
+        out += [
+            f"**Certified by the {iss.method} method at epsilon = {eps:g}** "
+            f"(theory.md A16: {iss.reason}).",
+            "",
+            f"- MATIs: slow {iss.tau_mati_s:.6g} s, fast {iss.tau_mati_f:.6g} s, input "
+            f"{iss.tau_mati_u:.6g} s (the firmware's MATI flags: "
+            f"{', '.join(str(u) for u in d.firmware.mati_us)} us)",
+            f"- decay: k = {iss.k:.4g}, rate = {iss.rate:.4g} 1/s",
+            f"- DISS gains (`eqn: DISS`, the paper's norm |xi|_E): gamma_v1 = "
+            f"{iss.gamma_v1:.4g}, gamma_v2 = {iss.gamma_v2:.4g}, gamma_udot = "
+            f"{iss.gamma_udot:.4g}",
+            "",
+        ]
+    else:
+        req = d.timing
+        out += [
+            f"> **WARNING: NOTHING CERTIFIES THIS PLANT at epsilon = {eps:g}.** {iss.reason}",
+            "> No bound of `eqn: DISS` is guaranteed. The firmware configuration is still "
+            "written; its MATI flags use the requested MATIs (slow "
+            f"{req.tau_mati_s:.6g} s, fast {req.tau_mati_f:.6g} s), which nothing certifies.",
+            "",
+        ]
+    out += [
+        "## Certificates by method",
+        "",
+        "| method | certifies eps | eps* | tau_mati_s (s) | tau_mati_f (s) | k | rate (1/s) "
+        "| gamma_v1 | gamma_v2 | gamma_udot |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m, c in d.certificates.items():
+        out.append(
+            f"| {_METHOD_NAMES[m]} | {'yes' if c.certified else 'no'} | {_num(c.eps_star)} | "
+            f"{_num(c.tau_mati_s)} | {_num(c.tau_mati_f)} | {_num(c.k)} | {_num(c.rate)} | "
+            f"{_num(c.gamma_v1)} | {_num(c.gamma_v2)} | {_num(c.gamma_udot)} |"
+        )
+    if d.paper is not None:
+        out.append(
+            "| the paper's printed numbers (Section 6) | yes (printed) | 0.016 | 0.15 | "
+            "0.0072 | — | — | — | — | — |"
+        )
+    out.append("")
+    refused = [(m, c.reason) for m, c in d.certificates.items() if not c.certified]
+    if refused:
+        out += ["Refusals (which inequality fails, and by how much):", ""]
+        out += [f"- {m}: {why}" for m, why in refused]
+        out.append("")
+    out += _measured_lines(d)
+    return out
+
+
+def _measured_lines(d: Design) -> list[str]:
+    m = d.measured
+    out = ["## Measured conservatism", ""]
+    if m is None:
+        return [
+            *out,
+            "(not measured: run the command line without --no-conservatism, or "
+            "`host_design.design(plant, conservatism=True)`)",
+            "",
+        ]
+    c = m.conservatism
+    kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard node order)"
+    out += [
+        f"Periodic sampling with periods (h_s, h_f) on a {len(c.h_s)} x {len(c.h_f)} log grid, "
+        f"h_s in [{c.h_s[0]:.3g}, {c.h_s[-1]:.3g}] s, h_f in [{c.h_f[0]:.3g}, "
+        f"{c.h_f[-1]:.3g}] s, the protocols' node orders ({kind}, theory.md A17, A19): "
+        f"the error converges on {100 * m.stable_fraction:.0f} % of the grid. Along each "
+        "certified box's edges, the largest period of one channel that still converges with "
+        "the other at its certified MATI (periodic sampling is one admissible sequence, so "
+        "each ratio bounds the conservatism from above; '>=' where the scan stopped open):",
+        "",
+        "| box | tau_s (s) | tau_f (s) | largest h_s (s) | largest h_f (s) | "
+        "empirical / certified, slow | fast | corner converges |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for e in c.edges:
+        ls, lf = (">= " if e.s_open else ""), (">= " if e.f_open else "")
+        out.append(
+            f"| {e.box.label} | {e.box.tau_s:.4g} | {e.box.tau_f:.4g} | {e.h_s_max:.4g} | "
+            f"{e.h_f_max:.4g} | {ls}{e.ratio_s:.4g} | {lf}{e.ratio_f:.4g} | "
+            f"{'yes' if e.box_stable else '**NO**'} |"
+        )
+    out += [
+        "",
+        "Falsification inside the certified direct boxes (theory.md A18: random and "
+        "adversarial aperiodic sequences, and periodic schedules within the MATIs):",
+        "",
+    ]
+    for key, f in m.falsification.items():
+        verdict = "no counterexample" if f.holds else "**COUNTEREXAMPLE: the certificate is wrong**"
+        out.append(
+            f"- {key}: {verdict} ({f.steps} transmissions; largest flow excess "
+            f"{f.flow_excess:.3g}, jump excess {f.jump_excess:.3g}, periodic margin "
+            f"{f.growth_margin:.3g})"
+        )
+    out += ["", f"![certified boxes against the empirical region]({FIGURE_NAME})", ""]
+    return out
+
+
 def report_md(d: Design) -> str:
     """The text of report.md."""
     plant = d.plant
     doc = d.json_document()
     mt, lm, ds, tm = doc["mati"], doc["lmi"], doc["diss"], doc["timing"]
     cert = doc["certificates"]
+    pc = cert["paper_chain"]
     lines = [f"# Design report: {plant.name}", ""]
     if plant.note:
         lines += [plant.note, ""]
-    if not doc["eps_certified"]:
-        lines += [
-            "> **WARNING: epsilon is NOT certified.** The plant's epsilon = "
-            f"{plant.epsilon:g} exceeds the certified eps* = {mt['eps_star']:.4g}. "
-            "Theorem `Theorem H - Observer` then guarantees nothing for this plant; the DISS "
-            "constants below hold only for epsilon <= eps*.",
-            "",
-        ]
-    else:
-        lines += [f"epsilon = {plant.epsilon:g} <= eps* = {mt['eps_star']:.4g}: certified.", ""]
+    lines += _certificate_lines(d)
     if ds["assumes_v2_zero"]:
         lines += ["> L2f != 0: the DISS bound is derived for v2 = 0 only (docs/theory.md).", ""]
     lines += [
@@ -300,20 +473,19 @@ def report_md(d: Design) -> str:
         f"- Lemma phi_s: lambda_s* = {mt['lambda_s_star']:.4g}, eta_s = {mt['eta_s']:.6g}",
         f"- T* = T(L_f, gamma_f, lambda_f*) = {mt['T_star']:.6g} (lambda_f* = "
         f"{mt['lambda_f_star']:.4g})",
-        f"- eps* = {mt['eps_star']:.4g}, eps*·T* = {mt['eps_star_T_star']:.4g} s",
-        f"- timing: tau_mati_s = {tm['tau_mati_s']:g} s, tau_miati_s = {tm['tau_miati_s']:g} s, "
-        f"tau_mati_f = eps·T* = {tm['tau_mati_f']:.6g} s, tau_miati_f = {tm['tau_miati_f']:.6g} s;"
+        f"- the paper's chain: eps* = {mt['eps_star']:.4g}, eps*·T* = "
+        f"{mt['eps_star_T_star']:.4g} s, eps·T* = {mt['tau_mati_f']:.6g} s",
+        f"- timing (of the issued certificate): tau_mati_s = {tm['tau_mati_s']:.6g} s, "
+        f"tau_miati_s = {tm['tau_miati_s']:.6g} s, tau_mati_f = {tm['tau_mati_f']:.6g} s, "
+        f"tau_miati_f = {tm['tau_miati_f']:.6g} s, tau_mati_u = {tm['tau_mati_u']:.6g} s;"
         " the input is sent with every slow transmission",
         "",
-        "## DISS bound (`eqn: DISS`)",
+        "## DISS bound of the paper's chain (`eqn: DISS`, for epsilon <= its eps*)",
         "",
-        "|xi(t)|_E <= k |xi(0)|_E exp(-rate t) + gamma_v1 ||v1|| + gamma_v2 ||v2|| + "
-        "gamma_udot ||udot||",
-        "",
-        f"- k = {ds['k']:.4g}, rate = {ds['rate']:.4g} 1/s (sharper, also valid: k = "
-        f"{ds['k_sharp']:.4g}, rate = {ds['rate_sharp']:.4g})",
-        f"- gamma_v1 = {ds['gamma_v1']:.4g}, gamma_v2 = {ds['gamma_v2']:.4g}, "
-        f"gamma_udot = {ds['gamma_udot']:.4g}",
+        f"- k = {pc['k']:.4g}, rate = {pc['rate']:.4g} 1/s (sharper, also valid: k = "
+        f"{pc['k_sharp']:.4g}, rate = {pc['rate_sharp']:.4g})",
+        f"- gamma_v1 = {pc['gamma_v1']:.4g}, gamma_v2 = {pc['gamma_v2']:.4g}, "
+        f"gamma_udot = {pc['gamma_udot']:.4g}",
         "",
         "## Firmware configuration",
         "",

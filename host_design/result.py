@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_design.appendix import Appendix
+from host_design.chain import ChainCertificate
 from host_design.codegen import (
     FixedFormat,
     FlowConfig,
@@ -33,6 +34,7 @@ from host_design.codegen import (
     firmware_flow,
     fixed_format,
 )
+from host_design.direct import DirectCertificate
 from host_design.errors import DesignError, NumericalError, PlantFileError
 from host_design.lmi import LMIResult
 from host_design.matrices import ErrorMatrices
@@ -41,58 +43,69 @@ from host_design.protocol import ProtocolConstants
 from host_design.timing import fall_time
 
 if TYPE_CHECKING:
+    from host_design.certify import IssuedCertificate
+    from host_design.conservatism import Measured
     from host_design.design import DesignPoint
     from host_design.paper import PaperComparison
 
 UINT32_MAX = 2**32 - 1  # the firmware counts microseconds in uint32_t
-# The certificate method of the singular-perturbation chain (docs/theory.md A5-A10):
-# eps* from the appendix of `Theorem H - Observer`, tau_mati_f = eps T*.
+# The methods whose certificates a design carries (design.json ``certificates``):
+# the direct certificate at the reference / required MATI pair and at its largest MATIs
+# (docs/theory.md A12-A14), the repaired singular-perturbation chain (A15) and the
+# paper's own chain made sound (A5-A10), kept for comparison.
+DIRECT = "direct"
+DIRECT_MAX = "direct_max"
 SINGULAR_PERTURBATION = "singular_perturbation"
+PAPER_CHAIN = "paper_chain"
+METHOD_KEYS = (DIRECT, DIRECT_MAX, SINGULAR_PERTURBATION, PAPER_CHAIN)
+NO_METHOD = "none"  # the issued method when nothing certifies the plant's epsilon
 
 
 @dataclass(frozen=True)
 class Certificate:
-    """What one certificate method guarantees for a design.
+    """What one certificate method guarantees for a design at the plant's epsilon.
 
     Attributes
     ----------
     method : str
-        Name of the method (:data:`SINGULAR_PERTURBATION`).
+        One of :data:`METHOD_KEYS`, or :data:`NO_METHOD` (nothing certifies).
     eps : float
         The plant's epsilon.
-    eps_star : float
-        Largest epsilon the certificate holds for.
     certified : bool
-        Whether it holds for the plant's epsilon (``eps <= eps_star``).
+        Whether the method certifies the plant's epsilon; when False the numbers
+        below are what it computed (NaN when it computed nothing) and ``reason`` says
+        which inequality fails.
+    eps_star : float
+        Largest epsilon a chain certifies (NaN for the direct method, which is
+        computed at the plant's epsilon only).
     tau_mati_s, tau_mati_f, tau_mati_u : float
-        Certified MATI of the slow, fast and input channels, seconds.
-    k, rate : float
-        |xi(t)|_E <= k |xi(0)|_E exp(-rate t) + ... of `eqn: DISS`.
-    k_sharp, rate_sharp : float
-        A tighter pair, also valid.
-    gamma_v1, gamma_v2, gamma_udot : float
-        DISS gains of the noise v1, v2 and of the input derivative.
+        MATIs of the slow, fast and input channels the bound holds for, seconds.
+    k, rate, gamma_v1, gamma_v2, gamma_udot : float
+        |xi(t)|_E <= k |xi(0)|_E exp(-rate t) + gamma_v1 |v1| + gamma_v2 |v2|
+        + gamma_udot |u_dot| of `eqn: DISS` (the paper's norm, sup norms).
     assumes_v2_zero : bool
-        The bound is derived for v2 = 0 only (L2f != 0).
+        The bound is derived for v2 = 0 only (the chains with L2f != 0, theory.md A10).
+    reason : str
+        Why the method does not certify ("" when it does).
     constants : Mapping[str, float]
-        The method's own constants (for the chain: the appendix, docs/theory.md A5-A10).
+        The method's own numbers and verification margins (design.json
+        ``certificates.<method>``; keys: host_design.schema.METHOD_CONSTANTS).
     """
 
     method: str
     eps: float
-    eps_star: float
     certified: bool
+    eps_star: float
     tau_mati_s: float
     tau_mati_f: float
     tau_mati_u: float
     k: float
     rate: float
-    k_sharp: float
-    rate_sharp: float
     gamma_v1: float
     gamma_v2: float
     gamma_udot: float
     assumes_v2_zero: bool
+    reason: str
     constants: Mapping[str, float]
 
 
@@ -180,11 +193,13 @@ class Design:
     lambda_f_star, T_star : float
         lambda_f* and T* = T(L_f, gamma_f, lambda_f*).
     certificates : Mapping[str, Certificate]
-        The certificate of each method, by method name.
-    method : str
-        The method whose certificate is issued (its MATIs go into the firmware).
+        The certificate of each method of :data:`METHOD_KEYS`, by method name.
+    issued : IssuedCertificate
+        The certificate issued (certify.issued_certificate: ``design.method`` and the
+        objective decide); its method is ``none`` when nothing certifies.
     timing : Timing
-        The network timing of the issued certificate.
+        The network timing of the issued certificate (the requested MATIs when
+        nothing certifies: docs/design.md, "The issued certificate").
     euler : EulerStep
         Largest stable and recommended Euler step.
     firmware : FirmwareTiming
@@ -204,6 +219,9 @@ class Design:
         The comparison with Section 6 (the paper's plant only).
     initial : InitialComparison or None
         Synthesis against its initial point (the paper's plant in search mode only).
+    measured : Measured or None
+        The measured conservatism (periodic-sampling region, box edges, falsification;
+        None when not asked for: ``design(..., conservatism=True)``).
     """
 
     plant: Plant
@@ -222,7 +240,7 @@ class Design:
     T_star: float
     appendix: Appendix
     certificates: Mapping[str, Certificate]
-    method: str
+    issued: IssuedCertificate
     timing: Timing
     euler: EulerStep
     firmware: FirmwareTiming
@@ -233,12 +251,25 @@ class Design:
     search: Search
     paper: PaperComparison | None = None
     initial: InitialComparison | None = None
+    measured: Measured | None = None
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
+    def method(self) -> str:
+        """The method whose certificate is issued (``none`` when nothing certifies)."""
+        return self.issued.method
+
+    @property
     def certificate(self) -> Certificate:
-        """The issued certificate (``certificates[method]``)."""
-        return self.certificates[self.method]
+        """The issued certificate's numbers (``certificates[method]``); when nothing
+        certifies, a :data:`NO_METHOD` certificate of NaNs whose reason says why."""
+        if self.issued.method in self.certificates:
+            return self.certificates[self.issued.method]
+        nan = math.nan
+        return Certificate(
+            NO_METHOD, self.plant.epsilon, False, nan, nan, nan, nan, nan, nan, nan, nan, nan,
+            False, self.issued.reason, {},
+        )  # fmt: skip
 
     @property
     def eps_certified(self) -> bool:
@@ -291,6 +322,12 @@ class Design:
         files |= {f"firmware/{k}": v.encode("utf-8") for k, v in self.firmware_sources().items()}
         files |= {f"harness/{k}": v.encode("utf-8") for k, v in self.harness_sources().items()}
         files["report.md"] = self.report_md().encode("utf-8")
+        if self.measured is not None:
+            from host_design.conservatism import FIGURE_NAME, figure_png
+
+            files[FIGURE_NAME] = figure_png(
+                self.measured.conservatism, f"{self.plant.name}: certified boxes of MATIs"
+            )
         return files
 
     def write(self, out: str | os.PathLike[str]) -> None:
@@ -425,34 +462,24 @@ def assemble(
     NumericalError
         When a derived quantity is not a finite number, naming its cause.
     """
+    from host_design.certify import issued_certificate
+
     eps = plant.epsilon
-    app = point.app
-    l2f_zero = bool(np.all(point.gains["L2f"] == 0.0))
-    tau_mati_f = eps * point.T_star
-    cert = Certificate(
-        method=SINGULAR_PERTURBATION,
-        eps=eps,
-        eps_star=app.eps_star,
-        certified=bool(eps <= app.eps_star),
-        tau_mati_s=plant.tau_mati_s,
-        tau_mati_f=tau_mati_f,
-        tau_mati_u=plant.tau_mati_s,
-        k=app.k,
-        rate=app.rate,
-        k_sharp=app.k_sharp,
-        rate_sharp=app.rate_sharp,
-        gamma_v1=app.gamma_v1,
-        gamma_v2=app.gamma_v2,
-        gamma_udot=app.gamma_udot,
-        assumes_v2_zero=not l2f_zero,
-        constants=app.as_dict(),
-    )
+    certs = certificates_of(plant, point)
+    issued = issued_certificate(plant, point)
+    if issued.certified:
+        tau_s, tau_f, tau_u = issued.tau_mati_s, issued.tau_mati_f, issued.tau_mati_u
+    else:
+        # nothing certifies: the firmware's MATI flags use the requested MATIs
+        # (design.required_mati, else tau_mati_s and eps T* of Condition 1)
+        tau_s, tau_f = requested_mati(plant, point)
+        tau_u = tau_s
     timing = Timing(
-        tau_mati_s=plant.tau_mati_s,
-        tau_miati_s=plant.tau_miati_s,
-        tau_mati_f=cert.tau_mati_f,
-        tau_miati_f=plant.a_fast * cert.tau_mati_f,
-        tau_mati_u=cert.tau_mati_u,
+        tau_mati_s=tau_s,
+        tau_miati_s=min(plant.tau_miati_s, tau_s),
+        tau_mati_f=tau_f,
+        tau_miati_f=plant.a_fast * tau_f,
+        tau_mati_u=tau_u,
         a=plant.a_fast,
     )
     arrays, fmt = _config(plant, point.gains)
@@ -487,9 +514,9 @@ def assemble(
         fall_time=fall_time(em.L_s, point.slow.gamma, point.lambda_s_star, point.eta_s),
         lambda_f_star=point.lambda_f_star,
         T_star=point.T_star,
-        appendix=app,
-        certificates={cert.method: cert},
-        method=cert.method,
+        appendix=point.app,
+        certificates=certs,
+        issued=issued,
         timing=timing,
         euler=euler,
         firmware=fw,
@@ -499,3 +526,98 @@ def assemble(
         a11f_max_real_eig=float(np.max(np.linalg.eigvals(em.A11f).real)),
         search=Search(point.evaluations, plant.options.objective, point.score),
     )
+
+
+def requested_mati(plant: Plant, point: DesignPoint) -> tuple[float, float]:
+    """The MATI pair the plant file asks for: ``design.required_mati``, else
+    (timing.tau_mati_s, eps T*) with T* of Condition 1 (the reference pair, A16)."""
+    req = plant.options.required_mati
+    if req is not None:
+        return float(req[0]), float(req[1])
+    return plant.tau_mati_s, plant.epsilon * point.T_star
+
+
+def _direct_cert(method: str, eps: float, c: DirectCertificate | None, why: str) -> Certificate:
+    from host_design.schema import METHOD_CONSTANTS
+
+    nan = math.nan
+    if c is None:
+        consts = {k: nan for k in METHOD_CONSTANTS[method]}
+        return Certificate(
+            method, eps, False, nan, nan, nan, nan, nan, nan, nan, nan, nan, False,
+            why or "not computed", consts,
+        )  # fmt: skip
+    consts = {k: float(getattr(c, k)) for k in METHOD_CONSTANTS[method]
+              if k not in ("ref_s", "ref_f")}  # fmt: skip
+    consts["ref_s"], consts["ref_f"] = float(c.ref[0]), float(c.ref[1])
+    d = c.diss
+    return Certificate(
+        method, eps, True, nan, c.tau_mati_s, c.tau_mati_f, c.tau_mati_u, d.k, d.rate,
+        d.gamma_v1, d.gamma_v2, d.gamma_udot, False, "",
+        {k: consts[k] for k in METHOD_CONSTANTS[method]},
+    )  # fmt: skip
+
+
+def _chain_cert(plant: Plant, c: ChainCertificate | None, why: str, l2f_zero: bool) -> Certificate:
+    from host_design.schema import METHOD_CONSTANTS
+
+    nan, eps = math.nan, plant.epsilon
+    keys = METHOD_CONSTANTS[SINGULAR_PERTURBATION]
+    if c is None:
+        return Certificate(
+            SINGULAR_PERTURBATION, eps, False, nan, nan, nan, nan, nan, nan, nan, nan, nan,
+            not l2f_zero, why or "not computed", {k: nan for k in keys},
+        )  # fmt: skip
+    diss = c.diss
+    vals: dict[str, float] = {k: float(getattr(c, k)) for k in keys if hasattr(c, k)}
+    vals["mu"] = diss.mu if diss is not None else nan
+    vals["eps_star_mu"] = diss.eps_star_mu if diss is not None else nan
+    ok = bool(c.certified and diss is not None)
+    reason = (
+        ""
+        if ok
+        else (
+            why
+            or f"epsilon = {eps:g} exceeds the repaired chain's eps* = {c.eps_star:.4g} "
+            "(theory.md A15)"
+        )
+    )
+    return Certificate(
+        SINGULAR_PERTURBATION, eps, ok, c.eps_star, c.tau_mati_s, c.tau_mati_f, c.tau_mati_s,
+        diss.k if diss else nan, diss.rate if diss else nan,
+        diss.gamma_v1 if diss else nan, diss.gamma_v2 if diss else nan,
+        diss.gamma_udot if diss else nan, not l2f_zero, reason, {k: vals[k] for k in keys},
+    )  # fmt: skip
+
+
+def _paper_cert(plant: Plant, point: DesignPoint, l2f_zero: bool) -> Certificate:
+    app, eps = point.app, plant.epsilon
+    ok = bool(eps <= app.eps_star)
+    reason = (
+        ""
+        if ok
+        else (
+            f"epsilon = {eps:g} exceeds the paper's chain eps* = {app.eps_star:.4g} "
+            "(`eqn: d - Observer` caps d, theory.md A9)"
+        )
+    )
+    return Certificate(
+        PAPER_CHAIN, eps, ok, app.eps_star, plant.tau_mati_s, eps * point.T_star,
+        plant.tau_mati_s, app.k, app.rate, app.gamma_v1, app.gamma_v2, app.gamma_udot,
+        not l2f_zero, reason, {"k_sharp": app.k_sharp, "rate_sharp": app.rate_sharp},
+    )  # fmt: skip
+
+
+def certificates_of(plant: Plant, point: DesignPoint) -> dict[str, Certificate]:
+    """The certificate of every method of :data:`METHOD_KEYS` for a certified point."""
+    l2f_zero = bool(np.all(point.gains["L2f"] == 0.0))
+    why = point.refusals
+    eps = plant.epsilon
+    return {
+        DIRECT: _direct_cert(DIRECT, eps, point.direct, why.get(DIRECT, "")),
+        DIRECT_MAX: _direct_cert(DIRECT_MAX, eps, point.direct_max, why.get(DIRECT_MAX, "")),
+        SINGULAR_PERTURBATION: _chain_cert(
+            plant, point.chain, why.get(SINGULAR_PERTURBATION, ""), l2f_zero
+        ),
+        PAPER_CHAIN: _paper_cert(plant, point, l2f_zero),
+    }

@@ -87,7 +87,7 @@ Spec = Number | Integer | Flag | Text | Matrix | NumberMap | NodeList | Mapping[
 
 _N = Number()
 _FINITE = Number(finite=True)
-_BOUND = Number(finite=True, ge=0.0)  # a constant of eqn: DISS
+_BOUND = Number(ge=0.0)  # a constant of eqn: DISS (null when nothing certifies)
 _PROTOCOL = {
     "kind": Text(PROTOCOLS), "nodes": Integer(1, 255), "a_W": _N, "abar_W": _N,
     "lambda": _N, "M": _N,
@@ -103,6 +103,39 @@ _APPENDIX = (
     "a_d a_v a_U abar_U eps_star r_U k rate k_sharp rate_sharp gamma_v1 gamma_v2 gamma_udot "
     "gamma_v1_paper_formula gamma_v2_paper_formula gamma_udot_paper_formula"
 ).split()
+# The methods whose certificates design.json carries (host_design.result.METHOD_KEYS)
+# and each one's own numbers in ``certificates.<method>`` (docs/design.md).
+_DIRECT_CONSTANTS = tuple(
+    "T_s T_f T_s_best T_f_best t_factor ref_s ref_f L_s L_f gamma_s gamma_f c_f2 lambda_s "
+    "lambda_f lambda_s_star lambda_f_star eta_s eta_f alpha rate_U g_u g_v1 g_v2 a_U abar_U "
+    "lam_max margin sigma".split()
+)
+METHOD_CONSTANTS: dict[str, tuple[str, ...]] = {
+    "direct": _DIRECT_CONSTANTS,
+    "direct_max": _DIRECT_CONSTANTS,
+    "singular_perturbation": tuple(
+        "T_star d kappa rho kappa2 d_cap g_e g_v kappa_s theta_frac a_v a_U abar_U mu "
+        "eps_star_mu".split()
+    ),
+    "paper_chain": ("k_sharp", "rate_sharp"),
+}
+ISSUED_METHODS = ("direct", "singular_perturbation", "none")
+# the boxes whose conservatism is measured, and those the falsification attacks
+MEASURED_BOXES = ("direct", "direct_max", "singular_perturbation")
+FALSIFIED_BOXES = ("direct", "direct_max")
+_CERT_COMMON = {
+    "certified": Flag(), "eps_star": _N, "tau_mati_s": _N, "tau_mati_f": _N,
+    "tau_mati_u": _N, "k": _N, "rate": _N, "gamma_v1": _N, "gamma_v2": _N,
+    "gamma_udot": _N, "assumes_v2_zero": Flag(), "reason": Text(),
+}  # fmt: skip
+_EDGE = {
+    "measured": Flag(), "tau_s": _N, "tau_f": _N, "h_s_max": _N, "h_f_max": _N,
+    "s_open": Flag(), "f_open": Flag(), "ratio_s": _N, "ratio_f": _N, "box_stable": Flag(),
+}  # fmt: skip
+_FALSIFIED = {
+    "measured": Flag(), "holds": Flag(), "flow_excess": _N, "jump_excess": _N,
+    "growth_margin": _N, "worst_growth": _N, "steps": Integer(0, 2**53),
+}  # fmt: skip
 _PLANT_SHAPES = {
     "A11": ("n_x", "n_x"), "A12": ("n_x", "n_z"), "A21": ("n_z", "n_x"), "A22": ("n_z", "n_z"),
     "B1": ("n_x", "n_u"), "B2": ("n_z", "n_u"), "C1s": ("n_ys", "n_x"),
@@ -132,11 +165,15 @@ SCHEMA: dict[str, Spec] = {
     "timing": {**{k: Number(finite=True, gt=0.0) for k in (
         "tau_mati_s", "tau_miati_s", "tau_mati_f", "tau_miati_f", "tau_mati_u")},
         "a": _FINITE, "input_with_slow": Flag()},
-    "eps_star": _N,
+    "certificate": {
+        "method": Text(ISSUED_METHODS), "eps": Number(finite=True, gt=0.0),
+        "certified": Flag(), **{k: v for k, v in _CERT_COMMON.items()
+                                if k not in ("certified", "eps_star", "assumes_v2_zero")},
+        "refusals": {m: Text() for m in METHOD_CONSTANTS},
+    },
     "eps_certified": Flag(),
     "diss": {"gamma_v1": _BOUND, "gamma_v2": _BOUND, "gamma_udot": _BOUND, "k": _BOUND,
-             "rate": _BOUND, "k_sharp": _N, "rate_sharp": _N, "certified": Flag(),
-             "assumes_v2_zero": Flag()},
+             "rate": _BOUND, "certified": Flag(), "assumes_v2_zero": Flag()},
     "appendix": {k: _N for k in _APPENDIX},
     "coords": {"Hx": Matrix("n_z", "n_x"), "Hys": Matrix("n_z", "n_ys"),
                "Hus": Matrix("n_z", "n_u"), "Hv2": Matrix("n_z", "n_yf")},
@@ -151,6 +188,13 @@ SCHEMA: dict[str, Spec] = {
         "condition_1": _CONDITION, "condition_2": _CONDITION,
         "lemma_phi_s": {"fall_time": _N, "tau_mati_s": _N, "residual": _N},
         "tau_mati_s_below_T_s": Flag(), "A11f_max_real_eig": _N,
+        **{m: {**_CERT_COMMON, **{k: _N for k in keys}} for m, keys in METHOD_CONSTANTS.items()},
+    },
+    "conservatism": {
+        "measured": Flag(), "exact": Flag(), "figure": Text(), "grid_points": Integer(0, 1000),
+        "h_s_min": _N, "h_s_max": _N, "h_f_min": _N, "h_f_max": _N, "stable_fraction": _N,
+        "boxes": {b: _EDGE for b in MEASURED_BOXES},
+        "falsification": {b: _FALSIFIED for b in FALSIFIED_BOXES},
     },
     "euler": {"max_stable_step_s": _N, "recommended_step_s": _N},
     "fixed": {"q_sig": Integer(0, 31), "q_coef": Integer(0, 31), "sig_range": _N,
@@ -214,11 +258,21 @@ class DesignDocument:
     timing : Mapping[str, float]
         The ``timing`` section's MATIs and MIATIs, seconds.
     diss : Mapping[str, float]
-        gamma_v1, gamma_v2, gamma_udot, k, rate.
+        gamma_v1, gamma_v2, gamma_udot, k, rate of the issued certificate (NaN when
+        nothing certifies).
+    method : str
+        The method that issued the certificate (``certificate.method``; ``none``).
+    reason : str
+        Why that method was issued, or why none could be (``certificate.reason``).
+    refusals : Mapping[str, str]
+        Each method's refusal reason ("" when it certifies).
     eps_star : float or None
-        Certified eps* (None when not finite).
+        eps* of the repaired singular-perturbation chain
+        (``certificates.singular_perturbation.eps_star``; None when it computed none).
+    paper_eps_star : float or None
+        eps* of the paper's chain made sound (``mati.eps_star``).
     eps_certified, diss_certified, assumes_v2_zero : bool
-        Flags of the certificate.
+        Flags of the issued certificate.
     q_sig, q_coef : int
         Fixed-point formats.
     """
@@ -235,7 +289,11 @@ class DesignDocument:
     protocols: Mapping[str, str]
     timing: Mapping[str, float]
     diss: Mapping[str, float]
+    method: str
+    reason: str
+    refusals: Mapping[str, str]
     eps_star: float | None
+    paper_eps_star: float | None
     eps_certified: bool
     diss_certified: bool
     assumes_v2_zero: bool
@@ -409,6 +467,13 @@ def parse_design_json(data: bytes, path: Path | None = None) -> DesignDocument:
         tm = raw["timing"]
         if not (tm["tau_miati_s"] <= tm["tau_mati_s"] and tm["tau_miati_f"] <= tm["tau_mati_f"]):
             raise DesignJsonError("timing needs 0 < tau_miati <= tau_mati for slow and fast")
+        ct = raw["certificate"]
+        if not (ct["certified"] == raw["eps_certified"] == raw["diss"]["certified"]
+                and ct["certified"] == (ct["method"] != "none")):  # fmt: skip
+            raise DesignJsonError(
+                "certificate.certified, eps_certified and diss.certified must agree, and "
+                "certificate.method is none exactly when nothing is certified"
+            )
     except DesignJsonError as exc:
         raise DesignJsonError(where + str(exc)) from None
 
@@ -430,14 +495,26 @@ def parse_design_json(data: bytes, path: Path | None = None) -> DesignDocument:
         ),
         protocols={ch: raw["protocol"][ch]["kind"] for ch in ("slow", "fast")},
         timing={k: float(v) for k, v in tm.items() if k.startswith("tau_")},
-        diss={k: float(diss[k]) for k in ("gamma_v1", "gamma_v2", "gamma_udot", "k", "rate")},
-        eps_star=None if raw["mati"]["eps_star"] is None else float(raw["mati"]["eps_star"]),
+        diss={k: _float(diss[k]) for k in ("gamma_v1", "gamma_v2", "gamma_udot", "k", "rate")},
+        method=raw["certificate"]["method"],
+        reason=raw["certificate"]["reason"],
+        refusals=dict(raw["certificate"]["refusals"]),
+        eps_star=_optional(raw["certificates"]["singular_perturbation"]["eps_star"]),
+        paper_eps_star=_optional(raw["mati"]["eps_star"]),
         eps_certified=raw["eps_certified"],
         diss_certified=diss["certified"],
         assumes_v2_zero=diss["assumes_v2_zero"],
         q_sig=int(raw["fixed"]["q_sig"]),
         q_coef=int(raw["fixed"]["q_coef"]),
     )
+
+
+def _float(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _optional(v: float | None) -> float | None:
+    return None if v is None else float(v)
 
 
 def read_design_json(path: str | os.PathLike[str]) -> DesignDocument:

@@ -1,12 +1,13 @@
 """Which runs the theorem covers, and how close each came to the bound of `eqn: DISS`.
 
-A design's certificate (design.json `eps_certified`, `mati.eps_star`, `diss`)
-holds for the protocols it was computed for and the network of the paper's
-model (docs/design.md, "For simulators"). A run is *covered* when its design
-is certified and its case keeps to that model; only then must
-|xi|_E <= diss_bound hold. trace.csv records both sides at every recording
-instant (`xi_norm`, `diss_bound`, computed by the monitor from design.json's
-`diss` constants).
+A design's issued certificate (design.json `certificate`, `eps_certified`,
+`timing`, `diss`: the method that issued it, the MATIs it certifies at the
+plant's epsilon and its DISS constants) holds for the protocols it was computed
+for and the network of the paper's model (docs/design.md, "For simulators"). A
+run is *covered* when its design is certified and its case keeps to that model,
+within the certified MATIs; only then must |xi|_E <= diss_bound hold.
+trace.csv records both sides at every recording instant (`xi_norm`,
+`diss_bound`, computed by the monitor from design.json's `diss` constants).
 """
 
 from __future__ import annotations
@@ -41,7 +42,10 @@ class Certificate:
     path: Path
     sha256: str
     eps: float
-    eps_star: float
+    method: str  # the method that issued the certificate ("none": nothing certifies)
+    reason: str  # why it was issued, or why nothing certifies
+    eps_star: float  # the repaired chain's eps* (NaN when it computed none)
+    paper_eps_star: float  # the paper's chain's eps* (NaN when not finite)
     eps_certified: bool
     diss_certified: bool
     assumes_v2_zero: bool
@@ -58,11 +62,15 @@ class Certificate:
         return self.eps_certified and self.diss_certified
 
     def verdict(self, greek: bool = False) -> str:
-        """One line: certified or not, with epsilon against epsilon* (ASCII or Greek)."""
+        """One line: certified (by which method, at which epsilon, for which MATIs) or not."""
         e = "ε" if greek else "eps"
         if self.certified:
-            return f"certified: {e} = {self.eps:.3g} <= {e}* = {self.eps_star:.3g}"
-        return f"NOT certified: {e} = {self.eps:.3g} > {e}* = {self.eps_star:.3g}"
+            return (
+                f"certified by {self.method} at {e} = {self.eps:.3g} (tau_mati_s = "
+                f"{self.timing['tau_mati_s']:.4g} s, tau_mati_f = "
+                f"{self.timing['tau_mati_f'] * 1e3:.4g} ms)"
+            )
+        return f"NOT certified at {e} = {self.eps:.3g}: {self.reason}"
 
 
 def read_certificate(path: Path) -> Certificate:
@@ -71,14 +79,15 @@ def read_certificate(path: Path) -> Certificate:
         doc = read_design_json(path)
     except DesignJsonError as e:
         raise HarnessToolError(str(e)) from None
-    if doc.eps_star is None:
-        raise HarnessToolError(f"design.json {path}: mati.eps_star must be a finite number")
     return Certificate(
         design=doc.name,
         path=path,
         sha256=doc.sha256,
         eps=doc.epsilon,
-        eps_star=doc.eps_star,
+        method=doc.method,
+        reason=doc.reason,
+        eps_star=math.nan if doc.eps_star is None else doc.eps_star,
+        paper_eps_star=math.nan if doc.paper_eps_star is None else doc.paper_eps_star,
         eps_certified=doc.eps_certified,
         diss_certified=doc.diss_certified,
         assumes_v2_zero=doc.assumes_v2_zero,
@@ -122,6 +131,14 @@ def case_coverage(spec: dict[str, object], case: dict[str, object], cert: Certif
         v = net.get(key, 0)
         if isinstance(v, int | float) and v != 0:
             return f"network {key} = {v} is outside the paper's model"
+    if net.get("beyond_certificate") is True:
+        return "beyond_certificate = true: intervals may exceed the certified MATIs"
+    for key in ("tau_mati_s", "tau_mati_f"):
+        v = net.get(key)
+        if isinstance(v, int | float) and v > cert.timing[key] + 1e-12:
+            return (
+                f"{key} = {v} above the MATI certified by {cert.method} ({cert.timing[key]:.6g} s)"
+            )
     for key, design_key in MIATI_KEYS.items():
         v = net.get(key)
         if isinstance(v, int | float) and v < cert.timing[design_key] - 1e-9:

@@ -27,9 +27,9 @@ class _Case(dict):
         return self[key]
 
 
-def _design(name: str, out: Path) -> _Case:
+def _design(name: str, out: Path, conservatism: bool = False) -> _Case:
     plant = Plant.from_toml(EXAMPLES / f"{name}.toml")
-    result = design(plant)
+    result = design(plant, conservatism=conservatism)
     result.write(out)
     return _Case(plant=plant, design=result, out=out,
                  doc=json.loads((out / "design.json").read_text()))  # fmt: skip
@@ -37,7 +37,8 @@ def _design(name: str, out: Path) -> _Case:
 
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _design("paper", tmp_path_factory.mktemp("paper") / "out")
+    # with the measured conservatism, as the command line writes it (about 1 s here)
+    return _design("paper", tmp_path_factory.mktemp("paper") / "out", conservatism=True)
 
 
 @pytest.fixture(scope="session")

@@ -456,7 +456,7 @@ def simulate(
 
 def diss_rhs(doc: dict[str, Any], run: dict[str, np.ndarray], sharp: bool) -> np.ndarray:
     """Right-hand side of `eqn: DISS` with the design's k, rate and gains."""
-    d = doc["diss"]
+    d = doc["certificates"]["paper_chain"]  # the DISS bound of the paper's chain (A10)
     k, r = (d["k_sharp"], d["rate_sharp"]) if sharp else (d["k"], d["rate"])
     return (k * run["xi"][0] * np.exp(-r * run["t"]) + d["gamma_v1"] * run["v1"]
             + d["gamma_v2"] * run["v2"] + d["gamma_udot"] * run["udot"])  # fmt: skip

@@ -160,20 +160,23 @@ def test_a_design_is_frozen_and_read_only(paper):
         d.gains["L1s"][0, 0] = 1.0
     with pytest.raises(ValueError, match="read-only"):
         d.plant.mats["A11"][0, 0] = 1.0
-    assert d.certificate is d.certificates[d.method] and d.method == "singular_perturbation"
+    # the paper design is certified by the direct method (smaller DISS gains than the chain)
+    assert d.certificate is d.certificates[d.method] and d.method == "direct"
     assert d.to_json().encode() == (paper["out"] / "design.json").read_bytes()
 
 
 def test_certificate_and_timing_agree_with_design_json(paper):
     d, doc = paper["design"], paper["doc"]
     c = d.certificate
-    assert (c.eps_star, c.certified) == (doc["eps_star"], doc["eps_certified"])
+    assert (c.method, c.certified) == (doc["certificate"]["method"], doc["eps_certified"])
+    # the reference pair of the direct method: tau_mati_s and eps T* of Condition 1
     assert c.tau_mati_f == doc["timing"]["tau_mati_f"] == d.plant.epsilon * d.T_star
     assert d.timing.tau_miati_f == d.plant.a_fast * c.tau_mati_f
     assert d.firmware.mati_us == tuple(
         int(np.floor(doc["timing"][k] * 1e6)) for k in ("tau_mati_s", "tau_mati_f", "tau_mati_u")
     )
-    assert dict(c.constants) == doc["appendix"]
+    assert d.appendix.as_dict() == doc["appendix"]
+    assert doc["certificates"]["paper_chain"]["eps_star"] == d.appendix.eps_star
 
 
 def test_numerical_warnings_are_errors_in_the_library_too(monkeypatch):

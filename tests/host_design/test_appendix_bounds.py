@@ -183,7 +183,7 @@ def run_checks(doc: dict[str, Any], seed: int, samples: int = SAMPLES) -> dict[s
     """Evaluate every check on ``samples`` random states; worst ratio and violation."""
     m = Model(doc)
     rng = np.random.default_rng(seed)
-    eps = doc["eps_star"]
+    eps = doc["mati"]["eps_star"]
     res: dict[str, dict] = {}
     kmat = 1.0 + max(np.linalg.norm(v, 2) for v in [*m.pl.values(), *m.g.values()])
     kmat *= 1.0 + np.linalg.norm(m.P_s, 2) + np.linalg.norm(m.P_f, 2) + m.gs + m.gf
@@ -223,7 +223,8 @@ def test_multinode_constants(multinode):
 @pytest.mark.parametrize("name", ["rand1c", "rand5", "rand0n"])
 def test_random_certified_plant_constants(random_designs, name):
     doc = random_designs[name]
-    assert doc["eps_certified"]  # the plant's epsilon = 1e-3 is below eps*
+    # the plant's epsilon = 1e-3 is below the paper's chain eps*
+    assert doc["certificates"]["paper_chain"]["certified"]
     _assert_all_hold(run_checks(doc, seed=3))
 
 

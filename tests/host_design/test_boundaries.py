@@ -166,7 +166,8 @@ def test_existing_out_is_untouched_by_a_failing_run(tmp_path, capsys):
     ok.write_text(PAPER_TEXT)
     assert main(["design", str(ok), "--out", str(out), "--quiet"]) == 0
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    assert len(before) == 5
+    # the command line measures the conservatism: conservatism.png beside the other files
+    assert len(before) == 6 and out / "conservatism.png" in before
     bad = tmp_path / "bad.toml"
     bad.write_text(PAPER_TEXT.replace("epsilon = 0.016", "epsilon = 1e-6"))  # fails in codegen
     assert main(["design", str(bad), "--out", str(out), "--quiet"]) == 2
@@ -212,12 +213,12 @@ def test_design_json_is_deterministic_across_processes(tmp_path):
         )  # fmt: skip
         assert r.returncode == 0 and r.stderr == "" and r.stdout == ""
         outs.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()})
-    assert len(outs[0]) == 5 and outs[0] == outs[1]
+    assert len(outs[0]) == 6 and outs[0] == outs[1]  # conservatism.png included
     # and the command line designs exactly what the library designs in this process
     # (the numerical policy, warnings are errors, is the library's, the same for both)
     from host_design import design
 
-    lib = design(parse_plant(tomllib.loads(text), default_name="plant")).files()
+    lib = design(parse_plant(tomllib.loads(text), default_name="plant"), conservatism=True).files()
     assert {Path(k): v for k, v in lib.items()} == outs[0]
 
 

@@ -50,12 +50,20 @@ def test_lambda1_matches_the_paper(paper):
     assert paper["doc"]["appendix"]["lambda1"] == pytest.approx(0.0025, abs=1e-4)
 
 
-def test_paper_epsilon_is_not_certified_and_report_says_so(paper):
+def test_paper_epsilon_is_certified_by_direct_not_by_the_papers_chain(paper):
+    """The direct method certifies eps = 0.016 with the paper's MATIs; the paper's own chain
+    made sound (A9) does not (eps* = 5e-12), and the report says so with the reason."""
     doc = paper["doc"]
-    assert doc["eps_certified"] is False
-    assert doc["eps_star"] < 0.016
+    ct, pc = doc["certificate"], doc["certificates"]["paper_chain"]
+    assert doc["eps_certified"] is True and ct["method"] == "direct" and ct["eps"] == 0.016
+    assert ct["tau_mati_s"] >= 0.15 and ct["tau_mati_f"] >= 7.2e-3
+    assert pc["certified"] is False and pc["eps_star"] == doc["mati"]["eps_star"] < 0.016
+    assert ct["refusals"]["paper_chain"] == pc["reason"] != ""
+    assert f"{pc['eps_star']:.4g}" in pc["reason"]
     report = (paper["out"] / "report.md").read_text()
-    assert "NOT certified" in report
+    assert report.index("## The issued certificate") < report.index("## Gains")
+    assert "**Certified by the direct method at epsilon = 0.016**" in report
+    assert f"- paper_chain: {pc['reason']}" in report
     assert "| L_s | 1.85 |" in report
 
 

@@ -134,7 +134,7 @@ def simulate(case, eps, udot, v1amp, v2amp, t_end=3.0, x0=(0.5, -0.3, 0.2), z0=(
 
 
 def _bound(doc, t, xi0, sup1, sup2, udot, sharp=False):
-    d = doc["diss"]
+    d = doc["certificates"]["paper_chain"]  # the DISS bound of the paper's chain (A10)
     k, r = (d["k_sharp"], d["rate_sharp"]) if sharp else (d["k"], d["rate"])
     return (
         k * xi0 * np.exp(-r * t)
@@ -164,6 +164,6 @@ def test_noise_and_input_rate_within_bound(multinode):
 
 def test_bound_at_eps_star(multinode):
     doc = multinode["doc"]
-    eps = doc["eps_star"]
+    eps = doc["mati"]["eps_star"]
     t, xi, s1, s2 = simulate(multinode, eps, 0.5, 0.02, 0.02, t_end=2.0)
     assert np.all(xi <= _bound(doc, t, xi[0], s1, s2, 0.5, sharp=True))

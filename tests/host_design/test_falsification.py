@@ -109,9 +109,9 @@ def lyapunov_excess(m: Model, run: dict[str, Any], udot: float) -> dict[str, flo
 def test_certified_design_keeps_its_bound(designs, case):
     name, frac, timing, v1, v2, ramp, amp, omega, t_end = case
     doc = designs[name]
-    assert not doc["diss"]["assumes_v2_zero"]
+    assert not doc["certificates"]["paper_chain"]["assumes_v2_zero"]
     m = Model(doc)
-    eps = frac * doc["eps_star"]
+    eps = frac * doc["mati"]["eps_star"]
     sc = Scenario(eps, t_end, timing, v1, v2, ramp, amp, omega, seed=len(name) + int(10 * frac))
     rng = np.random.default_rng(sc.seed)
     x0, z0 = rng.uniform(-1.0, 1.0, m.nx), rng.uniform(-1.0, 1.0, m.nz)
@@ -146,7 +146,7 @@ def test_certified_timing(designs, name):
     assert mt["lambda_f_star"] >= doc["protocol"]["fast"]["lambda"]
     assert mt["lambda_s_star"] > ps["lambda"]
     assert doc["timing"]["tau_mati_f"] == pytest.approx(doc["plant"]["epsilon"] * mt["T_star"])
-    assert doc["eps_star"] > 0.0
+    assert doc["mati"]["eps_star"] > 0.0
 
 
 def test_a_wrong_constant_is_falsified(designs):
@@ -156,7 +156,7 @@ def test_a_wrong_constant_is_falsified(designs):
     ap = doc["appendix"]
     bad = {**doc, "appendix": {**ap, "mu": 10.0 * ap["mu"]}}
     m = Model(bad)
-    sc = Scenario(doc["eps_star"], 1.0, "mati", 0.0, 0.0, 0.0, 0.0, 0.0, seed=3)
+    sc = Scenario(doc["mati"]["eps_star"], 1.0, "mati", 0.0, 0.0, 0.0, 0.0, 0.0, seed=3)
     run = simulate(m, sc, np.full(m.nx, 0.8), np.full(m.nz, -0.5))
     assert lyapunov_excess(m, run, 0.0)["flow"] > 1e-3
     good = Model(doc)
@@ -184,7 +184,7 @@ def test_comparison_system_gives_the_diss_constants(designs, paper, name, inputs
     apart, y(0) = abar_U |xi0|^2, G and N at their sups) stays below the DISS bound, in
     both forms; k, rate and the gammas therefore follow from the appendix constants."""
     doc = paper["doc"] if name == "paper" else designs[name]
-    ap, d = doc["appendix"], doc["diss"]
+    ap, d = doc["appendix"], doc["certificates"]["paper_chain"]
     v1, v2, ud = inputs
     g1, g2, g3 = _g(doc)
     G, N = g1 * v1**2 + g2 * v2**2 + g3 * ud**2, 4.0 * v1**2

@@ -92,7 +92,7 @@ def test_empty_out_is_refused_and_nothing_is_written(tmp_path):
 
 @pytest.fixture(scope="module")
 def paper_files() -> dict[str, bytes]:
-    return design(Plant.from_toml(PAPER)).files()
+    return design(Plant.from_toml(PAPER), conservatism=True).files()  # as the command line
 
 
 def test_links_inside_out_are_not_followed(tmp_path, paper_files):
