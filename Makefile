@@ -117,7 +117,8 @@ demo: deps
 	@$(LOCKED) $(MAKE) --no-print-directory -j$(JOBS) -C harness all
 	$(MAKE) -C harness demo
 	@echo
-	@echo "demo: design reports  build/design/paper/report.md, build/design/multinode/report.md"
+	@echo "demo: design reports  build/design/paper/report.md, build/design/multinode/report.md (each opens with its issued certificate)"
+	@echo "demo: conservatism    build/design/paper/conservatism.png, build/design/multinode/conservatism.png"
 	@echo "demo: harness results build/demo/ (paper_inputs.png, paper_noise.png, multinode_diss.png, summary.md, summary.json)"
 
 bench: deps designs

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,7 +36,7 @@ EDGE_RTOL = 0.01  # boundary periods located to 1 %
 H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
 FIGURE_NAME = "conservatism.png"  # what the design tool writes into --out
-DESIGN_POINTS = 16  # grid points per axis for a design (multinode: about 5 s)
+DESIGN_POINTS = 12  # grid points per axis for a design (multinode: about 2 s)
 FALSIFY_STEPS = 300  # transmissions per attacked sequence for a design
 
 
@@ -221,11 +221,22 @@ def measure(
             boxes.append(Box(key, c.tau_mati_s, c.tau_mati_f))
             fals[key] = falsify(s, c, prot_s, prot_f, seed=seed, steps=FALSIFY_STEPS)
     ch = point.chain
+    same: list[tuple[str, Box]] = []  # a box equal to one already measured is not re-scanned
     if ch is not None and ch.certified:
-        boxes.append(Box("singular_perturbation", ch.tau_mati_s, ch.tau_mati_f))
+        box = Box("singular_perturbation", ch.tau_mati_s, ch.tau_mati_f)
+        twin = next((b for b in boxes if (b.tau_s, b.tau_f) == (box.tau_s, box.tau_f)), None)
+        if twin is None:
+            boxes.append(box)
+        else:
+            same.append((twin.label, box))
     if not boxes:
         return None
-    return Measured(conservatism(s, (prot_s.kind, prot_f.kind), boxes, points), fals)
+    c = conservatism(s, (prot_s.kind, prot_f.kind), boxes, points)
+    edges = list(c.edges)
+    for label, box in same:
+        e = next(e for e in c.edges if e.box.label == label)
+        edges.append(replace(e, box=box))
+    return Measured(replace(c, edges=tuple(edges)), fals)
 
 
 def figure_png(c: Conservatism, title: str) -> bytes:
@@ -260,10 +271,14 @@ def _figure(c: Conservatism, title: str) -> Any:
     ax.contourf(hs, hf, stable, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#d9ead3"])
     ax.contour(hs, hf, stable, levels=[0.5], colors=["#38761d"], linewidths=1.5)
     styles = ["#1155cc", "#cc0000", "#9900ff", "#e69138"]
+    drawn: list[tuple[float, float]] = []
     for i, e in enumerate(c.edges):
         col = styles[i % len(styles)]
         b = e.box
-        ax.plot([hs[0], b.tau_s, b.tau_s], [b.tau_f, b.tau_f, hf[0]], color=col, lw=2,
+        twin = (b.tau_s, b.tau_f) in drawn  # the same box as an earlier method: dashed on top
+        drawn.append((b.tau_s, b.tau_f))
+        ax.plot([hs[0], b.tau_s, b.tau_s], [b.tau_f, b.tau_f, hf[0]], color=col,
+                lw=1.5 if twin else 2.5, ls="--" if twin else "-",
                 label=f"{b.label}: ({b.tau_s:.3g} s, {b.tau_f:.3g} s)")  # fmt: skip
         ax.plot([e.h_s_max], [b.tau_f], ">" if e.s_open else "o", color=col, ms=5)
         ax.plot([b.tau_s], [e.h_f_max], "^" if e.f_open else "s", color=col, ms=5)
@@ -273,7 +288,7 @@ def _figure(c: Conservatism, title: str) -> Any:
     ax.set_ylabel("fast period h_f (s)")
     kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard)"
     ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
     fig.tight_layout()
     return fig
 

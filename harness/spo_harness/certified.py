@@ -139,7 +139,9 @@ def case_coverage(spec: dict[str, object], case: dict[str, object], cert: Certif
             return (
                 f"{key} = {v} above the MATI certified by {cert.method} ({cert.timing[key]:.6g} s)"
             )
-    for key, design_key in MIATI_KEYS.items():
+    # the direct certificate holds for every interval in (0, tau_mati] (docs/theory.md A12):
+    # only the chain's needs the MIATI (its clock rate rho is set by tau_miati_s)
+    for key, design_key in MIATI_KEYS.items() if cert.method != "direct" else ():
         v = net.get(key)
         if isinstance(v, int | float) and v < cert.timing[design_key] - 1e-9:
             return f"{key} = {v} below the design's {cert.timing[design_key]}"

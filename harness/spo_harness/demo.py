@@ -175,6 +175,7 @@ def summarize(
         if cert is not None and spec is not None:
             row["design_certified"] = cert.certified
             row["eps"], row["eps_star"] = cert.eps, cert.eps_star
+            row["certificate_method"] = cert.method
             why = case_coverage(spec, cases[r.folder.name], cert)
             row["diss_covered"] = not why
             if why:
@@ -197,17 +198,23 @@ def write_markdown(
         "",
         "## Designs",
         "",
-        "| design | ε | ε* (mati.eps_star) | certificate |",
-        "|---|---|---|---|",
+        "| design | ε | issued by | τ_mati_s (s) | τ_mati_f (s) | repaired chain ε* | "
+        "paper's chain ε* | certificate | conservatism figure |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for c in certs:
         what = (
             f"**certified** (slow {c.protocols['slow']}, fast {c.protocols['fast']}): "
             "the bound of eqn: DISS holds on every run the theorem covers"
             if c.certified
-            else "**NOT certified**: ε > ε*, no bound is guaranteed for these runs"
+            else f"**NOT certified**: {c.reason}; no bound is guaranteed for these runs"
         )
-        lines.append(f"| {c.design} | {c.eps:.3g} | {c.eps_star:.3g} | {what} |")
+        fig = conservatism_figure(c)
+        lines.append(
+            f"| {c.design} | {c.eps:.3g} | {c.method} | {c.timing['tau_mati_s']:.4g} | "
+            f"{c.timing['tau_mati_f']:.4g} | {c.eps_star:.3g} | {c.paper_eps_star:.3g} | "
+            f"{what} | {_shown(fig) if fig else '—'} |"
+        )
     lines += [
         "",
         "## Runs",
@@ -254,6 +261,12 @@ def write_markdown(
             )
     lines += ["", "Figures:", ""] + [f"- {f.name}" for f in figures] + [""]
     write_text_atomic(path, "\n".join(lines))
+
+
+def conservatism_figure(cert: Certificate) -> Path | None:
+    """The design tool's conservatism.png beside the design.json, when it wrote one."""
+    fig = cert.path.parent / "conservatism.png"
+    return fig if fig.is_file() else None
 
 
 def _certificate(
@@ -333,6 +346,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for c in certs.values():
         print(f"demo: design  {c.design} {c.verdict()}")
+        print(
+            f"demo: chain   {c.design} repaired singular-perturbation chain eps* = "
+            f"{c.eps_star:.3g} (the paper's chain: eps* = {c.paper_eps_star:.3g})"
+        )
+        fig = conservatism_figure(c)
+        if fig is not None:
+            print(f"demo: figure  {_shown(fig)} (certified boxes against periodic sampling)")
     for r in rows:
         if r.get("diss_covered"):
             held = "held" if r["diss_bound_held"] else "VIOLATED"

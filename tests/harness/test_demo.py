@@ -66,6 +66,8 @@ def test_demo_writes_figures_and_summary(demo):
 
 
 def test_demo_says_which_design_is_certified(demo):
+    """Both designs are certified, by the method design.json's `certificate` names, with
+    the repaired chain's eps* beside it and the design tool's conservatism figure."""
     tmp_path, stdout, rows = demo
     md = (tmp_path / "summary.md").read_text()
     seen = set()
@@ -73,17 +75,39 @@ def test_demo_says_which_design_is_certified(demo):
         d = design_json(r["design"])
         certified = d["eps_certified"] and d["diss"]["certified"]
         assert r["design_certified"] is certified
-        assert r["eps"] == d["plant"]["epsilon"] and r["eps_star"] == d["mati"]["eps_star"]
-        seen.add((r["design"], certified, d["plant"]["epsilon"], d["mati"]["eps_star"]))
-    # Both kinds are in this demo: the paper design is not certified, multinode is.
-    assert {(name, c) for name, c, _, _ in seen} == {("paper", False), ("multinode", True)}
-    for name, certified, eps, eps_star in seen:
-        word = "**certified**" if certified else "**NOT certified**"
-        assert f"| {name} | {eps:.3g} | {eps_star:.3g} | {word}" in md
-        assert f"demo: design  {name} {'certified' if certified else 'NOT certified'}" in stdout
-    for r in rows:
-        if not r["design_certified"]:
-            assert r["diss_covered"] is False and "NOT certified" in r["diss_not_covered_because"]
+        assert r["certificate_method"] == d["certificate"]["method"]
+        chain = d["certificates"]["singular_perturbation"]["eps_star"]
+        assert r["eps"] == d["plant"]["epsilon"] and r["eps_star"] == chain
+        seen.add((r["design"], certified, d["certificate"]["method"]))
+    # the paper design is certified by the direct method at its own eps (theory.md A16)
+    assert seen == {("paper", True, "direct"), ("multinode", True, "direct")}
+    for name in ("paper", "multinode"):
+        d = design_json(name)
+        tm, ct = d["timing"], d["certificate"]
+        assert (tm["tau_mati_s"], tm["tau_mati_f"]) == (ct["tau_mati_s"], ct["tau_mati_f"])
+        chain = d["certificates"]["singular_perturbation"]["eps_star"]
+        assert (
+            f"| {name} | {d['plant']['epsilon']:.3g} | direct | {tm['tau_mati_s']:.4g} | "
+            f"{tm['tau_mati_f']:.4g} | {chain:.3g} | {d['mati']['eps_star']:.3g} | **certified**"
+        ) in md
+        assert (
+            f"demo: design  {name} certified by direct at eps = {d['plant']['epsilon']:.3g} "
+            f"(tau_mati_s = {tm['tau_mati_s']:.4g} s, tau_mati_f = "
+            f"{tm['tau_mati_f'] * 1e3:.4g} ms)"
+        ) in stdout
+        assert f"demo: chain   {name} repaired singular-perturbation chain eps* = {chain:.3g}" in (
+            stdout
+        )
+        fig = DESIGNS / name / "conservatism.png"
+        assert fig.read_bytes()[:8] == PNG_SIGNATURE and d["conservatism"]["figure"] == fig.name
+        assert f"{fig.name} (certified boxes against periodic sampling)" in stdout
+    assert ct["method"] == "direct"
+    # the paper's runs inside the certified box (worst-case timing at 0.15 s and 7 ms <=
+    # 7.24 ms, no loss) are now checked against eqn: DISS, and the bound holds
+    paper = [r for r in rows if r["scenario"].startswith("paper_")]
+    assert paper and all(r["diss_covered"] for r in paper)
+    assert all(r["diss_bound_held"] and r["diss_ratio_max"] <= 1.0 for r in paper)
+    assert "paper_inputs | u_s = t |" in md
 
 
 def covered_cases(spec, design):
