@@ -79,16 +79,17 @@ def test_summary_and_full_record_give_identical_figures(
     stamps = np.array([e.utime for e in log["SPO_ESTIMATE"]]) * 1e-6
     flagged = np.array([e.mati_exceeded_mask != 0 for e in log["SPO_ESTIMATE"]])
     assert line["mati_flag_time_s"] == pytest.approx(np.sum(np.diff(stamps)[flagged[1:]]), abs=1e-9)
+    # both designs are certified (by the direct method, design.json `certificate`), so
+    # the ratio to the bound of eqn: DISS is computed and held on every run
+    assert line["design_certified"] is True
+    assert harness.design(design).raw["certificate"]["method"] == "direct"
+    ratio = xi / run.columns["diss_bound"]
+    assert line["max_ratio_diss"] == pytest.approx(ratio.max(), rel=1e-8)
+    assert line["diss_bound_held"] is True
     if design == "multinode":
-        assert line["design_certified"] is True
-        ratio = xi / run.columns["diss_bound"]
-        assert line["max_ratio_diss"] == pytest.approx(ratio.max(), rel=1e-8)
-        assert line["diss_bound_held"] is True
         covered = case == "design_ramp_noise"
         assert line["diss_covered"] is covered
         assert (line["diss_not_covered_because"] is None) == covered
-    else:
-        assert line["design_certified"] is False and line["max_ratio_diss"] is None
 
 
 def test_summary_writes_no_file(harness, tmp_path):
