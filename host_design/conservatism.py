@@ -17,17 +17,27 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from host_design.falsify import Falsification, falsify
 from host_design.monodromy import Periodic, growth
-from host_design.plain import PlainSystem
+from host_design.plain import PlainSystem, plain_system
+
+if TYPE_CHECKING:
+    from host_design.design import DesignPoint
+    from host_design.plant import Plant
+    from host_design.protocol import ProtocolConstants
 
 EDGE_RTOL = 0.01  # boundary periods located to 1 %
 H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
+FIGURE_NAME = "conservatism.png"  # what the design tool writes into --out
+DESIGN_POINTS = 12  # grid points per axis for a design (multinode: about 2 s)
+FALSIFY_STEPS = 300  # transmissions per attacked sequence for a design
 
 
 @dataclass(frozen=True)
@@ -166,6 +176,123 @@ def conservatism(
     )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class Measured:
+    """The measured conservatism of one design (design.json ``conservatism``).
+
+    Attributes
+    ----------
+    conservatism : Conservatism
+        Region and edges; each edge's ``box.label`` is the method key of its box
+        (``direct``, ``direct_max``, ``singular_perturbation``).
+    falsification : Mapping[str, Falsification]
+        The attack on each direct box, by method key.
+    """
+
+    conservatism: Conservatism
+    falsification: dict[str, Falsification]
+
+    def edge(self, method: str) -> Edge | None:
+        """The edge of the box of ``method``, or None when it had no certified box."""
+        return next((e for e in self.conservatism.edges if e.box.label == method), None)
+
+    @property
+    def stable_fraction(self) -> float:
+        """Fraction of the grid's (h_s, h_f) where periodic sampling converges."""
+        g = np.array(self.conservatism.growth)
+        return float(np.mean(np.where(np.isnan(g), 0.0, g < 0.0)))
+
+
+def measure(
+    plant: Plant,
+    prot_s: ProtocolConstants,
+    prot_f: ProtocolConstants,
+    point: DesignPoint,
+    points: int = DESIGN_POINTS,
+    seed: int = 0,
+) -> Measured | None:
+    """The conservatism of every certified box of ``point`` and the falsification of the
+    direct boxes (theory.md A18, A19); None when no method certified a box."""
+    s = plain_system(plant, point.gains)
+    boxes: list[Box] = []
+    fals: dict[str, Falsification] = {}
+    for key, c in (("direct", point.direct), ("direct_max", point.direct_max)):
+        if c is not None:
+            boxes.append(Box(key, c.tau_mati_s, c.tau_mati_f))
+            fals[key] = falsify(s, c, prot_s, prot_f, seed=seed, steps=FALSIFY_STEPS)
+    ch = point.chain
+    same: list[tuple[str, Box]] = []  # a box equal to one already measured is not re-scanned
+    if ch is not None and ch.certified:
+        box = Box("singular_perturbation", ch.tau_mati_s, ch.tau_mati_f)
+        twin = next((b for b in boxes if (b.tau_s, b.tau_f) == (box.tau_s, box.tau_f)), None)
+        if twin is None:
+            boxes.append(box)
+        else:
+            same.append((twin.label, box))
+    if not boxes:
+        return None
+    c = conservatism(s, (prot_s.kind, prot_f.kind), boxes, points)
+    edges = list(c.edges)
+    for label, box in same:
+        e = next(e for e in c.edges if e.box.label == label)
+        edges.append(replace(e, box=box))
+    return Measured(replace(c, edges=tuple(edges)), fals)
+
+
+def figure_png(c: Conservatism, title: str) -> bytes:
+    """The PNG of :func:`write_figure`, as bytes (the design tool writes it atomically
+    with its other files)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = _figure(c, title)
+    try:
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+def _figure(c: Conservatism, title: str) -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hs, hf = np.array(c.h_s), np.array(c.h_f)
+    g = np.array(c.growth).T  # rows: h_f
+    stable = np.where(np.isnan(g), np.nan, np.where(g < 0, 1.0, 0.0))
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=110)
+    ax.contourf(hs, hf, stable, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#d9ead3"])
+    ax.contour(hs, hf, stable, levels=[0.5], colors=["#38761d"], linewidths=1.5)
+    styles = ["#1155cc", "#cc0000", "#9900ff", "#e69138"]
+    drawn: list[tuple[float, float]] = []
+    for i, e in enumerate(c.edges):
+        col = styles[i % len(styles)]
+        b = e.box
+        twin = (b.tau_s, b.tau_f) in drawn  # the same box as an earlier method: dashed on top
+        drawn.append((b.tau_s, b.tau_f))
+        ax.plot([hs[0], b.tau_s, b.tau_s], [b.tau_f, b.tau_f, hf[0]], color=col,
+                lw=1.5 if twin else 2.5, ls="--" if twin else "-",
+                label=f"{b.label}: ({b.tau_s:.3g} s, {b.tau_f:.3g} s)")  # fmt: skip
+        ax.plot([e.h_s_max], [b.tau_f], ">" if e.s_open else "o", color=col, ms=5)
+        ax.plot([b.tau_s], [e.h_f_max], "^" if e.f_open else "s", color=col, ms=5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("slow period h_s (s)")
+    ax.set_ylabel("fast period h_f (s)")
+    kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard)"
+    ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
+    fig.tight_layout()
+    return fig
+
+
 def write_figure(c: Conservatism, path: Path, title: str) -> Path:
     """Draw ``c`` into the PNG ``path`` (log axes); written to a temporary file, then renamed.
 
@@ -177,28 +304,7 @@ def write_figure(c: Conservatism, path: Path, title: str) -> Path:
     import matplotlib.pyplot as plt
 
     path = Path(path)
-    hs, hf = np.array(c.h_s), np.array(c.h_f)
-    g = np.array(c.growth).T  # rows: h_f
-    stable = np.where(np.isnan(g), np.nan, np.where(g < 0, 1.0, 0.0))
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=110)
-    ax.contourf(hs, hf, stable, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#d9ead3"])
-    ax.contour(hs, hf, stable, levels=[0.5], colors=["#38761d"], linewidths=1.5)
-    styles = ["#1155cc", "#cc0000", "#9900ff", "#e69138"]
-    for i, e in enumerate(c.edges):
-        col = styles[i % len(styles)]
-        b = e.box
-        ax.plot([hs[0], b.tau_s, b.tau_s], [b.tau_f, b.tau_f, hf[0]], color=col, lw=2,
-                label=f"{b.label}: ({b.tau_s:.3g} s, {b.tau_f:.3g} s)")  # fmt: skip
-        ax.plot([e.h_s_max], [b.tau_f], ">" if e.s_open else "o", color=col, ms=5)
-        ax.plot([b.tau_s], [e.h_f_max], "^" if e.f_open else "s", color=col, ms=5)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("slow period h_s (s)")
-    ax.set_ylabel("fast period h_f (s)")
-    kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard)"
-    ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+    fig = _figure(c, title)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".conservatism-", suffix=".png", dir=path.parent)
     try:

@@ -94,16 +94,17 @@ def test_summary_and_full_record_give_identical_figures(
         assert line["mati_node_flag_time_s"] > 0.5 * line["duration_s"]
     if case == "round_robin_lossy":  # lost packets leave a channel past its MATI
         assert line["mati_flag_time_s"] > 0
+    # both designs are certified (by the direct method, design.json `certificate`), so
+    # the ratio to the bound of eqn: DISS is computed and held on every run
+    assert line["design_certified"] is True
+    assert harness.design(design).raw["certificate"]["method"] == "direct"
+    ratio = xi / run.columns["diss_bound"]
+    assert line["max_ratio_diss"] == pytest.approx(ratio.max(), rel=1e-8)
+    assert line["diss_bound_held"] is True
     if design == "multinode":
-        assert line["design_certified"] is True
-        ratio = xi / run.columns["diss_bound"]
-        assert line["max_ratio_diss"] == pytest.approx(ratio.max(), rel=1e-8)
-        assert line["diss_bound_held"] is True
         covered = case == "design_ramp_noise"
         assert line["diss_covered"] is covered
         assert (line["diss_not_covered_because"] is None) == covered
-    else:
-        assert line["design_certified"] is False and line["max_ratio_diss"] is None
 
 
 def test_summary_writes_no_file(harness, tmp_path):
