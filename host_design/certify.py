@@ -59,6 +59,15 @@ class IssuedCertificate:
     reason: str
     refusals: tuple[tuple[str, str], ...]
 
+    @property
+    def needs_miati(self) -> bool:
+        """Whether the certificate also needs intervals of at least tau_miati.
+
+        The direct certificate holds for every interval in (0, tau_mati] (theory.md A12);
+        the singular-perturbation chain's clock rate is set by tau_miati_s (A15).
+        """
+        return self.method == "singular_perturbation"
+
 
 def _candidates(
     plant: Plant, point: DesignPoint

@@ -108,6 +108,8 @@ static const double spo_model_epsilon = {c_double(plant.epsilon)};
         " * (eps_certified), so does eqn: DISS (diss_certified), possibly for v2 = 0 only\n"
         " * (diss_assumes_v2_zero). Nothing certified: both 0, the constants NAN. */\n"
         f'#define SPO_MODEL_CERTIFICATE_METHOD "{d.method}"\n'
+        "/* Whether the certificate also needs intervals of at least the MIATIs. */\n"
+        f"static const int spo_model_certificate_needs_miati = {int(d.issued.needs_miati)};\n"
         f"static const int spo_model_eps_certified = {int(cert.certified)};\n"
         f"static const int spo_model_diss_certified = {int(cert.certified)};\n"
         f"static const int spo_model_diss_assumes_v2_zero = {int(cert.assumes_v2_zero)};\n"

@@ -78,8 +78,9 @@ def design_document(d: Design) -> dict[str, Any]:
         },
         "certificate": {
             "method": iss.method, "eps": iss.eps, "certified": iss.certified,
-            "tau_mati_s": iss.tau_mati_s, "tau_mati_f": iss.tau_mati_f,
-            "tau_mati_u": iss.tau_mati_u, "k": iss.k, "rate": iss.rate,
+            "needs_miati": iss.needs_miati, "tau_mati_s": iss.tau_mati_s,
+            "tau_mati_f": iss.tau_mati_f, "tau_mati_u": iss.tau_mati_u,
+            "k": iss.k, "rate": iss.rate,
             "gamma_v1": iss.gamma_v1, "gamma_v2": iss.gamma_v2, "gamma_udot": iss.gamma_udot,
             "reason": iss.reason,
             "refusals": {m: c.reason for m, c in d.certificates.items()},

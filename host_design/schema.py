@@ -167,8 +167,9 @@ SCHEMA: dict[str, Spec] = {
         "a": _FINITE, "input_with_slow": Flag()},
     "certificate": {
         "method": Text(ISSUED_METHODS), "eps": Number(finite=True, gt=0.0),
-        "certified": Flag(), **{k: v for k, v in _CERT_COMMON.items()
-                                if k not in ("certified", "eps_star", "assumes_v2_zero")},
+        "certified": Flag(), "needs_miati": Flag(),
+        **{k: v for k, v in _CERT_COMMON.items()
+           if k not in ("certified", "eps_star", "assumes_v2_zero")},
         "refusals": {m: Text() for m in METHOD_CONSTANTS},
     },
     "eps_certified": Flag(),
@@ -262,6 +263,8 @@ class DesignDocument:
         nothing certifies).
     method : str
         The method that issued the certificate (``certificate.method``; ``none``).
+    needs_miati : bool
+        Whether it also needs intervals of at least the MIATIs (``certificate.needs_miati``).
     reason : str
         Why that method was issued, or why none could be (``certificate.reason``).
     refusals : Mapping[str, str]
@@ -290,6 +293,7 @@ class DesignDocument:
     timing: Mapping[str, float]
     diss: Mapping[str, float]
     method: str
+    needs_miati: bool
     reason: str
     refusals: Mapping[str, str]
     eps_star: float | None
@@ -497,6 +501,7 @@ def parse_design_json(data: bytes, path: Path | None = None) -> DesignDocument:
         timing={k: float(v) for k, v in tm.items() if k.startswith("tau_")},
         diss={k: _float(diss[k]) for k in ("gamma_v1", "gamma_v2", "gamma_udot", "k", "rate")},
         method=raw["certificate"]["method"],
+        needs_miati=raw["certificate"]["needs_miati"],
         reason=raw["certificate"]["reason"],
         refusals=dict(raw["certificate"]["refusals"]),
         eps_star=_optional(raw["certificates"]["singular_perturbation"]["eps_star"]),

@@ -43,6 +43,7 @@ class Certificate:
     sha256: str
     eps: float
     method: str  # the method that issued the certificate ("none": nothing certifies)
+    needs_miati: bool  # whether it also needs intervals of at least the MIATIs
     reason: str  # why it was issued, or why nothing certifies
     eps_star: float  # the repaired chain's eps* (NaN when it computed none)
     paper_eps_star: float  # the paper's chain's eps* (NaN when not finite)
@@ -85,6 +86,7 @@ def read_certificate(path: Path) -> Certificate:
         sha256=doc.sha256,
         eps=doc.epsilon,
         method=doc.method,
+        needs_miati=doc.needs_miati,
         reason=doc.reason,
         eps_star=math.nan if doc.eps_star is None else doc.eps_star,
         paper_eps_star=math.nan if doc.paper_eps_star is None else doc.paper_eps_star,
@@ -141,7 +143,7 @@ def case_coverage(spec: dict[str, object], case: dict[str, object], cert: Certif
             )
     # the direct certificate holds for every interval in (0, tau_mati] (docs/theory.md A12):
     # only the chain's needs the MIATI (its clock rate rho is set by tau_miati_s)
-    for key, design_key in MIATI_KEYS.items() if cert.method != "direct" else ():
+    for key, design_key in MIATI_KEYS.items() if cert.needs_miati else ():
         v = net.get(key)
         if isinstance(v, int | float) and v < cert.timing[design_key] - 1e-9:
             return f"{key} = {v} below the design's {cert.timing[design_key]}"

@@ -81,6 +81,7 @@ Design compiled_design() {
     d.eps_certified = spo_model_eps_certified != 0;
     d.diss_certified = spo_model_diss_certified != 0;
     d.diss_assumes_v2_zero = spo_model_diss_assumes_v2_zero != 0;
+    d.needs_miati = spo_model_certificate_needs_miati != 0;
     d.q_sig = spo_model_q_sig;
     d.q_coef = spo_model_q_coef;
     return d;

@@ -50,6 +50,9 @@ struct Design {
     // The certificate: eps_certified (eps <= eps*) and diss.certified; the
     // bound of eqn: DISS may assume v2 = 0 (diss.assumes_v2_zero).
     bool eps_certified = false, diss_certified = false, diss_assumes_v2_zero = false;
+    // Whether the certificate also needs intervals of at least the MIATIs (the
+    // direct certificate holds for every interval up to the MATI; docs/theory.md A12).
+    bool needs_miati = false;
     int q_sig = 0, q_coef = 0;
 
     int n_x() const { return static_cast<int>(A11.rows()); }

@@ -264,8 +264,8 @@ Coverage coverage(const Design &d, const CaseSpec &c) {
         std::snprintf(buf, sizeof buf, "%g", v);
         if (v != 0) return why(std::string("network ") + k + " = " + buf + " is outside the paper's model");
     }
-    if (n.tau_miati_s && *n.tau_miati_s < d.tau_miati_s - 1e-9) return why("tau_miati_s below the design's");
-    if (n.tau_miati_f && *n.tau_miati_f < d.tau_miati_f - 1e-9) return why("tau_miati_f below the design's");
+    if (d.needs_miati && n.tau_miati_s && *n.tau_miati_s < d.tau_miati_s - 1e-9) return why("tau_miati_s below the design's");
+    if (d.needs_miati && n.tau_miati_f && *n.tau_miati_f < d.tau_miati_f - 1e-9) return why("tau_miati_f below the design's");
     if (n.tau_mati_s && *n.tau_mati_s > d.tau_mati_s + 1e-12) return why("tau_mati_s above the design's certified MATI");
     if (n.tau_mati_f && *n.tau_mati_f > d.tau_mati_f + 1e-12) return why("tau_mati_f above the design's certified MATI");
     if (d.diss_assumes_v2_zero) {

@@ -5,10 +5,13 @@ plant file's own tau_mati_s."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
-from conftest import ROOT
+from conftest import DESIGNS, ROOT
 from spo_harness.certified import case_coverage, read_certificate
+from spo_harness.demo import read_scenario
+from spo_harness.paths import SCENARIOS
 
 from host_design import Plant, design
 
@@ -79,3 +82,31 @@ def test_nothing_certified_is_never_covered(tmp_path):
     assert cert.method == "none" and not cert.certified
     why = case_coverage(SPEC, {"slug": "any"}, cert)
     assert why.startswith("design paper NOT certified at eps = 0.02: method singular_perturbation")
+
+
+DEMO_SCENARIOS = [
+    ("paper", "paper_inputs.toml"),
+    ("paper", "paper_noise.toml"),
+    ("multinode", "multinode.toml"),
+]
+
+
+@pytest.mark.parametrize(("design_name", "scenario"), DEMO_SCENARIOS)
+def test_the_harness_and_the_python_coverage_agree(harness, design_name, scenario):
+    """The C++ run's diss_covered (records.cpp, from spo_model.h) and spo_harness.certified's
+    case_coverage (from design.json) decide the same for every case of the scenarios the demo
+    runs, MIATI rule included (the direct certificate needs none)."""
+    path = SCENARIOS / scenario
+    spec = read_scenario(path)
+    cert = read_certificate(DESIGNS / design_name / "design.json")
+    proc = harness.cmd(
+        "run", "--scenario", str(path), "--summary", "--duration", "0.5", design=design_name
+    )
+    assert proc.returncode == 0, proc.stderr
+    lines = {x["case"]: x for x in map(json.loads, proc.stdout.splitlines())}
+    cases = {str(c["slug"]): c for c in spec["cases"]}
+    assert sorted(lines) == sorted(cases)
+    for slug, case in cases.items():
+        why = case_coverage(spec, case, cert)
+        assert lines[slug]["diss_covered"] is (why == ""), (slug, why, lines[slug])
+    assert any(line["diss_covered"] for line in lines.values())

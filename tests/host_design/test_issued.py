@@ -66,6 +66,9 @@ def _check_issued_everywhere(d, doc: dict) -> None:
     gv1 = _model_double(header, "gamma_v1")
     assert gv1 == iss.gamma_v1 or (math.isnan(gv1) and not iss.certified)
     assert f"static const int spo_model_eps_certified = {int(iss.certified)};" in header
+    # only the chain's clock needs a minimum interval (theory.md A12, A15)
+    assert ct["needs_miati"] is (iss.method == "singular_perturbation")
+    assert f"spo_model_certificate_needs_miati = {int(ct['needs_miati'])};" in header
     assert ct["refusals"] == {m: c.reason for m, c in d.certificates.items()}
     parse_design_json(d.to_json().encode())  # the strict reader accepts it
 
