@@ -67,7 +67,8 @@ def _describe(variants: dict[Any, Variant]) -> list[dict[str, Any]]:
             "design": v.name,
             "plant": str(v.plant) if v.plant else None,
             "eps": v.cert.eps,
-            "eps_star": v.cert.eps_star,
+            "method": v.cert.method,  # the issued certificate's (design.json `certificate`)
+            "eps_star": v.cert.eps_star,  # the repaired singular-perturbation chain's
             "flow": v.flow,
             "certified": v.cert.certified,
             "verdict": v.cert.verdict(),

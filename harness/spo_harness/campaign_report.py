@@ -345,7 +345,7 @@ def write_report(
         "",
         "## Designs",
         "",
-        "| design | key | ε | ε* | certificate | slow box [s] | fast box [s] |",
+        "| design | key | ε | ε* (chain) | certificate | slow box [s] | fast box [s] |",
         "|---|---|---|---|---|---|---|",
     ]
     for v in variants.values():
