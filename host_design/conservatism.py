@@ -267,7 +267,7 @@ def _figure(c: Conservatism, title: str) -> Any:
     hs, hf = np.array(c.h_s), np.array(c.h_f)
     g = np.array(c.growth).T  # rows: h_f
     stable = np.where(np.isnan(g), np.nan, np.where(g < 0, 1.0, 0.0))
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=110)
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
     ax.contourf(hs, hf, stable, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#d9ead3"])
     ax.contour(hs, hf, stable, levels=[0.5], colors=["#38761d"], linewidths=1.5)
     styles = ["#1155cc", "#cc0000", "#9900ff", "#e69138"]
@@ -282,13 +282,18 @@ def _figure(c: Conservatism, title: str) -> Any:
                 label=f"{b.label}: ({b.tau_s:.3g} s, {b.tau_f:.3g} s)")  # fmt: skip
         ax.plot([e.h_s_max], [b.tau_f], ">" if e.s_open else "o", color=col, ms=5)
         ax.plot([b.tau_s], [e.h_f_max], "^" if e.f_open else "s", color=col, ms=5)
+    if c.edges:
+        ax.plot([], [], "o", color="0.35", ms=5,
+                label="o / s: largest converging h_s / h_f along the box's edge")  # fmt: skip
+        ax.plot([], [], ">", color="0.35", ms=5, label="> / ^: the scan ended still converging")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("slow period h_s (s)")
     ax.set_ylabel("fast period h_f (s)")
     kind = "exact monodromy" if c.exact else "empirical growth (try-once-discard)"
     ax.set_title(f"{title}\nperiodic sampling converges in green ({kind})", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right", framealpha=0.9)
+    # below the axes: inside, it would hide a box edge or a marker whatever its corner
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     fig.tight_layout()
     return fig
 
