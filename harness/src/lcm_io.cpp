@@ -124,7 +124,15 @@ void Bus::publish_raw(const std::string &channel, int64_t utime, const std::vect
 
 void Bus::subscribe(const std::string &channel_regex, Handler h) {
     subs_.push_back(std::make_unique<Sub>(Sub{this, std::move(h)}));
-    lcm_.subscribe(channel_regex, &Sub::on, subs_.back().get());
+    lcm::Subscription *sub = lcm_.subscribe(channel_regex, &Sub::on, subs_.back().get());
+    if (sub == nullptr) throw HarnessError("cannot subscribe to " + channel_regex);
+    // LCM drops a message for a subscription that already has 30 waiting (its
+    // default), each subscription on its own: on a loaded machine the monitor's
+    // catch-all log subscription would then lose messages its truth and estimate
+    // subscriptions got, and any loss inside a role would pass for network loss.
+    // A role handles its bus in one thread and keeps up on average, so a deep
+    // queue only absorbs the bursts of a busy machine.
+    sub->setQueueCapacity(kSubscriptionQueue);
 }
 
 void Bus::drain() {

@@ -91,6 +91,7 @@ class Bus {
     int64_t last_heard_us(const std::string &channel) const;
 
   private:
+    static constexpr int kSubscriptionQueue = 1 << 16;  // messages per subscription (lcm_io.cpp)
     struct Sub {
         Bus *bus;
         Handler h;
