@@ -341,8 +341,8 @@ nlohmann::ordered_json run_json(const Scenario &s, const CaseSpec &c, const RunI
     j["t0_us"] = info.t0_tick;
     j["duration_s"] = us_to_s(info.duration_us);
     j["record_dt_s"] = us_to_s(info.record_us);
-    j["sent"] = {{"slow", k.sent[0]}, {"fast", k.sent[1]}, {"input", k.sent[2]}};
-    j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
+    j["sent"] = per_channel(k.sent);
+    j["delivered"] = per_channel(k.delivered);
     j["lost"] = k.lost;
     j["duplicated"] = k.duplicated;
     j["rows"] = m.rows();

@@ -333,6 +333,8 @@ nlohmann::ordered_json num_or_null(bool have, double v) {
 }
 }  // namespace
 
+nlohmann::ordered_json per_channel(const int64_t (&v)[3]) { return {{"slow", v[0]}, {"fast", v[1]}, {"input", v[2]}}; }
+
 nlohmann::ordered_json RunFigures::json(const CaseSpec &c, const RunCounts &k, const MonitorCore &m, int64_t unpaired,
                                         const Coverage &cov) const {
     nlohmann::ordered_json j;
@@ -361,8 +363,8 @@ nlohmann::ordered_json RunFigures::json(const CaseSpec &c, const RunCounts &k, c
     j["max_ratio_diss"] = num_or_null(ratio, all_.ratio_max);
     j["max_ratio_diss_t_s"] = num_or_null(ratio, us_to_s(all_.ratio_max_us));
     j["diss_bound_held"] = cov.design_certified && w ? nlohmann::ordered_json(all_.bound_held) : nlohmann::ordered_json(nullptr);
-    j["packets"] = {{"slow", k.sent[0]}, {"fast", k.sent[1]}, {"input", k.sent[2]}};
-    j["delivered"] = {{"slow", k.delivered[0]}, {"fast", k.delivered[1]}, {"input", k.delivered[2]}};
+    j["packets"] = per_channel(k.sent);
+    j["delivered"] = per_channel(k.delivered);
     j["lost"] = k.lost;
     j["duplicated"] = k.duplicated;
     j["accepted"] = tally_.accepted;

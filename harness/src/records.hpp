@@ -94,6 +94,10 @@ struct Extremes {
 };
 
 // The cumulative state of a run at a record: packets and firmware counters.
+// Per channel, in the order of the per-channel arrays of RunCounts and Tally:
+// {"slow": v[0], "fast": v[1], "input": v[2]}.
+nlohmann::ordered_json per_channel(const int64_t (&v)[3]);
+
 struct Tally {
     int64_t sent[3] = {0, 0, 0}, delivered[3] = {0, 0, 0};
     int64_t accepted = 0, rejected_node = 0, rejected_length = 0, rejected_nonfinite = 0, rejected_stale = 0;
