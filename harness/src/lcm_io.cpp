@@ -64,9 +64,30 @@ bool LogReader::next(Event &ev) {
     return true;
 }
 
+// An exception must not unwind through liblcm's C frames: it is kept and
+// rethrown once lcm_handle has returned. A handler that fails once is the
+// run's failure, so later handlers of the same dispatch are not called.
 void Bus::Sub::on(const lcm::ReceiveBuffer *rbuf, const std::string &channel) {
     bus->last_heard_[channel] = steady_us();
-    h(channel, rbuf->data, rbuf->data_size, rbuf->recv_utime);
+    if (bus->handler_error_) return;
+    try {
+        h(channel, rbuf->data, rbuf->data_size, rbuf->recv_utime);
+    } catch (...) {
+        bus->handler_error_ = std::current_exception();
+    }
+}
+
+void Bus::rethrow_handler_error() {
+    if (!handler_error_) return;
+    std::exception_ptr e = handler_error_;
+    handler_error_ = nullptr;
+    std::rethrow_exception(e);
+}
+
+int Bus::handle_timeout(int timeout_ms) {
+    const int r = lcm_.handleTimeout(timeout_ms);
+    rethrow_handler_error();
+    return r;
 }
 
 int64_t Bus::last_heard_us(const std::string &channel) const {
@@ -136,7 +157,7 @@ void Bus::subscribe(const std::string &channel_regex, Handler h) {
 }
 
 void Bus::drain() {
-    while (lcm_.handleTimeout(0) > 0) {
+    while (handle_timeout(0) > 0) {
     }
 }
 

@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <functional>
 #include <map>
 #include <lcm/lcm-cpp.hpp>
@@ -82,9 +83,11 @@ class Bus {
     // Log one received message (live monitor), stamped recv_utime.
     void log_raw(const std::string &channel, int64_t utime, const void *data, size_t len);
 
-    // Dispatch every queued message (memq) or wait up to timeout_ms for one (udpm).
+    // Dispatch every queued message (memq) or wait up to timeout_ms for one
+    // (udpm). An exception a handler threw is rethrown here, after LCM's C
+    // dispatch has returned, and the messages still queued stay queued.
     void drain();
-    int handle_timeout(int timeout_ms) { return lcm_.handleTimeout(timeout_ms); }
+    int handle_timeout(int timeout_ms);
     void close_log() { log_.reset(); }
     // Steady-clock microseconds of the last message received on `channel`
     // (any subscription), -1 if none yet: how live roles notice a dead peer.
@@ -102,6 +105,8 @@ class Bus {
     std::unique_ptr<lcm::LogFile> log_;
     bool log_publications_ = false;
     std::vector<std::unique_ptr<Sub>> subs_;
+    std::exception_ptr handler_error_;  // thrown by a handler inside lcm_handle, rethrown by rethrow_handler_error()
+    void rethrow_handler_error();
 };
 
 int64_t steady_us();

@@ -659,13 +659,8 @@ void MonitorCore::finish() {
 
 MonitorRole::MonitorRole(const Design &d, Bus &bus, MonitorCore &core, bool log_received) : d_(d), bus_(bus), core_(core) {
     if (log_received) {
-        bus_.subscribe("SPO_.*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) {
-            try {
-                bus_.log_raw(ch, recv, data, len);
-            } catch (const HarnessError &e) {
-                std::fprintf(stderr, "spo-harness monitor: %s\n", e.what());
-            }
-        });
+        // A log that cannot be written fails the run (Bus rethrows it), not one message.
+        bus_.subscribe("SPO_.*", [this](const std::string &ch, const void *data, size_t len, int64_t recv) { bus_.log_raw(ch, recv, data, len); });
     }
     bus_.subscribe(kChTruth, [this](const std::string &, const void *data, size_t len, int64_t) { on_message(data, len, kChTruth, truths_); });
     bus_.subscribe(kChEstimate, [this](const std::string &, const void *data, size_t len, int64_t) { on_message(data, len, kChEstimate, estimates_); });
@@ -682,15 +677,18 @@ MonitorRole::MonitorRole(const Design &d, Bus &bus, MonitorCore &core, bool log_
 
 template <class T>
 void MonitorRole::on_message(const void *data, size_t len, const char *channel, std::map<int64_t, T> &into) {
+    T m;
     try {
-        T m = decode<T>(data, len, channel);
+        m = decode<T>(data, len, channel);
         check_counts(m, d_);
-        const int64_t u = m.utime;
-        into[u] = std::move(m);
-        try_pair(u);
     } catch (const HarnessError &e) {
         std::fprintf(stderr, "spo-harness monitor: rejected: %s\n", e.what());
+        return;
     }
+    // Outside the try: a record that cannot be written or published fails the run.
+    const int64_t u = m.utime;
+    into[u] = std::move(m);
+    try_pair(u);
 }
 
 void MonitorRole::try_pair(int64_t utime) {

@@ -86,23 +86,33 @@ def test_symlinks_inside_out_are_replaced_not_followed(harness, tmp_path, record
     assert sorted(p.name for p in out.iterdir()) == ["sine_gauss", "step_uniform"]
 
 
-def test_a_run_that_fails_while_writing_leaves_the_previous_results_as_they_were(harness, tmp_path):
+# Where a write first fails depends on the size limit and on stdio's buffer
+# (the file system's block size), so which role meets it first varies: every
+# limit from the first kilobytes to past the whole output must end the run
+# with one error line, whichever role's write failed.
+@pytest.mark.parametrize("limit_kib", [4, 64, 131, 240, 355, 470])
+def test_a_run_that_fails_while_writing_leaves_the_previous_results_as_they_were(
+    harness, tmp_path, limit_kib
+):
     out = tmp_path / "out"
     harness.run_case(SCENARIOS / "profiles.toml", "step_uniform", out, "--duration", "1")
     before = {p.name: p.read_bytes() for p in (out / "step_uniform").iterdir()}
 
-    def small_files():  # in the child: writes beyond 64 KiB fail with EFBIG
-        resource.setrlimit(resource.RLIMIT_FSIZE, (65536, 65536))
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    for limit in range(limit_kib * 1024, (limit_kib + 16) * 1024, 4093):
+        # In the child: writes beyond the limit fail with EFBIG.
+        def small_files(limit: int = limit) -> None:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
-    proc = subprocess.run(
-        [str(harness.exe("paper")), "run", "--scenario", str(SCENARIOS / "profiles.toml"),
-         "--case", "step_uniform", "--out", str(out), "--seed", "5"],
-        capture_output=True, text=True, check=False, preexec_fn=small_files,
-    )  # fmt: skip
-    assert "cannot write" in one_line_error(proc)
-    assert {p.name: p.read_bytes() for p in (out / "step_uniform").iterdir()} == before
-    assert [p.name for p in out.iterdir()] == ["step_uniform"]  # no temporary folder left
+        proc = subprocess.run(
+            [str(harness.exe("paper")), "run", "--scenario", str(SCENARIOS / "profiles.toml"),
+             "--case", "step_uniform", "--out", str(out), "--seed", "5"],
+            capture_output=True, text=True, check=False, preexec_fn=small_files,
+        )  # fmt: skip
+        assert "cannot write" in one_line_error(proc), limit
+        assert {p.name: p.read_bytes() for p in (out / "step_uniform").iterdir()} == before, limit
+        # No temporary folder left.
+        assert [p.name for p in out.iterdir()] == ["step_uniform"], limit
 
 
 def test_the_live_monitor_replaces_a_planted_symlink(harness, tmp_path):
