@@ -197,6 +197,9 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
         text=True,
         env=env,
         start_new_session=True,
+        # As in a terminal's foreground job, whatever runs the tests: a shell's
+        # background job inherits SIGINT ignored, and Python keeps it ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list((out / "parts").glob("*.parquet"))) < 3:
