@@ -174,7 +174,14 @@ duration_s = [200.0]
 """
 
 
-def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
+# Ctrl-C in a terminal: SIGINT to the whole process group, the campaign's
+# SIGINT at its default. `kill PID` of a background job of a script: SIGTERM
+# to the campaign alone, which inherited SIGINT ignored and keeps it so.
+@pytest.mark.parametrize(
+    ("stop", "sigint_at_start"),
+    [("ctrl_c", signal.SIG_DFL), ("sigterm", signal.SIG_IGN)],
+)
+def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path, stop, sigint_at_start):
     path = tmp_path / "long.toml"
     path.write_text(LONG.format(scenario=SCENARIOS / "paper_inputs.toml"))
     out = tmp_path / "out"
@@ -197,9 +204,8 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
         text=True,
         env=env,
         start_new_session=True,
-        # As in a terminal's foreground job, whatever runs the tests: a shell's
-        # background job inherits SIGINT ignored, and Python keeps it ignored.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        # Whatever runs the tests (a shell's background job inherits SIGINT ignored).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint_at_start),
     )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list((out / "parts").glob("*.parquet"))) < 3:
@@ -207,7 +213,10 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path):
         time.sleep(0.05)
     workers = psutil.Process(proc.pid).children(recursive=True)
     assert len(workers) >= 2
-    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+    if stop == "ctrl_c":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "spo-campaign: interrupted:" in err and "Traceback" not in err
