@@ -15,7 +15,8 @@ figures compared with the summary's.
 A search inside the certified box of a certified design must never find a
 run above the bound of eqn: DISS; if it does, the campaign says so and exits 1.
 Outside the box the search shows where the observer fails: a run *fails* when
-it diverged or its ultimate bound exceeds `fail_bound` (default: the largest
+it diverged (its estimate not finite, or flagged by the firmware beyond the
+design's ranges) or its ultimate bound exceeds `fail_bound` (default: the largest
 |xi|_E of the run at the certified MATIs, the reference the search evaluates
 first), and the report gives the failing schedule nearest the box: the
 smallest f such that every one of its intervals is at most f times the
@@ -92,10 +93,14 @@ def network_for(
 
 
 def blew_up(row: dict[str, Any]) -> bool:
-    """The estimate diverged, or |xi|_E stopped being a finite number (the summary line then
-    has records but no max_xi)."""
-    return bool(row.get("diverged")) or (
-        (row.get("records_written") or 0) > 0 and row.get("max_xi") is None
+    """The estimate diverged: it stopped being finite (the harness's ``diverged``), the firmware
+    flagged it beyond the design's ranges (``fw_diverged``: what the application is told when
+    the estimate is meaningless), or |xi|_E stopped being a finite number (the summary line
+    then has records but no max_xi)."""
+    return (
+        bool(row.get("diverged"))
+        or bool(row.get("fw_diverged"))
+        or ((row.get("records_written") or 0) > 0 and row.get("max_xi") is None)
     )
 
 

@@ -275,7 +275,8 @@ def _adversarial_lines(results: list[dict[str, Any]]) -> list[str]:
             if r.get("failing_schedules"):
                 near = r["closest_failing_schedule_s"]
                 lines.append(
-                    f"- {r['failing_schedules']} schedules failed (diverged, or ultimate bound "
+                    f"- {r['failing_schedules']} schedules failed (diverged or beyond the ranges, "
+                    "or ultimate bound "
                     f"above {_fmt(r['fail_bound'])}); the nearest to the box has every interval "
                     f"at most {r['closest_failing_factor']:.3g} x the certified MATI: "
                     + "; ".join(

@@ -18,6 +18,7 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS
+from spo_harness.adversarial import DIVERGED, blew_up, objective
 from spo_harness.campaign import run_campaign
 from spo_harness.trace import load_run
 
@@ -127,3 +128,15 @@ def test_search_inside_the_certified_box_never_breaks_the_bound(tmp_path):
         lo, hi = res["bounds_s"][ch]
         assert all(lo - 1e-6 <= w <= hi + 1e-6 for w in res["worst_schedule_s"][ch])
     assert res["replay"]["diss_bound_held"] and res["replay"]["matches_summary"]
+
+
+def test_a_run_the_firmware_flags_beyond_its_ranges_is_a_failure_of_the_schedule():
+    ok = {"status": "ok", "records_written": 100, "max_xi": 0.5, "ub_last_fifth": 0.25}
+    assert not blew_up(ok) and objective(ok, "ub_last_fifth") == 0.25
+    for bad in (
+        {**ok, "diverged": True},
+        {**ok, "fw_diverged": True},  # finite, but the firmware says it is meaningless
+        {**ok, "max_xi": None},
+    ):
+        assert blew_up(bad) and objective(bad, "ub_last_fifth") == DIVERGED
+    assert not blew_up({**ok, "diverged": False, "fw_diverged": False})
