@@ -348,6 +348,27 @@ static void spo_exact_steps(const spo_config_t *c, spo_num_t *num, spo_real_t *w
     }
 }
 
+#if defined(SPO_S_FLOW4)
+/* `count` Euler steps of a 4-state observer by the register-resident
+ * kernel (spo_arith.h), the rows of [A11 A12; A21_e A22_e] gathered first.
+ * Kept out of spo_euler_steps so that the general loops and their stack
+ * stay as they are for every other size. */
+static void spo_euler_steps4(const spo_config_t *c, spo_num_t *num, spo_real_t *w, spo_real_t *wc,
+                             const spo_acc_t *force, spo_step_t h, uint32_t count)
+{
+    const size_t nx = c->n_x, nz = c->n_z;
+    spo_coef_t t[16];
+    size_t i, j;
+    for (i = 0; i < 4u; i++) {
+        const spo_coef_t *p = spo_row2(c->A11, c->A21_e, nx, nx, i);
+        const spo_coef_t *q = spo_row2(c->A12, c->A22_e, nx, nz, i);
+        for (j = 0; j < nx; j++) t[4u * i + j] = p[j];
+        for (j = 0; j < nz; j++) t[4u * i + nx + j] = q[j];
+    }
+    spo_s_flow4(num, w, wc, force, t, 1, h, count);
+}
+#endif
+
 /* Row formats of table pair k (k = n_pow: the full step); NULL in float. */
 static const uint8_t *spo_qrows(const spo_config_t *c, size_t k)
 {
@@ -380,7 +401,14 @@ static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w,
             left -= max_step;
             full++;
         }
-        spo_exact_steps(c, num, w, wc, force, spo_qrows(c, c->n_pow), full);
+#if defined(SPO_S_FLOW4)
+        if (spo_n(c) == 4u) {
+            if (full > 0u) spo_s_flow4(num, w, wc, force, c->Psi, 0, 0.0f, full);
+        } else
+#endif
+        {
+            spo_exact_steps(c, num, w, wc, force, spo_qrows(c, c->n_pow), full);
+        }
         for (k = 0u; left != 0u; k++, left >>= 1) {
             if ((left & 1u) != 0u) {
                 spo_exact_rows(c, num, w, wc, v, c->Psi_pow + k * nn, c->G_pow + k * nm,
@@ -397,7 +425,16 @@ static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w,
         }
         if (full > 0u) {
             /* the full step in seconds is converted once, not per step */
-            spo_euler_steps(c, num, w, wc, force, spo_s_step(max_step), full, sat);
+#if defined(SPO_S_FLOW4)
+            /* One step is no cheaper by the kernel (its rows are gathered
+             * first); from two on, each costs a third. */
+            if (full >= 2u && spo_n(c) == 4u) {
+                spo_euler_steps4(c, num, w, wc, force, spo_s_step(max_step), full);
+            } else
+#endif
+            {
+                spo_euler_steps(c, num, w, wc, force, spo_s_step(max_step), full, sat);
+            }
         }
         if (left > 0u) {
             spo_euler_steps(c, num, w, wc, force, spo_s_step(left), 1u, sat);

@@ -576,6 +576,66 @@ static inline spo_real_t spo_s_inc(spo_num_t *num, spo_real_t s, spo_real_t *com
     return t;
 }
 
+/* `count` flow steps of n = 4 states (the paper example's size) with the
+ * 16 coefficients t (row-major), the forcing g, the states w and their
+ * carried rounding wc held in the FPU's 32 registers for all the steps,
+ * where the general loops of spo.c reload them every step (Cortex-M4F: 50
+ * instructions per step instead of 143 Euler, 125 exact; docs/firmware.md).
+ * Each row's sum is formed column by column from g as spo_s_dot4 forms it,
+ * every increment from the old w before any state moves, and each state is
+ * updated by spo_s_euler (euler: w <- w + h (g + t w)) or spo_s_inc (exact:
+ * w <- w + (g + t w)), so the bits are those of the general loops:
+ * check_asm.py compares both in unicorn, -DSPO_NO_ASM selecting the general
+ * loops. */
+#if !defined(SPO_NO_ASM)
+#define SPO_S_FLOW4 1
+#define SPO_S_ROW4(d, k)                   \
+    do {                                   \
+        d = SPO_FMAF(g##k, t##k##0, w0);   \
+        d = SPO_FMAF(d, t##k##1, w1);      \
+        d = SPO_FMAF(d, t##k##2, w2);      \
+        d = SPO_FMAF(d, t##k##3, w3);      \
+    } while (0)
+static inline void spo_s_flow4(spo_num_t *num, spo_real_t *w, spo_real_t *wc, const spo_acc_t *g,
+                               const spo_coef_t *t, int euler, spo_step_t h, uint32_t count)
+{
+    float w0 = w[0], w1 = w[1], w2 = w[2], w3 = w[3];
+    float c0 = wc[0], c1 = wc[1], c2 = wc[2], c3 = wc[3];
+    const float g0 = g[0], g1 = g[1], g2 = g[2], g3 = g[3];
+    const float t00 = t[0], t01 = t[1], t02 = t[2], t03 = t[3];
+    const float t10 = t[4], t11 = t[5], t12 = t[6], t13 = t[7];
+    const float t20 = t[8], t21 = t[9], t22 = t[10], t23 = t[11];
+    const float t30 = t[12], t31 = t[13], t32 = t[14], t33 = t[15];
+    for (; count > 0u; count--) {
+        float d0, d1, d2, d3;
+        SPO_S_ROW4(d0, 0);
+        SPO_S_ROW4(d1, 1);
+        SPO_S_ROW4(d2, 2);
+        SPO_S_ROW4(d3, 3);
+        if (euler) {
+            w0 = spo_s_euler(num, w0, &c0, d0, h);
+            w1 = spo_s_euler(num, w1, &c1, d1, h);
+            w2 = spo_s_euler(num, w2, &c2, d2, h);
+            w3 = spo_s_euler(num, w3, &c3, d3, h);
+        } else {
+            w0 = spo_s_inc(num, w0, &c0, d0, 0u);
+            w1 = spo_s_inc(num, w1, &c1, d1, 0u);
+            w2 = spo_s_inc(num, w2, &c2, d2, 0u);
+            w3 = spo_s_inc(num, w3, &c3, d3, 0u);
+        }
+    }
+    w[0] = w0;
+    w[1] = w1;
+    w[2] = w2;
+    w[3] = w3;
+    wc[0] = c0;
+    wc[1] = c1;
+    wc[2] = c2;
+    wc[3] = c3;
+}
+#undef SPO_S_ROW4
+#endif
+
 /* IEEE-754 binary32: non-finite iff the exponent field is all ones. Done on
  * the bits so the library needs no <math.h>. */
 static inline int spo_s_is_finite(spo_real_t v)
