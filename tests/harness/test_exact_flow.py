@@ -1,10 +1,11 @@
 """The paper design with the exact flow (`[firmware] flow = "exact"`) in the harness.
 
 A third design is built here: the paper plant file with a `[firmware]` table,
-designed into build/design/paper_exact (plant name unchanged, "paper"), and its
-harness binaries made with the harness's own rules (`make -C harness
-DESIGNS=paper_exact bins`: the common objects of `make -C harness all` are reused;
-only this design's main, firmware binding and configuration are compiled).
+designed into a temporary directory (plant name unchanged, "paper"; build/design
+holds only the designs `make designs` owns), and its harness binaries made with
+the harness's own rules (`make -C harness DESIGNS=paper_exact DESIGN_ROOT=...
+bins`: the common objects of `make -C harness all` are reused; only this
+design's main, firmware binding and configuration are compiled).
 
 What the exact flow restores (issue "Exact flow between receptions"):
 
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import DESIGNS, ROOT, SCENARIOS
+from conftest import ROOT, SCENARIOS
 from spo_harness.design import load_design
 from spo_harness.reference import exact_observer
 
@@ -32,11 +33,10 @@ NAME = "paper_exact"
 BIN = ROOT / "build" / "harness" / "bin"
 
 
-def _make_design() -> Path:
+def _make_design(designs: Path) -> Path:
     text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
-    out = DESIGNS / NAME
-    plant = ROOT / "build" / "tests" / f"{NAME}.toml"
-    plant.parent.mkdir(parents=True, exist_ok=True)
+    out = designs / NAME
+    plant = designs / f"{NAME}.toml"
     plant.write_text(text + '\n[firmware]\nflow = "exact"\n')
     py = ROOT / ".venv" / "bin" / "python"
     r = subprocess.run(
@@ -51,10 +51,20 @@ def _make_design() -> Path:
 
 @pytest.fixture(scope="module")
 def exact(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    out = _make_design()
+    designs = tmp_path_factory.mktemp("designs")
+    out = _make_design(designs)
     jobs = str(os.cpu_count() or 1)
     r = subprocess.run(
-        ["make", "-s", "-j" + jobs, "-C", str(ROOT / "harness"), f"DESIGNS={NAME}", "bins"],
+        [
+            "make",
+            "-s",
+            "-j" + jobs,
+            "-C",
+            str(ROOT / "harness"),
+            f"DESIGNS={NAME}",
+            f"DESIGN_ROOT={designs}",
+            "bins",
+        ],
         capture_output=True,
         text=True,
         check=False,

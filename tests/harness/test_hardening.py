@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import resource
-import shutil
 import signal
 import subprocess
 import sys
@@ -15,7 +14,7 @@ import sys
 import lcm
 import numpy as np
 import pytest
-from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
+from conftest import ROOT, SCENARIOS, one_line_error
 from spo_harness.lcmlog import read_log
 
 from host_design import Plant, design
@@ -211,12 +210,13 @@ def unstable_design(tmp_path_factory) -> str:
         text = text.replace(old, new)
     plant_file = tmp_path_factory.mktemp("plant") / f"{UNSTABLE}.toml"
     plant_file.write_text(text)
-    out = DESIGNS / UNSTABLE
-    shutil.rmtree(out, ignore_errors=True)
-    design(Plant.from_toml(plant_file)).write(out)
+    # Its design stays out of build/design, which holds the designs `make designs` owns.
+    designs = tmp_path_factory.mktemp("designs")
+    design(Plant.from_toml(plant_file)).write(designs / UNSTABLE)
     target = ROOT / "build" / "harness" / "bin" / f"spo-harness-{UNSTABLE}-f32"
     proc = subprocess.run(["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={UNSTABLE}",
-                           str(target)], capture_output=True, text=True, check=False)  # fmt: skip
+                           f"DESIGN_ROOT={designs}", str(target)],
+                          capture_output=True, text=True, check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return UNSTABLE
 
