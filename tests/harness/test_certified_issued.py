@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
 
 import pytest
 from conftest import DESIGNS, ROOT
+from spo_harness import paths
 from spo_harness.certified import case_coverage, read_certificate
 from spo_harness.demo import read_scenario
 from spo_harness.paths import SCENARIOS
@@ -110,3 +112,47 @@ def test_the_harness_and_the_python_coverage_agree(harness, design_name, scenari
         why = case_coverage(spec, case, cert)
         assert lines[slug]["diss_covered"] is (why == ""), (slug, why, lines[slug])
     assert any(line["diss_covered"] for line in lines.values())
+
+
+def test_a_harness_built_for_an_uncertified_design_runs_and_claims_no_bound(
+    harness, tmp_path_factory
+):
+    """The C++ side of "nothing certified": spo_model.h of a design with method none carries
+    NaN DISS constants; the harness built from it runs, marks no case covered, and writes
+    no ratio, no held bound and no NaN into run.json or the summary line (strict JSON)."""
+    name = "paper_uncertified"
+    plant = Plant.from_toml(PAPER)
+    plant = dataclasses.replace(
+        plant,
+        epsilon=0.02,
+        options=dataclasses.replace(plant.options, method="singular_perturbation"),
+    )
+    designs = tmp_path_factory.mktemp("designs")
+    design(plant).write(designs / name)
+    assert not read_certificate(designs / name / "design.json").certified
+    proc = subprocess.run(
+        ["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={name}", f"DESIGN_ROOT={designs}",
+         str(paths.BIN_DIR / f"spo-harness-{name}-f32")],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+    def strict(text: str) -> dict:
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in {text[:80]}"))
+
+    path = SCENARIOS / "paper_inputs.toml"
+    out = tmp_path_factory.mktemp("runs")
+    proc = harness.cmd("run", "--scenario", str(path), "--case", "u_100", "--duration", "2",
+                       "--out", str(out), design=name)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    summary = harness.cmd("run", "--scenario", str(path), "--case", "u_100", "--duration", "2",
+                          "--summary", design=name)  # fmt: skip
+    assert summary.returncode == 0, summary.stderr
+    for fig in (
+        strict((out / "u_100" / "run.json").read_text())["figures"],
+        strict(summary.stdout),
+    ):
+        assert fig["design_certified"] is False and fig["diss_covered"] is False
+        assert "not certified" in fig["diss_not_covered_because"]
+        assert fig["max_ratio_diss"] is None and fig["diss_bound_held"] is None
+        assert 0 < fig["max_xi"] < 10  # the observer itself runs as it does when certified
