@@ -402,8 +402,8 @@ static void spo_flow_state(const spo_config_t *c, spo_num_t *num, spo_real_t *w,
             full++;
         }
 #if defined(SPO_S_FLOW4)
-        if (spo_n(c) == 4u) {
-            if (full > 0u) spo_s_flow4(num, w, wc, force, c->Psi, 0, 0.0f, full);
+        if (full > 0u && spo_n(c) == 4u) {
+            spo_s_flow4(num, w, wc, force, c->Psi, 0, 0.0f, full);
         } else
 #endif
         {

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <utility>
 
 namespace spoh {
 
@@ -78,10 +79,7 @@ void Bus::Sub::on(const lcm::ReceiveBuffer *rbuf, const std::string &channel) {
 }
 
 void Bus::rethrow_handler_error() {
-    if (!handler_error_) return;
-    std::exception_ptr e = handler_error_;
-    handler_error_ = nullptr;
-    std::rethrow_exception(e);
+    if (handler_error_) std::rethrow_exception(std::exchange(handler_error_, nullptr));
 }
 
 int Bus::handle_timeout(int timeout_ms) {
