@@ -121,9 +121,16 @@ def _design(plant_doc: dict[str, Any], where: str, cache: Path, tool: str) -> Pa
     return final
 
 
-def _build(key: str, cache: Path, builds: list[str]) -> dict[str, Path]:
-    """Harness binaries for a cached design, through harness/Makefile."""
-    bins = {b: cache / "bin" / f"spo-harness-{key}-{b}" for b in builds}
+def build_harness(key: str, design_root: Path, bin_dir: Path, builds: list[str]) -> dict[str, Path]:
+    """Harness binaries (build -> path) for the design `design_root/key`, through
+    harness/Makefile: only that design's objects are compiled, the common ones are reused.
+
+    Raises
+    ------
+    CampaignError
+        The build failed (its last line of stderr).
+    """
+    bins = {b: bin_dir / f"spo-harness-{key}-{b}" for b in builds}
     proc = subprocess.run(
         [
             "make",
@@ -132,8 +139,8 @@ def _build(key: str, cache: Path, builds: list[str]) -> dict[str, Path]:
             "-C",
             str(ROOT / "harness"),
             f"DESIGNS={key}",
-            f"DESIGN_ROOT={cache / 'designs'}",
-            f"BIN={cache / 'bin'}",
+            f"DESIGN_ROOT={design_root}",
+            f"BIN={bin_dir}",
             *map(str, bins.values()),
         ],
         capture_output=True,
@@ -204,7 +211,7 @@ def prepare(
                 designed.append((i, eps, flow, plant, doc, _design(doc, where, cache, tool)))
     out: dict[tuple[int, float | None, str | None], Variant] = {}
     for i, eps, flow, plant, doc, ddir in designed:
-        bins = _build(ddir.name, cache, builds)
+        bins = build_harness(ddir.name, cache / "designs", cache / "bin", builds)
         out[(i, eps, flow)] = _variant(
             ddir.name, plant, float(doc["epsilon"]), flow or DEFAULT_FLOW, ddir, bins
         )

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
 
 import pytest
 from conftest import DESIGNS, ROOT
 from spo_harness import paths
+from spo_harness.campaign_designs import build_harness
 from spo_harness.certified import case_coverage, read_certificate
 from spo_harness.demo import read_scenario
 from spo_harness.paths import SCENARIOS
@@ -130,12 +130,8 @@ def test_a_harness_built_for_an_uncertified_design_runs_and_claims_no_bound(
     designs = tmp_path_factory.mktemp("designs")
     design(plant).write(designs / name)
     assert not read_certificate(designs / name / "design.json").certified
-    proc = subprocess.run(
-        ["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={name}", f"DESIGN_ROOT={designs}",
-         str(paths.BIN_DIR / f"spo-harness-{name}-f32")],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bins = build_harness(name, designs, paths.BIN_DIR, ["f32"])
+    assert bins["f32"].is_file()
 
     def strict(text: str) -> dict:
         return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in {text[:80]}"))

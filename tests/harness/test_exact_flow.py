@@ -3,9 +3,9 @@
 A third design is built here: the paper plant file with a `[firmware]` table,
 designed into a temporary directory (plant name unchanged, "paper"; build/design
 holds only the designs `make designs` owns), and its harness binaries made with
-the harness's own rules (`make -C harness DESIGNS=paper_exact DESIGN_ROOT=...
-bins`: the common objects of `make -C harness all` are reused; only this
-design's main, firmware binding and configuration are compiled).
+the harness's own rules (spo_harness.campaign_designs.build_harness: the
+common objects of `make -C harness all` are reused; only this design's main,
+firmware binding and configuration are compiled).
 
 What the exact flow restores (issue "Exact flow between receptions"):
 
@@ -19,13 +19,13 @@ What the exact flow restores (issue "Exact flow between receptions"):
 
 from __future__ import annotations
 
-import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS
+from spo_harness.campaign_designs import build_harness
 from spo_harness.design import load_design
 from spo_harness.reference import exact_observer
 
@@ -53,23 +53,8 @@ def _make_design(designs: Path) -> Path:
 def exact(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     designs = tmp_path_factory.mktemp("designs")
     out = _make_design(designs)
-    jobs = str(os.cpu_count() or 1)
-    r = subprocess.run(
-        [
-            "make",
-            "-s",
-            "-j" + jobs,
-            "-C",
-            str(ROOT / "harness"),
-            f"DESIGNS={NAME}",
-            f"DESIGN_ROOT={designs}",
-            "bins",
-        ],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
+    bins = build_harness(NAME, designs, BIN, ["f32", "q"])
+    assert all(p.is_file() for p in bins.values())
     return {"design": load_design(out / "design.json"), "runs": tmp_path_factory.mktemp("exact")}
 
 

@@ -15,6 +15,8 @@ import lcm
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS, one_line_error
+from spo_harness import paths
+from spo_harness.campaign_designs import build_harness
 from spo_harness.lcmlog import read_log
 
 from host_design import Plant, design
@@ -213,11 +215,8 @@ def unstable_design(tmp_path_factory) -> str:
     # Its design stays out of build/design, which holds the designs `make designs` owns.
     designs = tmp_path_factory.mktemp("designs")
     design(Plant.from_toml(plant_file)).write(designs / UNSTABLE)
-    target = ROOT / "build" / "harness" / "bin" / f"spo-harness-{UNSTABLE}-f32"
-    proc = subprocess.run(["make", "-s", "-C", str(ROOT / "harness"), f"DESIGNS={UNSTABLE}",
-                           f"DESIGN_ROOT={designs}", str(target)],
-                          capture_output=True, text=True, check=False)  # fmt: skip
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    bins = build_harness(UNSTABLE, designs, paths.BIN_DIR, ["f32"])
+    assert bins["f32"].is_file()
     return UNSTABLE
 
 
