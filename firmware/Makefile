@@ -6,6 +6,7 @@
 SHELL       := /bin/bash
 .SHELLFLAGS := -eu -o pipefail -c
 include $(abspath $(dir $(lastword $(MAKEFILE_LIST))))/spo.mk
+include $(ROOT)/mk/quiet.mk
 PY          ?= $(ROOT)/.venv/bin/python
 
 HOST_DIR    := $(BUILD)/firmware/host
@@ -17,17 +18,17 @@ lib: $(SPO_LIB_F32) $(SPO_LIB_Q)
 
 $(HOST_DIR)/spo_f32.o: $(SPO_SRCS) $(SPO_HDRS)
 	@mkdir -p $(@D)
-	$(CC) $(HOST_CFLAGS) -c $(SPO_SRCS) -o $@
+	$(Q)$(CC) $(HOST_CFLAGS) -c $(SPO_SRCS) -o $@
 
 $(HOST_DIR)/spo_q.o: $(SPO_SRCS) $(SPO_HDRS)
 	@mkdir -p $(@D)
-	$(CC) $(HOST_CFLAGS) -DSPO_FIXED=1 -c $(SPO_SRCS) -o $@
+	$(Q)$(CC) $(HOST_CFLAGS) -DSPO_FIXED=1 -c $(SPO_SRCS) -o $@
 
 $(SPO_LIB_F32): $(HOST_DIR)/spo_f32.o
-	rm -f $@ && ar rcs $@ $^
+	$(Q)rm -f $@ && ar rcs $@ $^
 
 $(SPO_LIB_Q): $(HOST_DIR)/spo_q.o
-	rm -f $@ && ar rcs $@ $^
+	$(Q)rm -f $@ && ar rcs $@ $^
 
 include $(SPO_DIR)/cross.mk
 include $(SPO_DIR)/bench.mk

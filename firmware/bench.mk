@@ -28,7 +28,7 @@ bench-long:
 
 $(BENCH_CFG_DIR)/.stamp: $(BENCH_GEN)
 	@mkdir -p $(@D)
-	$(PY) $(SPO_DIR)/tools/gen_bench_config.py $(@D)
+	$(Q)$(PY) $(SPO_DIR)/tools/gen_bench_config.py $(@D)
 	@touch $@
 $(BENCH_CFG_C): $(BENCH_CFG_DIR)/.stamp
 
@@ -39,7 +39,7 @@ BENCH_LDFLAGS := --specs=nano.specs --specs=nosys.specs -nostartfiles -T$(EX_LD)
 define bench_rules
 $(BENCH_DIR)/bench-$(1)$(2).elf: $(BENCH_SRCS) $(SPO_HDRS) $(EX_LD)
 	@mkdir -p $$(@D)
-	$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(3) $(ARM_COMMON) -I$(SPO_INC) \
+	$(Q)$(ARM_CC) $(call bench_cpu,$(1)) -O2 $(call bench_num,$(1)) $(3) $(ARM_COMMON) -I$(SPO_INC) \
 	  -I$(BENCH_CFG_DIR) $(BENCH_SRCS) $(BENCH_LDFLAGS) -o $$@
 endef
 $(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b),,)))

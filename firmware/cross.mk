@@ -42,11 +42,11 @@ cross-objs: $(foreach c,$(CROSS_CFGS),$(CROSS_DIR)/$(c)/libspo.a)
 define cross_rules
 $(CROSS_DIR)/$(1)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
 	@mkdir -p $$(@D)
-	$(ARM_CC) $(call cross_cpu,$(1)) $(call cross_opt,$(1)) $(call cross_num,$(1)) $(ARM_COMMON) \
+	$(Q)$(ARM_CC) $(call cross_cpu,$(1)) $(call cross_opt,$(1)) $(call cross_num,$(1)) $(ARM_COMMON) \
 	  -I$(SPO_INC) -c $(SPO_SRCS) -o $$@
 
 $(CROSS_DIR)/$(1)/libspo.a: $(CROSS_DIR)/$(1)/spo.o
-	rm -f $$@ && $(ARM_AR) rcs $$@ $$^
+	$(Q)rm -f $$@ && $(ARM_AR) rcs $$@ $$^
 endef
 $(foreach c,$(CROSS_CFGS),$(eval $(call cross_rules,$(c))))
 
@@ -60,16 +60,16 @@ cross-check-fp: $(CROSS_DIR)/m0p-q-O2/spo.o $(CROSS_DIR)/m0p-q-Os/spo.o
 
 $(EX_ELF): $(EX_SRCS) $(EX_LD) $(CROSS_DIR)/m4f-f32-Os/libspo.a
 	@mkdir -p $(@D)
-	$(ARM_CC) $(CPU_M4F) -Os $(ARM_COMMON) -I$(SPO_INC) $(EX_SRCS) \
+	$(Q)$(ARM_CC) $(CPU_M4F) -Os $(ARM_COMMON) -I$(SPO_INC) $(EX_SRCS) \
 	  -L$(CROSS_DIR)/m4f-f32-Os -lspo --specs=nano.specs --specs=nosys.specs -nostartfiles \
 	  -T$(EX_LD) -Wl,--gc-sections -Wl,-Map=$(@:.elf=.map) -o $@
 
 # The same example for the M0+ in fixed point; its objects are checked too.
 $(CROSS_DIR)/example-m0p-q.o: $(EX_SRCS) $(SPO_HDRS)
 	@mkdir -p $(@D)
-	$(ARM_CC) $(CPU_M0P) -Os -DSPO_FIXED=1 $(ARM_COMMON) -I$(SPO_INC) -r -nostdlib $(EX_SRCS) -o $@
+	$(Q)$(ARM_CC) $(CPU_M0P) -Os -DSPO_FIXED=1 $(ARM_COMMON) -I$(SPO_INC) -r -nostdlib $(EX_SRCS) -o $@
 
 $(EX_ELF_M0P): $(CROSS_DIR)/example-m0p-q.o $(EX_LD) $(CROSS_DIR)/m0p-q-Os/libspo.a
-	$(ARM_CC) $(CPU_M0P) -Os $(CROSS_DIR)/example-m0p-q.o \
+	$(Q)$(ARM_CC) $(CPU_M0P) -Os $(CROSS_DIR)/example-m0p-q.o \
 	  -L$(CROSS_DIR)/m0p-q-Os -lspo --specs=nano.specs --specs=nosys.specs -nostartfiles \
 	  -T$(EX_LD) -Wl,--gc-sections -Wl,-Map=$(@:.elf=.map) -o $@

@@ -16,17 +16,18 @@ BUILD       ?= $(ROOT)/build
 VENV        ?= $(ROOT)/.venv
 PY          ?= $(VENV)/bin/python
 include $(ROOT)/firmware/spo.mk
+include $(ROOT)/mk/quiet.mk
 
-# LCM from the PyPI package in the venv (headers, liblcm, lcm-gen, jars).
-LCM_SP      := $(shell $(PY) -c 'import site; print(site.getsitepackages()[0])')
+# LCM from the PyPI package in the venv (headers, liblcm, lcm-gen, jars),
+# found without running anything, so that reading this Makefile (make -n,
+# make clean) needs no venv; the targets that need lcm-gen check for it.
+LCM_SP      := $(firstword $(wildcard $(VENV)/lib/python3*/site-packages))
 LCM_INC     := $(LCM_SP)/include
 LCM_LIBDIR  := $(LCM_SP)/lib
 LCM_GEN     := $(LCM_SP)/bin/lcm-gen
 LCM_JAR     := $(LCM_SP)/share/java/lcm.jar
 LCM_SPY     := $(LCM_SP)/bin/lcm-spy
-ifeq ($(wildcard $(LCM_GEN)),)
-$(error harness: no lcm-gen under the venv at $(VENV) (PyPI package lcm); run `make deps` at the top level)
-endif
+NEED_LCM     = @[ -x "$(LCM_GEN)" ] || { echo "harness: no lcm-gen under the venv at $(VENV) (PyPI package lcm); run \`make deps\` at the top level" >&2; exit 2; }
 
 DESIGN_ROOT ?= $(BUILD)/design
 DESIGNS     := paper multinode
@@ -43,12 +44,12 @@ CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
 LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
 
-# Every source in src/ is built once, except main.cpp and design.cpp (per
-# design: the default design.json path, the compiled-in design spo_model.h)
-# and the fw_*.cpp files that include spo.h (per design and firmware build).
+# Every source in src/ is built once, except design.cpp (per design: the
+# compiled-in design spo_model.h and the path of its design.json) and the
+# fw_*.cpp files that include spo.h (per design and firmware build).
 ALL_SRCS    := $(basename $(notdir $(wildcard $(HARNESS_DIR)/src/*.cpp)))
 FW_SRCS     := $(filter fw_%,$(ALL_SRCS))
-COMMON_SRCS := $(filter-out main design fw_%,$(ALL_SRCS))
+COMMON_SRCS := $(filter-out design fw_%,$(ALL_SRCS))
 COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
 VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
 BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
@@ -70,6 +71,7 @@ firmware:
 # sees a half-generated tree.
 lcmtypes: $(STAMP)
 $(STAMP): $(TYPES)
+	$(NEED_LCM)
 	@mkdir -p $(HB) && tmp="$$(mktemp -d $(HB)/.lcmgen.XXXXXX)" && \
 	mkdir -p $$tmp/c $$tmp/cpp $$tmp/python $$tmp/java && \
 	$(LCM_GEN) -c --c-cpath $$tmp/c --c-hpath $$tmp/c $(TYPES) && \
@@ -78,54 +80,58 @@ $(STAMP): $(TYPES)
 	$(LCM_GEN) -j --jpath $$tmp/java $(TYPES) && \
 	touch $$tmp/.stamp && chmod 755 $$tmp && rm -rf $(GEN).old && \
 	{ [ ! -d $(GEN) ] || mv $(GEN) $(GEN).old; } && mv $$tmp $(GEN) && rm -rf $(GEN).old
-	@echo "lcm-gen: C, C++, Python and Java types in $(GEN)"
 
 # The C bindings are built too, so that a C consumer (e.g. a board-side
 # bridge) is known to compile.
 $(GEN)/c/libspo_lcmtypes_c.a: $(STAMP)
-	cd $(GEN)/c && for f in *.c; do $(CC) -std=c99 -O2 -Wall -Werror -isystem $(LCM_INC) -c $$f -o $${f%.c}.o; done
-	rm -f $@ && ar rcs $@ $(GEN)/c/*.o
+	$(Q)cd $(GEN)/c && for f in *.c; do $(CC) -std=c99 -O2 -Wall -Werror -isystem $(LCM_INC) -c $$f -o $${f%.c}.o; done
+	$(Q)rm -f $@ && ar rcs $@ $(GEN)/c/*.o
 
 # --- harness binaries ------------------------------------------------------
 bins: $(BINS)
 
-$(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
+# Header dependencies come from the compiler (-MMD); the generated LCM
+# headers must exist before any object is compiled (order-only).
+DEPFLAGS    := -MMD -MP
+$(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp | $(STAMP)
 	@mkdir -p $(@D)
-	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -c $< -o $@
+	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) -c $< -o $@
 
-# main.cpp bakes in the default design.json path, so it is built per design,
-# and again whenever DESIGN_ROOT changes for that design (one stamp file per
-# design holds its value, so that building another design from another
-# DESIGN_ROOT, as campaigns do, leaves the others' objects alone).
-$(foreach d,$(DESIGNS),$(shell mkdir -p $(OBJ); [ "$$(cat $(OBJ)/design_root-$(d) 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $(OBJ)/design_root-$(d)))
-
-# Per design: the compiled-in design (harness/spo_model.h, generated with it).
+# The path of a design's design.json is compiled into its design.o; the file
+# below holds the DESIGN_ROOT that object was built with and is rewritten only
+# when it changes, so that building the same design name from another
+# DESIGN_ROOT (as campaigns and tests do) rebuilds exactly that object.
+FORCE:
+.PHONY: FORCE
 define design_obj
-$(OBJ)/$(1)/design.o: $(HARNESS_DIR)/src/design.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(DESIGN_ROOT)/$(1)/harness/spo_model.h
+$(OBJ)/$(1)/design_root: FORCE
 	@mkdir -p $$(@D)
-	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -I$(DESIGN_ROOT)/$(1)/harness -c $$< -o $$@
+	@[ "$$$$(cat $$@ 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $$@
+
+$(OBJ)/$(1)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(1)/harness/spo_model.h $(OBJ)/$(1)/design_root | $(STAMP)
+	@mkdir -p $$(@D)
+	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) -I$(DESIGN_ROOT)/$(1)/harness \
+	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
 endef
 $(foreach d,$(DESIGNS),$(eval $(call design_obj,$(d))))
 
 define variant
-$(OBJ)/$(1)-$(2)/main.o: $(HARNESS_DIR)/src/main.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP) $(OBJ)/design_root-$(1)
+$(OBJ)/$(1)-$(2)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(DESIGN_ROOT)/$(1)/firmware/spo_design.h | $(STAMP)
 	@mkdir -p $$(@D)
-	$(CXX) $(CPPFLAGS) $(CXXFLAGS) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
+	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(OBJ)/$(1)-$(2)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(wildcard $(HARNESS_DIR)/src/*.hpp) $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS) $(STAMP)
+$(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIGN_ROOT)/$(1)/firmware/spo_design.h
 	@mkdir -p $$(@D)
-	$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
+	$(Q)$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(DEPFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIGN_ROOT)/$(1)/firmware/spo_design.h $(SPO_HDRS)
+$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4)
 	@mkdir -p $$(@D)
-	$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
-
-$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(OBJ)/$(1)-$(2)/main.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4)
-	@mkdir -p $$(@D)
-	$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
+	$(Q)$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
 endef
 $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),f32,,$(SPO_LIB_F32))))
 $(foreach d,$(DESIGNS),$(eval $(call variant,$(d),q,-DSPO_FIXED=1,$(SPO_LIB_Q))))
+
+-include $(wildcard $(OBJ)/*/*.d $(OBJ)/*/*/*.d)
 
 # A missing design is the design tool's to make; say so instead of "No rule".
 $(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c $(DESIGN_ROOT)/%/harness/spo_model.h:
@@ -135,33 +141,33 @@ $(DESIGN_ROOT)/%/firmware/spo_design.h $(DESIGN_ROOT)/%/firmware/spo_design.c $(
 # firmware source is newer than them (so the binaries are not relinked for
 # nothing).
 $(SPO_LIB_F32) $(SPO_LIB_Q) &: $(SPO_SRCS) $(SPO_HDRS) $(ROOT)/firmware/Makefile $(ROOT)/firmware/spo.mk
-	$(MAKE) -C $(ROOT)/firmware lib
+	$(Q)$(MAKE) -C $(ROOT)/firmware lib
 
 include $(HARNESS_DIR)/fuzz.mk
 
 # --- demo, live, spy ------------------------------------------------------
 demo: all
-	$(PY) -m spo_harness.demo --bin-dir $(BIN) --out $(BUILD)/demo \
+	@$(PY) -m spo_harness.demo --bin-dir $(BIN) --out $(BUILD)/demo \
 	    --diss $(HARNESS_DIR)/scenarios/multinode.toml \
 	    $(HARNESS_DIR)/scenarios/paper_inputs.toml $(HARNESS_DIR)/scenarios/paper_noise.toml
 
 live: $(BIN)/spo-harness-paper-f32
-	$(PY) -m spo_harness.live --bin $(BIN)/spo-harness-paper-f32 --scenario $(LIVE_SCENARIO) \
+	@$(PY) -m spo_harness.live --bin $(BIN)/spo-harness-paper-f32 --scenario $(LIVE_SCENARIO) \
 	    --case $(LIVE_CASE) --url '$(URL)' --speed $(SPEED) --out $(BUILD)/live
 
 bench: all
-	$(PY) -m spo_harness.bench --bin-dir $(BIN)
+	@$(PY) -m spo_harness.bench --bin-dir $(BIN)
 
 soak: all
-	$(PY) -m spo_harness.soak --bin-dir $(BIN) --out $(BUILD)/soak
+	@$(PY) -m spo_harness.soak --bin-dir $(BIN) --out $(BUILD)/soak
 
 jar: $(JAR)
 $(JAR): $(STAMP)
 	@command -v javac >/dev/null || $(MAKE) --no-print-directory -C $(ROOT) deps-apt \
 	  APT_PACKAGES=default-jdk-headless
 	@rm -rf $(HB)/java/classes && mkdir -p $(HB)/java/classes
-	javac --release 8 -nowarn -cp $(LCM_JAR) -d $(HB)/java/classes $(GEN)/java/spo_lcm/*.java
-	jar cf $@ -C $(HB)/java/classes .
+	$(Q)javac --release 8 -nowarn -cp $(LCM_JAR) -d $(HB)/java/classes $(GEN)/java/spo_lcm/*.java
+	$(Q)jar cf $@ -C $(HB)/java/classes .
 
 # lcm-spy opens a window: it needs the JRE's X11 toolkit (libawt_xawt.so,
 # Debian default-jre), which the headless JDK lacks.
@@ -170,7 +176,7 @@ spy: $(JAR)
 	if ! ls "$$jhome"/lib/libawt_xawt.so >/dev/null 2>&1; then \
 	  $(MAKE) --no-print-directory -C $(ROOT) deps-apt APT_PACKAGES=default-jre; fi
 	@echo "spy: lcm-spy on $(URL) with $(JAR)"
-	CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
+	@CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
 clean:
 	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live $(BUILD)/soak

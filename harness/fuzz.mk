@@ -21,47 +21,49 @@ SAN           := -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sa
 SAN_replay    := -O0 $(SAN)
 SAN_libfuzzer := -O1 $(SAN)
 FUZZ_CXXFLAGS := -std=c++17 -Wall -Wextra -Wpedantic -Wshadow -Werror
-FUZZ_HDRS     := $(wildcard $(HARNESS_DIR)/src/*.hpp) $(STAMP)
 
 .PHONY: fuzz fuzz-build fuzz-replay
 
 # $(1) tool (replay: g++, libfuzzer: clang), $(2) C++ compiler, $(3) C
 # compiler, $(4) extra flags for the harness objects, $(5) link flags
 define fuzztool
-$(FUZZ_DIR)/$(1)/common/%.o: $(HARNESS_DIR)/src/%.cpp $(FUZZ_HDRS)
+$(FUZZ_DIR)/$(1)/common/%.o: $(HARNESS_DIR)/src/%.cpp | $(STAMP)
 	@mkdir -p $$(@D)
-	$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(4) -c $$< -o $$@
+	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) -c $$< -o $$@
 endef
 
 # $(1) tool, $(2) design, $(3) build, $(4) -DSPO_FIXED=1 or empty, $(5) C++,
 # $(6) C compiler, $(7) flags of the target object, $(8) link flags, $(9) driver object
 define fuzzvariant
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(FUZZ_HDRS) $(DESIGN_ROOT)/$(2)/firmware/spo_design.h $(SPO_HDRS)
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(DESIGN_ROOT)/$(2)/firmware/spo_design.h | $(STAMP)
 	@mkdir -p $$(@D)
-	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(4) $(10) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/design.o: $(HARNESS_DIR)/src/design.cpp $(FUZZ_HDRS) $(DESIGN_ROOT)/$(2)/harness/spo_model.h
+	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) $(10) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(2)/harness/spo_model.h | $(STAMP)
 	@mkdir -p $$(@D)
-	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(10) -I$(DESIGN_ROOT)/$(2)/harness -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp $(FUZZ_HDRS)
+	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(10) -I$(DESIGN_ROOT)/$(2)/harness \
+	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(2)/design.json"' -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp | $(STAMP)
 	@mkdir -p $$(@D)
-	$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(SAN_$(1)) $(7) -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(2)/design.json"' -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo_design.o: $(DESIGN_ROOT)/$(2)/firmware/spo_design.c $(SPO_HDRS)
+	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(7) -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo_design.o: $(DESIGN_ROOT)/$(2)/firmware/spo_design.c
 	@mkdir -p $$(@D)
-	$(6) $(SPO_STD) $(SAN_$(1)) $(10) -Wall -Wextra -Werror $(4) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS) $(SPO_HDRS)
+	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) -Wall -Wextra -Werror $(4) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS)
 	@mkdir -p $$(@D)
-	$(6) $(SPO_STD) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(addprefix $(FUZZ_DIR)/$(1)/common/,$(addsuffix .o,$(COMMON_SRCS))) \
+	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
+$(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(addprefix $(FUZZ_DIR)/$(1)/common/,$(addsuffix .o,$(filter-out main,$(COMMON_SRCS)))) \
     $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9)
-	$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
+	$(Q)$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef
 
 # The plain driver (in make test).
 $(FUZZ_DIR)/replay/replay_main.o: $(HARNESS_DIR)/src/fuzz/replay_main.cpp
 	@mkdir -p $(@D)
-	$(CXX) $(FUZZ_CXXFLAGS) $(SAN_replay) -c $< -o $@
+	$(Q)$(CXX) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_replay) -c $< -o $@
 $(eval $(call fuzztool,replay,$(CXX),$(CC),))
 $(foreach v,$(FUZZ_VARIANTS),$(eval $(call fuzzvariant,replay,$(word 1,$(subst -, ,$(v))),$(word 2,$(subst -, ,$(v))),$(if $(findstring -q,$(v)),-DSPO_FIXED=1,),$(CXX),$(CC),,,$(FUZZ_DIR)/replay/replay_main.o,)))
+
+-include $(wildcard $(FUZZ_DIR)/*/*.d $(FUZZ_DIR)/*/*/*.d)
 
 fuzz-replay: $(foreach v,$(FUZZ_VARIANTS),$(FUZZ_DIR)/replay/fuzz-$(v))
 	@for v in $(FUZZ_VARIANTS); do echo "fuzz-replay $$v"; $(FUZZ_DIR)/replay/fuzz-$$v $(FUZZ_SEEDS); done

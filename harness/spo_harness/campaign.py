@@ -30,7 +30,7 @@ import pyarrow as pa
 from .campaign_designs import DEFAULT_CACHE, Variant, prepare
 from .campaign_engine import Engine, stderr_progress
 from .campaign_file import DESIGN_AXES, Campaign, CampaignError, load_campaign
-from .campaign_store import ResultStore, write_atomic
+from .campaign_store import ResultStore, check_dir, write_atomic
 from .campaign_tasks import build_runs, build_tasks
 from .paths import BUILD, HarnessToolError
 
@@ -159,8 +159,12 @@ def run_campaign(
     runs: list[dict[str, Any]] = []
     n_run = runs_run = 0
     interrupted = False
+    # The output folder and the designs before the cluster: a refusal is reported without
+    # waiting for workers to start, and a LocalCluster's workers do not compete with the
+    # designs.
+    check_dir(out)
+    variants = prepare(campaign, cache)
     with Engine(scheduler, workers, connect_timeout_s) as engine:
-        variants = prepare(campaign, cache)
         store = ResultStore(out)
         t_ready = time.perf_counter()
         write_atomic(

@@ -11,6 +11,8 @@ uses the design `make designs` built and the binaries of `make -C harness all`.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import shutil
@@ -63,8 +65,9 @@ def file_sha256(path: Path) -> str:
 def _tool_hash() -> str:
     """SHA-256 over the design tool's sources: a design depends on them as much as on its plant."""
     h = hashlib.sha256()
-    for p in sorted((ROOT / "host_design").glob("*.py")):
-        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    tool = ROOT / "host_design"
+    for p in sorted(tool.rglob("*.py")):
+        h.update(p.relative_to(tool).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 
 
@@ -84,14 +87,39 @@ def derived_plant(plant: Path, eps: float | None, flow: str | None) -> dict[str,
     return doc
 
 
-def _design(plant_doc: dict[str, Any], where: str, cache: Path, tool: str) -> Path:
+@contextlib.contextmanager
+def _locked(cache: Path, key: str) -> Any:
+    """Holds the cache's lock for one design: two processes that need the same design
+    (campaigns side by side, test workers) design and build it once, the second
+    waiting for the first and then finding it made."""
+    locks = cache / "locks"
+    locks.mkdir(parents=True, exist_ok=True)
+    with (locks / key).open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _key(plant_doc: dict[str, Any], tool: str) -> tuple[str, str]:
+    """The plant file's text and its cache key: its name and a digest of the text and tool."""
     text = tomli_w.dumps(plant_doc)
     digest = hashlib.sha256((tool + "\0" + text).encode()).hexdigest()[:16]
-    name = str(plant_doc.get("name", "plant"))
-    key = "".join(c if c.isalnum() or c in "_-" else "_" for c in name.lower()) + "-" + digest
+    name = str(plant_doc.get("name", "plant")).lower()
+    return text, "".join(c if c.isalnum() or c in "_-" else "_" for c in name) + "-" + digest
+
+
+def _design(plant_doc: dict[str, Any], where: str, cache: Path, tool: str) -> Path:
+    text, key = _key(plant_doc, tool)
     final = cache / "designs" / key
-    if (final / "design.json").is_file() and (final / "firmware" / "spo_design.c").is_file():
-        return final
+    with _locked(cache, key):
+        if (final / "design.json").is_file() and (final / "firmware" / "spo_design.c").is_file():
+            return final
+        return _design_into(text, where, cache, key, final)
+
+
+def _design_into(text: str, where: str, cache: Path, key: str, final: Path) -> Path:
     (cache / "designs").mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{key}.", dir=cache / "designs") as tmp:
         plant_file = Path(tmp) / "plant.toml"
@@ -131,6 +159,12 @@ def build_harness(key: str, design_root: Path, bin_dir: Path, builds: list[str])
         The build failed (its last line of stderr).
     """
     bins = {b: bin_dir / f"spo-harness-{key}-{b}" for b in builds}
+    with _locked(bin_dir.parent, f"build-{key}"):
+        _make_binaries(key, design_root, bin_dir, bins)
+    return bins
+
+
+def _make_binaries(key: str, design_root: Path, bin_dir: Path, bins: dict[str, Path]) -> None:
     proc = subprocess.run(
         [
             "make",
@@ -150,7 +184,21 @@ def build_harness(key: str, design_root: Path, bin_dir: Path, builds: list[str])
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
         raise CampaignError(f"building the harness for design {key} failed: {last}")
-    return bins
+
+
+def design_and_build(
+    plant_doc: dict[str, Any], builds: list[str], cache: Path = DEFAULT_CACHE
+) -> tuple[Path, dict[str, Path]]:
+    """One plant (as a parsed plant file) designed and its harness binaries built, each
+    once per content: the design folder and the binaries (build -> path) in the cache.
+
+    Raises
+    ------
+    CampaignError
+        The design tool refused the plant, or the build failed.
+    """
+    ddir = _design(plant_doc, str(plant_doc.get("name", "plant")), cache, _tool_hash())
+    return ddir, build_harness(ddir.name, cache / "designs", cache / "bin", builds)
 
 
 def _variant(

@@ -24,14 +24,21 @@ from .campaign_file import CampaignError
 from .campaign_run import WORKER_FAILURE
 
 
-def safe_dir(path: Path) -> Path:
-    """Create `path` (and its parents) and refuse one that is, or lies in, a symbolic link."""
+def check_dir(path: Path) -> Path:
+    """Refuse, creating nothing, a `path` that is, or lies in, a symbolic link, or that
+    exists and is not a directory."""
     path = Path(path)
     for p in (path, *path.parents):
         if p.is_symlink():
             raise CampaignError(f"--out {path}: {p} is a symbolic link; name a real directory")
     if path.exists() and not path.is_dir():
         raise CampaignError(f"--out {path}: exists and is not a directory")
+    return path
+
+
+def safe_dir(path: Path) -> Path:
+    """Create `path` (and its parents) after :func:`check_dir`."""
+    path = check_dir(path)
     path.mkdir(parents=True, exist_ok=True)
     return path
 

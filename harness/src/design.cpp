@@ -1,9 +1,14 @@
 // Built once per design: spo_model.h is the design's generated model
-// (host_design/modelgen.py), found on the include path of this design.
+// (host_design/modelgen.py), found on the include path of this design, and
+// the path of its design.json is given on the command line.
 #include "design.hpp"
 
 #include "sha256.hpp"
 #include "spo_model.h"
+
+#ifndef SPO_HARNESS_DESIGN_JSON
+#define SPO_HARNESS_DESIGN_JSON "design.json"
+#endif
 
 namespace spoh {
 namespace {
@@ -86,6 +91,8 @@ Design compiled_design() {
     d.q_coef = spo_model_q_coef;
     return d;
 }
+
+const char *default_design_json() { return SPO_HARNESS_DESIGN_JSON; }
 
 Design load_design(const std::string &path) {
     Design d = compiled_design();

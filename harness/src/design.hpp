@@ -67,6 +67,12 @@ struct Design {
 // generated with).
 Design compiled_design();
 
+// Where that design.json was when the binary was built: the default of
+// --design. Set per design at build time (SPO_HARNESS_DESIGN_JSON), here and
+// nowhere else, so that every other object of the harness is built once for
+// every design.
+const char *default_design_json();
+
 // The compiled design, with sha256 set to that of the file at `path` (the
 // caller compares it with the compiled configuration's). Throws HarnessError
 // "design.json PATH: ..." when the file cannot be read.

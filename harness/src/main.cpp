@@ -28,10 +28,6 @@
 #include "roles.hpp"
 #include "scenario.hpp"
 
-#ifndef SPO_HARNESS_DESIGN_JSON
-#define SPO_HARNESS_DESIGN_JSON "design.json"
-#endif
-
 namespace fs = std::filesystem;
 using namespace spoh;
 
@@ -209,7 +205,7 @@ Args parse_args(int argc, char **argv) {
 // ------------------------------------------------------------ a run's setup
 
 Design load_checked_design(const Args &a) {
-    const std::string path = a.get("--design", SPO_HARNESS_DESIGN_JSON);
+    const std::string path = a.get("--design", default_design_json());
     Design d = load_design(path);
     const FwInfo fw = firmware_info();
     if (d.sha256 != fw.design_sha256) {
@@ -701,7 +697,7 @@ int cmd_info() {
     j["design"] = f.design_name;
     j["design_sha256"] = f.design_sha256;
     j["build"] = f.build;
-    j["design_json"] = SPO_HARNESS_DESIGN_JSON;
+    j["design_json"] = default_design_json();
     j["n_x"] = f.n_x;
     j["n_z"] = f.n_z;
     j["n_ys"] = f.n_ys;

@@ -7,6 +7,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from built_designs import built
 from spo_harness import paths
 from spo_harness.design import Design, load_design
 from spo_harness.lcmlog import read_log
@@ -22,8 +23,17 @@ class Harness:
     def __init__(self, out: Path) -> None:
         self.out = out
         self._done: set[tuple[str, str, str]] = set()
+        self._test_designs: dict[str, dict[str, Path]] = {}
+
+    def use(self, name: str) -> str:
+        """Make the test design `name` of built_designs.py available as `design=name`."""
+        if name not in self._test_designs:
+            self._test_designs[name] = built(name).binaries
+        return name
 
     def exe(self, design: str, build: str = "f32") -> Path:
+        if design in self._test_designs:
+            return self._test_designs[design][build]
         exe = paths.BIN_DIR / f"spo-harness-{design}-{build}"
         if not exe.exists():
             pytest.fail(f"{exe} is missing: run `make designs` and `make -C harness all` first")
@@ -86,3 +96,14 @@ def one_line_error(proc: subprocess.CompletedProcess[str]) -> str:
 @pytest.fixture(scope="session")
 def harness(tmp_path_factory: pytest.TempPathFactory) -> Harness:
     return Harness(tmp_path_factory.mktemp("harness_runs"))
+
+
+@pytest.fixture(scope="session")
+def dask_scheduler():
+    """The address of one Dask LocalCluster (2 workers) that the campaign tests of a
+    session share; a campaign given it as `scheduler` runs there as on any external
+    scheduler (the tests of the LocalCluster a campaign starts itself do not use it)."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
+        yield cluster.scheduler_address

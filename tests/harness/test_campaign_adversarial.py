@@ -20,6 +20,8 @@ import pytest
 from conftest import ROOT, SCENARIOS
 from spo_harness.adversarial import DIVERGED, blew_up, objective
 from spo_harness.campaign import run_campaign
+from spo_harness.campaign_designs import prepare
+from spo_harness.campaign_file import load_campaign
 from spo_harness.trace import load_run
 
 PAPER = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
@@ -57,12 +59,14 @@ def adversarial(tmp, box, extra=""):
     return p
 
 
-def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(tmp_path):
-    cache = tmp_path / "cache"
+def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(
+    tmp_path, dask_scheduler
+):
     path = adversarial(tmp_path, "outside", "scale = 40.0\n")
-    o = run_campaign(path, tmp_path / "out", workers=2, quiet=True, cache=cache)
+    o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
     [res] = json.loads((o.out / "adversarial.json").read_text())
-    binary = next((cache / "bin").glob("spo-harness-fragile-*-f32"))
+    [variant] = prepare(load_campaign(path)).values()  # designed and built: from the cache
+    binary = variant.binaries["f32"]
     # The known-bad schedule, checked on its own: a constant 1 s slow interval.
     scen = tmp_path / "bad.toml"
     scen.write_text(
@@ -108,7 +112,7 @@ def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(t
     assert o.table.num_rows == res["evaluations"]
 
 
-def test_search_inside_the_certified_box_never_breaks_the_bound(tmp_path):
+def test_search_inside_the_certified_box_never_breaks_the_bound(tmp_path, dask_scheduler):
     path = tmp_path / "adv.toml"
     path.write_text(
         'name = "adv_cert"\ndesign = "multinode"\nbatch = 8\n'
@@ -116,7 +120,7 @@ def test_search_inside_the_certified_box_never_breaks_the_bound(tmp_path):
         '[adversarial]\nbox = "certified"\nchannels = ["slow", "fast"]\nintervals = 2\n'
         'objective = "ub_last_fifth"\ngenerations = 3\npopulation = 8\nseed = 2\n'
     )
-    o = run_campaign(path, tmp_path / "out", workers=2, quiet=True)
+    o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
     assert o.violations == 0
     [res] = json.loads((o.out / "adversarial.json").read_text())
     rows = o.table.to_pylist()

@@ -61,9 +61,9 @@ def full_record(tmp: Path, run, binary: Path):
     return load_run(tmp / "full" / run.slug)
 
 
-def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path):
+def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path, dask_scheduler):
     path = small(tmp_path)
-    o = run_campaign(path, tmp_path / "out", workers=2, quiet=True, cache=tmp_path / "cache")
+    o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
     assert (o.runs, o.runs_run, o.table.num_rows) == (12, 12, 12)
     assert o.tasks_run == 4  # per build 6 runs in batches of 5
     rows = o.table.to_pylist()
@@ -101,7 +101,7 @@ def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path):
     assert pq.read_table(o.out / "results.parquet").num_rows == 12
 
 
-def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path):
+def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path, dask_scheduler):
     """A fast MATI of 20x the certified one cannot be scheduled under the slow MATI
     (eqn: Stefan timer - Observer): the harness refuses that run; the batch it shares
     with two good runs is split and they still run."""
@@ -111,7 +111,7 @@ def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path):
         f'file = "{SCENARIOS / "paper_inputs.toml"}"\ncases = ["u_t"]\n'
         "[axes]\nfast_mati = { values = [0.5, 20.0, 1.0], relative = true }\n"
     )
-    o = run_campaign(path, tmp_path / "out", workers=1, quiet=True)
+    o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
     rows = o.table.to_pylist()
     assert [r["status"] == "ok" for r in rows] == [True, False, True]
     bad = rows[1]
@@ -122,31 +122,31 @@ def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path):
     assert "runs: 3; ok: 2; failed: 1" in summary and "| 1 | failed: network: tau_mati_s" in summary
 
 
-def test_an_existing_scheduler_runs_the_same_campaign(tmp_path):
-    """--scheduler: the tasks go to a cluster this campaign did not start, which stays up."""
-    from distributed import Client, LocalCluster
+def test_an_existing_scheduler_runs_the_same_campaign(tmp_path, dask_scheduler):
+    """--scheduler: the tasks go to a cluster this campaign did not start, which stays up;
+    the same campaign on a LocalCluster of its own gives the same table."""
+    from distributed import Client
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
-        path = small(tmp_path, "[5]", "")
-        o = run_campaign(path, tmp_path / "out", scheduler=cluster.scheduler_address, quiet=True)
-        local = run_campaign(path, tmp_path / "local", workers=1, quiet=True)
-        assert o.runs_run == 2 and o.table.column("status").to_pylist() == ["ok", "ok"]
-        assert o.table.select(["run_key", "ub_last_fifth", "max_xi"]).equals(
-            local.table.select(["run_key", "ub_last_fifth", "max_xi"])
-        )
-        with Client(cluster.scheduler_address) as client:  # still serving
-            assert len(client.scheduler_info()["workers"]) == 2
+    path = small(tmp_path, "[5]", "")
+    o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
+    local = run_campaign(path, tmp_path / "local", workers=1, quiet=True)
+    assert o.runs_run == 2 and o.table.column("status").to_pylist() == ["ok", "ok"]
+    assert o.table.select(["run_key", "ub_last_fifth", "max_xi"]).equals(
+        local.table.select(["run_key", "ub_last_fifth", "max_xi"])
+    )
+    with Client(dask_scheduler) as client:  # still serving
+        assert len(client.scheduler_info()["workers"]) == 2
 
 
-def test_resume_runs_only_what_changed(tmp_path):
-    out, cache = tmp_path / "out", tmp_path / "cache"
-    first = run_campaign(small(tmp_path, "[1, 2]", ""), out, workers=2, quiet=True, cache=cache)
+def test_resume_runs_only_what_changed(tmp_path, dask_scheduler):
+    out, sched = tmp_path / "out", dask_scheduler
+    first = run_campaign(small(tmp_path, "[1, 2]", ""), out, scheduler=sched, quiet=True)
     assert first.runs_run == 4
     parts = {p: p.stat().st_mtime_ns for p in (out / "parts").iterdir()}
-    again = run_campaign(small(tmp_path, "[1, 2]", ""), out, workers=2, quiet=True, cache=cache)
+    again = run_campaign(small(tmp_path, "[1, 2]", ""), out, scheduler=sched, quiet=True)
     assert (again.runs_run, again.tasks_run) == (0, 0)
     assert again.table.equals(first.table)
-    more = run_campaign(small(tmp_path, "[1, 2, 3]", ""), out, workers=2, quiet=True, cache=cache)
+    more = run_campaign(small(tmp_path, "[1, 2, 3]", ""), out, scheduler=sched, quiet=True)
     assert (more.runs, more.runs_run) == (6, 2)  # seed 3 at both losses
     assert {p: p.stat().st_mtime_ns for p in parts} == parts  # old parts untouched
     old = {r["run_key"]: r for r in first.table.to_pylist()}
@@ -169,7 +169,7 @@ cases = ["u_100"]
 set = {{ network = {{ timing = "uniform" }} }}
 
 [axes]
-seed = {{ first = 1, count = 80 }}
+seed = {{ first = 1, count = 40 }}
 duration_s = [200.0]
 """
 
@@ -225,10 +225,10 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path, stop, s
     table = pq.read_table(out / "results.parquet")
     kept = table.num_rows
     assert f"{kept} finished runs kept" in err
-    assert 6 <= kept < 80
+    assert 6 <= kept < 40
     assert set(table.column("status").to_pylist()) == {"ok"}
     stored = sum(pq.read_metadata(p).num_rows for p in (out / "parts").glob("*.parquet"))
     assert stored == kept  # every finished part is in the table, and nothing else
     proc2 = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, timeout=300)
     assert proc2.returncode == 0, proc2.stderr
-    assert f"({80 - kept} run now" in proc2.stdout and f"{kept} from stored results" in proc2.stdout
+    assert f"({40 - kept} run now" in proc2.stdout and f"{kept} from stored results" in proc2.stdout

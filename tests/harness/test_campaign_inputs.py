@@ -123,7 +123,7 @@ def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
     # epsilon must be < 1 (docs/design.md): the design tool refuses the second value.
     c = campaign(tmp_path, "eps = [0.016, 1.5]\n", head=f'plants = ["{PAPER_PLANT}"]\n')
     out = tmp_path / "out"
-    line = one_line_error(cli(c, "--out", out, "--cache", tmp_path / "cache"))
+    line = one_line_error(cli(c, "--out", out))
     assert "the design of paper.toml (eps = 1.5) failed: host_design: error:" in line, line
     assert "epsilon" in line
     assert not out.exists()
@@ -133,7 +133,7 @@ def test_a_flow_the_design_tool_does_not_know_stops_the_campaign(tmp_path):
     """The flow axis is checked by the design tool, which knows the firmware's flows."""
     c = campaign(tmp_path, 'flow = ["rk4"]\n', head=f'plants = ["{PAPER_PLANT}"]\n')
     out = tmp_path / "out"
-    line = one_line_error(cli(c, "--out", out, "--cache", tmp_path / "cache"))
+    line = one_line_error(cli(c, "--out", out))
     assert "the design of paper.toml (flow = rk4) failed: host_design: error:" in line, line
     assert not out.exists()
 

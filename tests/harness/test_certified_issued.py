@@ -8,9 +8,8 @@ import dataclasses
 import json
 
 import pytest
+from built_designs import built
 from conftest import DESIGNS, ROOT
-from spo_harness import paths
-from spo_harness.campaign_designs import build_harness
 from spo_harness.certified import case_coverage, read_certificate
 from spo_harness.demo import read_scenario
 from spo_harness.paths import SCENARIOS
@@ -120,18 +119,8 @@ def test_a_harness_built_for_an_uncertified_design_runs_and_claims_no_bound(
     """The C++ side of "nothing certified": spo_model.h of a design with method none carries
     NaN DISS constants; the harness built from it runs, marks no case covered, and writes
     no ratio, no held bound and no NaN into run.json or the summary line (strict JSON)."""
-    name = "paper_uncertified"
-    plant = Plant.from_toml(PAPER)
-    plant = dataclasses.replace(
-        plant,
-        epsilon=0.02,
-        options=dataclasses.replace(plant.options, method="singular_perturbation"),
-    )
-    designs = tmp_path_factory.mktemp("designs")
-    design(plant).write(designs / name)
-    assert not read_certificate(designs / name / "design.json").certified
-    bins = build_harness(name, designs, paths.BIN_DIR, ["f32"])
-    assert bins["f32"].is_file()
+    name = harness.use("paper_uncertified")
+    assert not read_certificate(built(name).design_json).certified
 
     def strict(text: str) -> dict:
         return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in {text[:80]}"))

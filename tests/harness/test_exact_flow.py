@@ -1,11 +1,10 @@
 """The paper design with the exact flow (`[firmware] flow = "exact"`) in the harness.
 
-A third design is built here: the paper plant file with a `[firmware]` table,
-designed into a temporary directory (plant name unchanged, "paper"; build/design
-holds only the designs `make designs` owns), and its harness binaries made with
-the harness's own rules (spo_harness.campaign_designs.build_harness: the
-common objects of `make -C harness all` are reused; only this design's main,
-firmware binding and configuration are compiled).
+A third design: the paper plant file with a `[firmware]` table (plant name
+unchanged, "paper"), designed and built once per content into the campaign
+cache by built_designs.py (build/design holds only the designs `make designs`
+owns; the common objects of `make -C harness all` are reused, only this
+design's own objects are compiled).
 
 What the exact flow restores (issue "Exact flow between receptions"):
 
@@ -24,44 +23,27 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENARIOS
-from spo_harness.campaign_designs import build_harness
+from built_designs import built
+from conftest import SCENARIOS
 from spo_harness.design import load_design
 from spo_harness.reference import exact_observer
-
-NAME = "paper_exact"
-BIN = ROOT / "build" / "harness" / "bin"
-
-
-def _make_design(designs: Path) -> Path:
-    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
-    out = designs / NAME
-    plant = designs / f"{NAME}.toml"
-    plant.write_text(text + '\n[firmware]\nflow = "exact"\n')
-    py = ROOT / ".venv" / "bin" / "python"
-    r = subprocess.run(
-        [str(py), "-m", "host_design", "design", str(plant), "--out", str(out)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert r.returncode == 0, r.stderr
-    return out
 
 
 @pytest.fixture(scope="module")
 def exact(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    designs = tmp_path_factory.mktemp("designs")
-    out = _make_design(designs)
-    bins = build_harness(NAME, designs, BIN, ["f32", "q"])
-    assert all(p.is_file() for p in bins.values())
-    return {"design": load_design(out / "design.json"), "runs": tmp_path_factory.mktemp("exact")}
+    b = built("paper_exact")
+    assert all(p.is_file() for p in b.binaries.values())
+    return {
+        "design": load_design(b.design_json),
+        "bins": b.binaries,
+        "runs": tmp_path_factory.mktemp("exact"),
+    }
 
 
 def _run(exact: dict[str, object], case: str, build: str = "f32") -> Path:
     runs = exact["runs"]
     assert isinstance(runs, Path)
-    exe = BIN / f"spo-harness-{NAME}-{build}"
+    exe = exact["bins"][build]
     scenario = SCENARIOS / "paper_inputs.toml"
     out = runs / build
     if not (out / case).exists():
@@ -88,7 +70,7 @@ def _log(folder: Path) -> dict[str, list[object]]:
 
 
 def test_binary_runs_the_exact_flow_configuration(exact):
-    exe = BIN / f"spo-harness-{NAME}-f32"
+    exe = exact["bins"]["f32"]
     info = subprocess.run([str(exe), "info"], capture_output=True, text=True, check=False)
     assert info.returncode == 0, info.stderr
     d = exact["design"]

@@ -15,11 +15,7 @@ import lcm
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS, one_line_error
-from spo_harness import paths
-from spo_harness.campaign_designs import build_harness
 from spo_harness.lcmlog import read_log
-
-from host_design import Plant, design
 
 PROFILES = (SCENARIOS / "profiles.toml").read_text()
 
@@ -188,36 +184,17 @@ def summary_lines(harness, path, *args, rc=0, build="f32", design="paper"):
     return [json.loads(x) for x in proc.stdout.splitlines()]
 
 
-UNSTABLE = "paper_unstable"
-
-
 @pytest.fixture(scope="module")
-def unstable_design(tmp_path_factory) -> str:
+def unstable_design(harness) -> str:
     """A design whose observer, run beyond its certified slow MATI, diverges: the paper
-    plant with a slow gain L1s = (1, 40) (A11^r stays Hurwitz: the design tool accepts
-    it) certified for tau_mati_s = 5 ms, built into the harness
-    (spo-harness-paper_unstable-f32) from a plant file written here.
+    plant with a slow gain L1s = (1, 40) certified for tau_mati_s = 5 ms
+    (built_designs.py, paper_unstable).
 
     At the scenario's 0.15 s slow interval (beyond_certificate) each slow jump
     multiplies the error by about 1 - 0.15 * 40 * 1.9 = -10, so the float estimate
     passes the design's ranges within a second (the firmware's divergence flag)
     and overflows to inf and NaN a few seconds later (the harness's own check)."""
-    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
-    for old, new in (
-        ("L1s = [[0.02], [0.0]]", "L1s = [[1.0], [40.0]]"),
-        ("tau_mati_s = 0.15\n", "tau_mati_s = 0.005\n"),
-        ("tau_miati_s = 0.149 ", "tau_miati_s = 0.004 "),
-    ):
-        assert text.count(old) == 1, old
-        text = text.replace(old, new)
-    plant_file = tmp_path_factory.mktemp("plant") / f"{UNSTABLE}.toml"
-    plant_file.write_text(text)
-    # Its design stays out of build/design, which holds the designs `make designs` owns.
-    designs = tmp_path_factory.mktemp("designs")
-    design(Plant.from_toml(plant_file)).write(designs / UNSTABLE)
-    bins = build_harness(UNSTABLE, designs, paths.BIN_DIR, ["f32"])
-    assert bins["f32"].is_file()
-    return UNSTABLE
+    return harness.use("paper_unstable")
 
 
 BEYOND_SLOW_MATI = "tau_mati_s = 0.15\ntau_miati_s = 0.1\nbeyond_certificate = true\n"

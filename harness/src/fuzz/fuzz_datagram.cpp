@@ -16,16 +16,12 @@
 
 #include "roles.hpp"
 
-#ifndef SPO_HARNESS_DESIGN_JSON
-#define SPO_HARNESS_DESIGN_JSON "design.json"
-#endif
-
 using namespace spoh;
 
 namespace {
 
 const Design &design() {
-    static const Design d = load_design(SPO_HARNESS_DESIGN_JSON);
+    static const Design d = load_design(default_design_json());
     return d;
 }
 
