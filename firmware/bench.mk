@@ -45,7 +45,7 @@ endef
 $(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b),,)))
 $(foreach b,$(BENCH_BUILDS),$(eval $(call bench_rules,$(b),-noasm,-DSPO_NO_ASM)))
 
-# The assembly inner loops (spo_arith.h) against the C loops, bit for bit, in
+# The assembly inner loops (spo_arith_q.h, spo_arith_f32.h) against the C loops, bit for bit, in
 # unicorn: part of `make cross` and so of `make test`.
 .PHONY: cross-check-asm
 cross-check-asm: $(foreach b,m4f-f32 m0p-q,$(BENCH_DIR)/bench-$(b).elf $(BENCH_DIR)/bench-$(b)-noasm.elf)

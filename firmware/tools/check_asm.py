@@ -3,7 +3,7 @@
 Usage: check_asm.py ASM_ELF C_ELF [ASM_ELF C_ELF ...]
 
 Each pair is one benchmark image (firmware/bench/bench_main.c) built twice, with
-the assembly kernels of spo_arith.h and with -DSPO_NO_ASM. Both run the same
+the assembly kernels of spo_arith_q.h and spo_arith_f32.h and with -DSPO_NO_ASM. Both run the same
 seeded call sequence (packets of every node with varied values and stamps,
 advances of full steps, remainders and long flows) in unicorn's Cortex-M4 model
 for each benchmark configuration (both flows), and after every advance the

@@ -350,7 +350,7 @@ spo_status_t spo_node_applied(const spo_observer_t *obs, uint8_t node, uint32_t 
  * SPO_ERR_NONFINITE / SPO_ERR_RANGE and nothing changes). */
 spo_status_t spo_recover(spo_observer_t *obs, const spo_real_t *x, const spo_real_t *z);
 
-/* Added to the contract: why spo_init would reject `cfg` (SPO_ERR_CONFIG),
+/* Why spo_init would reject `cfg` (SPO_ERR_CONFIG),
  * as a constant string naming the field ("n_x must be 1..SPO_MAX_NX",
  * "A22_e is NULL", ...; SPO_ERR_ABI: "abi: ..."), or NULL when it is valid.
  * For host tools and debugging; pure function, safe from any context. */
