@@ -17,10 +17,12 @@ include $(ROOT)/mk/quiet.mk
 export ROOT BUILD VENV PY V
 
 # Debian packages the project needs to build and test; the JDK builds the
-# Java LCM types lcm-spy decodes with.
+# Java LCM types lcm-spy decodes with, libssl-dev is the harness's libcrypto
+# (SHA-256), libcli11-dev its command-line parser.
 APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 libnewlib-arm-none-eabi libglib2.0-0 python3 python3-venv iproute2 \
-                nlohmann-json3-dev libtomlplusplus-dev default-jdk-headless
+                nlohmann-json3-dev libtomlplusplus-dev libssl-dev libcli11-dev \
+                default-jdk-headless
 
 # pytest: the slowest tests named at the end of every run, and the workers
 # of pytest-xdist (one per job).
@@ -138,7 +140,8 @@ harness-lcmtypes: deps-venv
 harness-all: designs harness-lcmtypes
 	@$(MAKE) -C harness all
 
-fuzz-replay: designs harness-lcmtypes
+# After harness-all: the replay build links the harness's own objects.
+fuzz-replay: harness-all
 	@$(MAKE) -C harness fuzz-replay
 
 # The designs only the harness tests use (tests/harness/built_designs.py),

@@ -40,9 +40,13 @@ TYPE_NAMES  := $(basename $(notdir $(TYPES)))
 
 CXX         ?= g++
 CC          ?= cc
-CXXFLAGS    := -std=c++17 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror
+# Line tables only (-g1): backtraces and sanitizer reports name file and line,
+# and the Eigen-heavy sources compile a third faster than with full debug
+# information (DEBUG=-g for a debugger session).
+DEBUG       ?= -g1
+CXXFLAGS    := -std=c++17 -O2 $(DEBUG) -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
-LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR)
+LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR) -lcrypto
 
 # Every source in src/ is built once, except design.cpp (per design: the
 # compiled-in design spo_model.h and the path of its design.json) and the

@@ -15,7 +15,7 @@ FUZZ_SECONDS  ?= 120
 FUZZ_VARIANTS := paper-f32 paper-q multinode-f32
 CLANGXX       ?= clang++
 CLANG         ?= clang
-SAN           := -g -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
+SAN           := $(DEBUG) -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 # The replay build (in make test) at -O0: it compiles four times faster and
 # runs only a few thousand inputs; libFuzzer at -O1.
 SAN_replay    := -O0 $(SAN)
@@ -51,10 +51,22 @@ $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo_design.o: $(DESIGN_ROOT)/$(2)/firmware/spo_design
 $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS)
 	@mkdir -p $$(@D)
 	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(addprefix $(FUZZ_DIR)/$(1)/common/,$(addsuffix .o,$(filter-out main,$(COMMON_SRCS)))) \
+$(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(FUZZ_COMMON_$(1)) \
     $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9)
 	$(Q)$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef
+
+# The objects every fuzz binary links besides its design's. libFuzzer builds
+# instrument all of them. The replay build (in make test) instruments the
+# datagram path (the observer role, the LCM decoding, the firmware binding and
+# library, the design loader) and links the rest (plant simulation, scenario,
+# records, network) from the harness's own build, which they never reach
+# from the fuzz target: ASan and UBSan check what is instrumented, and the
+# harness sources compile once instead of twice.
+FUZZ_SANITIZED_replay   := roles lcm_io errors
+FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay))) \
+                           $(addprefix $(OBJ)/common/,$(addsuffix .o,$(filter-out main $(FUZZ_SANITIZED_replay),$(COMMON_SRCS))))
+FUZZ_COMMON_libfuzzer   := $(addprefix $(FUZZ_DIR)/libfuzzer/common/,$(addsuffix .o,$(filter-out main,$(COMMON_SRCS))))
 
 # The plain driver (in make test).
 $(FUZZ_DIR)/replay/replay_main.o: $(HARNESS_DIR)/src/fuzz/replay_main.cpp

@@ -3,6 +3,7 @@
 // the path of its design.json is given on the command line.
 #include "design.hpp"
 
+#include "read_file.hpp"
 #include "sha256.hpp"
 #include "spo_model.h"
 

@@ -59,6 +59,7 @@ def adversarial(tmp, box, extra=""):
     return p
 
 
+@pytest.mark.slow
 def test_search_outside_the_box_finds_a_known_bad_schedule_on_a_fragile_design(
     tmp_path, dask_scheduler
 ):

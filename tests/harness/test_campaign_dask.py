@@ -61,6 +61,7 @@ def full_record(tmp: Path, run, binary: Path):
     return load_run(tmp / "full" / run.slug)
 
 
+@pytest.mark.slow
 def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path, dask_scheduler):
     path = small(tmp_path)
     o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
@@ -122,6 +123,7 @@ def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path, 
     assert "runs: 3; ok: 2; failed: 1" in summary and "| 1 | failed: network: tau_mati_s" in summary
 
 
+@pytest.mark.slow
 def test_an_existing_scheduler_runs_the_same_campaign(tmp_path, dask_scheduler):
     """--scheduler: the tasks go to a cluster this campaign did not start, which stays up;
     the same campaign on a LocalCluster of its own gives the same table."""
@@ -138,6 +140,7 @@ def test_an_existing_scheduler_runs_the_same_campaign(tmp_path, dask_scheduler):
         assert len(client.scheduler_info()["workers"]) == 2
 
 
+@pytest.mark.slow
 def test_resume_runs_only_what_changed(tmp_path, dask_scheduler):
     out, sched = tmp_path / "out", dask_scheduler
     first = run_campaign(small(tmp_path, "[1, 2]", ""), out, scheduler=sched, quiet=True)
@@ -181,6 +184,7 @@ duration_s = [200.0]
     ("stop", "sigint_at_start"),
     [("ctrl_c", signal.SIG_DFL), ("sigterm", signal.SIG_IGN)],
 )
+@pytest.mark.slow
 def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path, stop, sigint_at_start):
     path = tmp_path / "long.toml"
     path.write_text(LONG.format(scenario=SCENARIOS / "paper_inputs.toml"))

@@ -119,6 +119,7 @@ def test_bad_base_case_and_adversarial_section(tmp_path, capsys):
     assert "takes only the axes eps, flow and build" in in_process(capsys, c)
 
 
+@pytest.mark.slow
 def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
     # epsilon must be < 1 (docs/design.md): the design tool refuses the second value.
     c = campaign(tmp_path, "eps = [0.016, 1.5]\n", head=f'plants = ["{PAPER_PLANT}"]\n')
@@ -129,6 +130,7 @@ def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_flow_the_design_tool_does_not_know_stops_the_campaign(tmp_path):
     """The flow axis is checked by the design tool, which knows the firmware's flows."""
     c = campaign(tmp_path, 'flow = ["rk4"]\n', head=f'plants = ["{PAPER_PLANT}"]\n')
@@ -138,6 +140,7 @@ def test_a_flow_the_design_tool_does_not_know_stops_the_campaign(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_one_line_before_any_run(tmp_path):
     out = tmp_path / "out"
     c = campaign(tmp_path, "seed = [1]\n")
@@ -148,6 +151,7 @@ def test_an_unreachable_scheduler_is_one_line_before_any_run(tmp_path):
     assert "expected an address" in one_line_error(cli(c, "--scheduler", "localhost"))
 
 
+@pytest.mark.slow
 def test_out_through_a_symlink_is_refused(tmp_path):
     real = tmp_path / "real"
     real.mkdir()
@@ -157,6 +161,7 @@ def test_out_through_a_symlink_is_refused(tmp_path):
     assert list(real.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_bad_arguments(tmp_path):
     c = campaign(tmp_path, "seed = [1]\n")
     assert "--workers must be >= 1" in one_line_error(cli(c, "--workers", "0"))

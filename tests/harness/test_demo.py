@@ -33,6 +33,7 @@ def design_json(name):
     return json.loads((DESIGNS / name / "design.json").read_text())
 
 
+@pytest.mark.slow
 def test_demo_writes_figures_and_summary(demo):
     tmp_path, stdout, rows = demo
     assert f"demo: summary {tmp_path / 'summary.json'}" in stdout

@@ -112,6 +112,7 @@ def test_a_run_that_fails_while_writing_leaves_the_previous_results_as_they_were
         assert [p.name for p in out.iterdir()] == ["step_uniform"], limit
 
 
+@pytest.mark.slow
 def test_the_live_monitor_replaces_a_planted_symlink(harness, tmp_path):
     victim = tmp_path / "victim.txt"
     victim.write_text("precious\n")
@@ -130,6 +131,7 @@ def test_the_live_monitor_replaces_a_planted_symlink(harness, tmp_path):
     assert json.loads((dest / "monitor.json").read_text())["completed"] is False
 
 
+@pytest.mark.slow
 def test_the_demo_writes_its_files_without_following_symlinks(tmp_path):
     short = scenario(tmp_path, (SCENARIOS / "paper_noise.toml").read_text()
                      .replace("duration_s = 40.0", "duration_s = 1.0"), "short.toml")  # fmt: skip

@@ -363,6 +363,7 @@ def python_tool(module, *args):
                           check=False, cwd=ROOT / "harness")  # fmt: skip
 
 
+@pytest.mark.slow
 def test_demo_refuses_a_scenario_without_a_design(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(PROFILES.replace('design = "paper"\n', ""))

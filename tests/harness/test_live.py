@@ -138,6 +138,7 @@ def start_roles(netns, exe, tmp_path, urls=None):
         ),
     ],
 )
+@pytest.mark.slow
 def test_killing_one_live_role_stops_the_others_with_a_clear_message(
     harness, netns, tmp_path, victim, expect
 ):
@@ -201,6 +202,7 @@ print(state["dropped"])
 """
 
 
+@pytest.mark.slow
 def test_lost_datagrams_are_detected_and_their_records_skipped(harness, netns, tmp_path):
     plant_url = "udpm://239.255.76.68:7668?ttl=0"
     relay = subprocess.Popen(

@@ -26,6 +26,7 @@ def windows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_soak_short_version_crosses_two_wraps_and_no_wrap_changes_the_run(tmp_path):
     # spo_harness.soak, as `make soak` runs it, for 4400 s instead of 24 h:
     # from 10 s before the wrap the timer wraps at 10 s and at 4304.97 s.
@@ -71,6 +72,7 @@ def test_soak_short_version_crosses_two_wraps_and_no_wrap_changes_the_run(tmp_pa
     assert max(float(w["ratio_max"]) for w in mn) < 1
 
 
+@pytest.mark.slow
 def test_decimated_runs_keep_memory_and_files_bounded(harness, tmp_path):
     sizes, rss = {}, {}
     for duration in (600, 4400):
