@@ -32,7 +32,7 @@ PYTEST_JOBS  := -n $(JOBS)
 .PHONY: all deps deps-apt deps-venv test test-parts check demo design designs firmware cross \
         bench soak fuzz lint live spy campaign clean help \
         test-firmware test-cross test-host-design test-harness harness-all harness-lcmtypes fuzz-replay \
-        test-designs check-parts check-firmware check-python
+        test-designs check-parts check-firmware check-host-design check-harness
 
 all: firmware
 
@@ -160,13 +160,17 @@ check: deps
 	@$(MAKE) -j$(JOBS) check-parts
 	@echo "make check: all passed (make test runs everything)"
 
-check-parts: lint check-firmware check-python
+check-parts: lint check-firmware check-host-design check-harness
 
 check-firmware:
 	@$(MAKE) -C tests/firmware $(CHECK_FW)
 
-check-python: harness-all
-	@$(PYTEST) $(PYTEST_JOBS) -m "not slow" tests/host_design tests/harness
+# One pytest per suite: the suites have test modules of the same name.
+check-host-design: deps-venv
+	@$(PYTEST) -m "not slow" tests/host_design
+
+check-harness: harness-all
+	@$(PYTEST) -m "not slow" tests/harness
 
 demo: deps
 	@$(LOCKED) $(MAKE) designs
