@@ -17,6 +17,7 @@ import re
 import subprocess
 import sys
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -28,6 +29,7 @@ import matplotlib.pyplot as plt
 from .atomic import write_atomic, write_text_atomic
 from .certified import Certificate, case_coverage, certificate_of_binary, check_diss
 from .paths import BIN_DIR, ROOT, SCENARIOS, HarnessToolError, binary
+from .tool import tool_main
 from .trace import Run, load_run
 
 
@@ -284,7 +286,11 @@ def _figure_path(out: Path, spec: dict[str, object], suffix: str = "") -> Path:
     return out / f"{re.sub(r'[^a-z0-9_-]', '_', str(spec['name']))}{suffix}.png"
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    return tool_main("spo_harness.demo", _main, argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -16,7 +16,10 @@ import subprocess
 import sys
 import time
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
+
+from .tool import tool_main
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 
@@ -81,7 +84,11 @@ def _scenario_duration(scenario: Path) -> float:
     return max(float(x) for x in lengths if isinstance(x, int | float)) or 0.0
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    return tool_main("spo_harness.live", _main, argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

@@ -27,11 +27,13 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from .atomic import write_text_atomic
 from .paths import BIN_DIR, SCENARIOS, HarnessToolError, binary
+from .tool import tool_main
 
 WRAP_US = 2**32
 T0_US = WRAP_US - 10_000_000  # 10 s before the first wrap
@@ -189,7 +191,11 @@ def soak_job(job: Job, exe: Path, out: Path, duration: float) -> dict[str, objec
     return result
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    return tool_main("spo_harness.soak", _main, argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
