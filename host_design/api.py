@@ -90,6 +90,18 @@ def design(
     >>> d.eps_certified, d.firmware.mati_us[0]
     (True, 50000)
     """
+    return _design_and_search(plant, options, conservatism=conservatism)[0]
+
+
+def _design_and_search(
+    plant: Plant,
+    options: Options | Mapping[str, Any] | None = None,
+    *,
+    conservatism: bool = False,
+) -> tuple[Design, Designer, DesignPoint]:
+    """:func:`design`, and the search's own objects it was assembled from (the
+    :class:`~host_design.design.Designer` and its winning point), for the tests of the
+    search that would otherwise run it a second time."""
     if options is not None:
         opts = options if isinstance(options, Options) else Options.from_table(options)
         plant = replace(plant, options=opts)
@@ -107,4 +119,4 @@ def design(
                 result = replace(result, paper=compare(result))
             if plant.gains.mode == "search":
                 result = replace(result, initial=_initial(plant, dz))
-    return result
+    return result, dz, point

@@ -1,59 +1,98 @@
-"""Shared fixtures: designs of the example plants, computed once per session."""
+"""Shared fixtures: designs of the example plants, computed once per session.
+
+A design takes seconds (the multinode search most of a minute), so every test that needs
+the design of one of these plants takes it from here rather than computing it again;
+each case is computed on first use, so a pytest-xdist worker computes only the ones its
+tests need.
+"""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from host_design import Plant, design
-from host_design.design import Designer
+from host_design import Plant
+from host_design.api import _design_and_search
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "host_design" / "examples"
+PAPER = EXAMPLES / "paper.toml"
+
+# (seed, couple, split) of the seeded random plants of hybrid.random_plant_doc
+RANDOM_PLANTS = {"rand1c": (1, True, False), "rand5": (5, False, False), "rand0n": (0, False, True)}
 
 
-class _Case(dict):
-    """One example's design (public API) and its files; "designer" and "point" (the
-    search module's own objects, for the tests of that module) are made on first use."""
-
-    def __missing__(self, key: str) -> Any:
-        if key not in ("designer", "point"):
-            raise KeyError(key)
-        dz = Designer(self["plant"])
-        self["designer"], self["point"] = dz, dz.run()
-        return self[key]
-
-
-def _design(name: str, out: Path, conservatism: bool = False) -> _Case:
-    plant = Plant.from_toml(EXAMPLES / f"{name}.toml")
-    result = design(plant, conservatism=conservatism)
+def design_case(plant: Plant, out: Path, conservatism: bool = False) -> dict[str, Any]:
+    """The design of ``plant`` (public API: ``design(plant, conservatism=...)``) written to
+    ``out``, with the search's Designer and winning point it was assembled from."""
+    result, dz, point = _design_and_search(plant, conservatism=conservatism)
     result.write(out)
-    return _Case(plant=plant, design=result, out=out,
-                 doc=json.loads((out / "design.json").read_text()))  # fmt: skip
+    return {"plant": plant, "design": result, "out": out, "designer": dz, "point": point,
+            "doc": json.loads((out / "design.json").read_text())}  # fmt: skip
 
 
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # with the measured conservatism, as the command line writes it (about 1 s here)
-    return _design("paper", tmp_path_factory.mktemp("paper") / "out", conservatism=True)
+    plant = Plant.from_toml(PAPER)
+    return design_case(plant, tmp_path_factory.mktemp("paper") / "out", conservatism=True)
+
+
+@pytest.fixture(scope="session")
+def paper_plain(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The paper plant's design as ``design(Plant.from_toml(paper.toml))`` makes it: the
+    library's default, without the measured conservatism."""
+    plant = Plant.from_toml(PAPER)
+    return design_case(plant, tmp_path_factory.mktemp("paper_plain") / "out")
+
+
+@pytest.fixture(scope="session")
+def paper_exact(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The paper plant with `[firmware] flow = "exact"` (a plant file of its own)."""
+    tmp = tmp_path_factory.mktemp("paper_exact")
+    plant_file = tmp / "paper_exact.toml"
+    plant_file.write_text(PAPER.read_text() + '\n[firmware]\nflow = "exact"\n')
+    return design_case(Plant.from_toml(plant_file), tmp / "design")
 
 
 @pytest.fixture(scope="session")
 def multinode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return _design("multinode", tmp_path_factory.mktemp("multinode") / "out")
+    plant = Plant.from_toml(EXAMPLES / "multinode.toml")
+    return design_case(plant, tmp_path_factory.mktemp("multinode") / "out")
+
+
+class _Lazy(dict):
+    """name -> case, each computed on first use."""
+
+    def __init__(self, make: Any) -> None:
+        super().__init__()
+        self._make = make
+
+    def __missing__(self, key: str) -> Any:
+        self[key] = value = self._make(key)
+        return value
 
 
 @pytest.fixture(scope="session")
-def random_designs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    """Designs of three seeded random plants (tests/host_design/hybrid.py): one with
-    slow-jump coupling (B2, L2s != 0), one plain, one with 2 + 2 nodes (RR / TOD)."""
-    from hybrid import design_doc, random_plant_doc
+def random_cases(tmp_path_factory: pytest.TempPathFactory) -> Mapping[str, dict[str, Any]]:
+    """Designs of three seeded random plants (tests/host_design/hybrid.py), as
+    :func:`design_case`: rand1c with slow-jump coupling (B2, L2s != 0), rand5 plain,
+    rand0n with 2 + 2 nodes (RR / TOD)."""
+    from hybrid import random_plant_doc
 
-    out = {}
-    for seed, couple, split in ((1, True, False), (5, False, False), (0, False, True)):
-        raw = random_plant_doc(seed, couple, split)
-        out[raw["name"]] = design_doc(raw, tmp_path_factory.mktemp(raw["name"]) / "out")
-    return out
+    def make(name: str) -> dict[str, Any]:
+        raw = random_plant_doc(*RANDOM_PLANTS[name])
+        assert raw["name"] == name
+        return design_case(Plant.from_dict(raw), tmp_path_factory.mktemp(name) / "out")
+
+    return _Lazy(make)
+
+
+@pytest.fixture(scope="session")
+def random_designs(random_cases: Mapping[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """design.json (parsed) of each of the three random plants of :func:`random_cases`."""
+    return {name: random_cases[name]["doc"] for name in RANDOM_PLANTS}

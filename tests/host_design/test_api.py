@@ -85,8 +85,8 @@ def _paper_kwargs() -> dict:
     )  # fmt: skip
 
 
-def test_from_matrices_designs_what_the_plant_file_designs():
-    from_file = design(Plant.from_toml(PAPER))
+def test_from_matrices_designs_what_the_plant_file_designs(paper_plain):
+    from_file = paper_plain["design"]  # design(Plant.from_toml(PAPER))
     from_arrays = design(Plant.from_matrices(**_paper_kwargs()))
     assert from_arrays.files() == from_file.files()
 
@@ -114,12 +114,12 @@ def test_from_matrices_names_a_bad_argument_by_its_plant_file_key():
         FirmwareOptions(flow="exact", step_us=True)  # type: ignore[arg-type]
 
 
-def test_the_firmware_table_from_python_designs_what_the_plant_file_designs(tmp_path):
+def test_the_firmware_table_from_python_designs_what_the_plant_file_designs(
+    paper_exact, paper_plain
+):
     """[firmware] through Plant.from_matrices (a FirmwareOptions or a dict) gives the
     plant file's design, and the exact flow's step is the configuration's max_step_us."""
-    f = tmp_path / "paper.toml"
-    f.write_text(PAPER.read_text() + '\n[firmware]\nflow = "exact"\n')
-    from_file = design(Plant.from_toml(f))
+    from_file = paper_exact["design"]  # paper.toml with [firmware] flow = "exact"
     opts = FirmwareOptions(flow="exact")
     from_arrays = design(Plant.from_matrices(**_paper_kwargs(), firmware=opts))
     assert from_arrays.plant.firmware == opts == from_file.plant.firmware
@@ -134,15 +134,15 @@ def test_the_firmware_table_from_python_designs_what_the_plant_file_designs(tmp_
     assert d.flow.step_us <= d.timing.tau_miati_f * 1e6 < 2 * d.flow.step_us
     assert d.flow.n_pow == (d.flow.step_us - 1).bit_length()
     assert d.json_document()["flow"]["step_us"] == d.flow.step_us
-    euler = design(Plant.from_toml(PAPER))
+    euler = paper_plain["design"]  # design(Plant.from_toml(PAPER))
     assert euler.flow.kind == "euler" and euler.flow.tables is None
     assert euler.flow.step_us == euler.firmware.max_step_us
     assert euler.firmware.max_step_us == int(euler.euler.recommended_step_s * 1e6)
 
 
-def test_design_options_replace_the_plants_own():
+def test_design_options_replace_the_plants_own(paper_plain):
     plant = Plant.from_toml(PAPER)
-    base = design(plant)
+    base = paper_plain["design"]  # design(plant)
     other = design(plant, {"a_rho_s": 0.14, "a_rho_f": 1.0, "lambda_s_star": 0.33,
                            "lambda_f_star": 0.456})  # fmt: skip
     assert base.fast.a_rho == 2.5 and other.fast.a_rho == 1.0

@@ -18,18 +18,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hybrid import Model, Scenario, design_full, random_plant_doc, simulate
+from hybrid import Model, Scenario, simulate
 
 SAMPLES = 800
 
 
 @pytest.fixture(scope="module")
-def designs(paper, multinode, tmp_path_factory) -> dict[str, dict[str, Any]]:
-    out = {"paper": paper, "multinode": multinode}
-    for args in ((1, True, False), (0, False, True)):
-        raw = random_plant_doc(*args)
-        out[raw["name"]] = design_full(raw, tmp_path_factory.mktemp(raw["name"]))
-    return out
+def designs(paper, multinode, random_cases) -> dict[str, dict[str, Any]]:
+    return {"paper": paper, "multinode": multinode, "rand1c": random_cases["rand1c"],
+            "rand0n": random_cases["rand0n"]}  # fmt: skip
 
 
 def _vec(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -82,15 +82,11 @@ def _exact_design(name: str, out: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def paper_exact(tmp_path_factory):
-    return _exact_design("paper", tmp_path_factory.mktemp("paper_exact"))
-
-
-@pytest.fixture(scope="module")
 def multinode_exact(tmp_path_factory):
     return _exact_design("multinode", tmp_path_factory.mktemp("multinode_exact"))
 
 
+# paper, multinode and paper_exact: the session's (conftest.py)
 @pytest.fixture(scope="module", params=["paper", "multinode", "paper_exact", "multinode_exact"])
 def trajectories(request, tmp_path_factory):
     case = request.getfixturevalue(request.param)

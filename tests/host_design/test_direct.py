@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hybrid import Model, Scenario, design_full, plain_derivative, random_plant_doc, simulate
+from hybrid import Model, Scenario, plain_derivative, simulate
 from scipy.integrate import quad
 
 from host_design.certify import issued_certificate
@@ -35,12 +35,9 @@ SAMPLES = 600
 
 
 @pytest.fixture(scope="module")
-def designs(paper, multinode, tmp_path_factory) -> dict[str, dict[str, Any]]:
-    out = {"paper": paper, "multinode": multinode}
-    for args in ((0, False, True), (1, True, False)):
-        raw = random_plant_doc(*args)
-        out[raw["name"]] = design_full(raw, tmp_path_factory.mktemp(raw["name"]))
-    return out
+def designs(paper, multinode, random_cases) -> dict[str, dict[str, Any]]:
+    return {"paper": paper, "multinode": multinode, "rand0n": random_cases["rand0n"],
+            "rand1c": random_cases["rand1c"]}  # fmt: skip
 
 
 def _vec(rng: np.random.Generator, n: int) -> np.ndarray:

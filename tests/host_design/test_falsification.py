@@ -219,13 +219,8 @@ def test_comparison_system_gives_the_diss_constants(designs, paper, name, inputs
 
 
 @pytest.fixture(scope="module")
-def direct_cases(paper, multinode, tmp_path_factory) -> dict[str, dict[str, Any]]:
-    from hybrid import design_full
-
-    out = {"paper": paper, "multinode": multinode}
-    raw = random_plant_doc(0, False, True)
-    out[raw["name"]] = design_full(raw, tmp_path_factory.mktemp(raw["name"]))
-    return out
+def direct_cases(paper, multinode, random_cases) -> dict[str, dict[str, Any]]:
+    return {"paper": paper, "multinode": multinode, "rand0n": random_cases["rand0n"]}
 
 
 def _attack(case: dict[str, Any], cert: Any, steps: int = 150) -> Any:

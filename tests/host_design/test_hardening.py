@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import host_design.files as files_mod
-from host_design import OutputError, Plant, design
+from host_design import OutputError
 from host_design.cli import main
 from host_design.plant_file import MAX_FILE_BYTES
 
@@ -78,7 +78,7 @@ def test_oversized_plant_file_is_refused(tmp_path, capsys):
     )
 
 
-def test_empty_out_is_refused_and_nothing_is_written(tmp_path):
+def test_empty_out_is_refused_and_nothing_is_written(tmp_path, paper_plain):
     before = _tree(tmp_path)
     proc = _cli(str(PAPER), "--out", "", cwd=tmp_path)
     assert (proc.returncode, proc.stderr) == (
@@ -87,12 +87,12 @@ def test_empty_out_is_refused_and_nothing_is_written(tmp_path):
     )
     assert _tree(tmp_path) == before
     with pytest.raises(OutputError, match="non-empty"):
-        design(Plant.from_toml(PAPER)).write("")
+        paper_plain["design"].write("")
 
 
 @pytest.fixture(scope="module")
-def paper_files() -> dict[str, bytes]:
-    return design(Plant.from_toml(PAPER), conservatism=True).files()  # as the command line
+def paper_files(paper) -> dict[str, bytes]:
+    return paper["design"].files()  # with the measured conservatism, as the command line
 
 
 def test_links_inside_out_are_not_followed(tmp_path, paper_files):

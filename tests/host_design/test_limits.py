@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from host_design import Plant, design
+from host_design import Plant
 from host_design.errors import DesignError, PlantFileError
 from host_design.limits import MACROS, SPO_H, read_limits
 from host_design.plant import FIRMWARE
@@ -85,12 +85,12 @@ def test_generated_configuration_fails_to_compile_against_smaller_capacities(mul
 
 
 @pytest.mark.skipif(CC is None, reason="needs a C compiler")
-def test_an_exact_flow_configuration_fails_to_compile_against_smaller_table_limits(tmp_path):
+def test_an_exact_flow_configuration_fails_to_compile_against_smaller_table_limits(
+    paper_exact, tmp_path
+):
     """The exact flow's tables are checked too: their number (n_pow <= SPO_MAX_POW) and
     the formats of their rows (q_rows <= SPO_MAX_Q_TABLE), against the spo.h compiled with."""
-    text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
-    (tmp_path / "p.toml").write_text(text + '\n[firmware]\nflow = "exact"\n')
-    d = design(Plant.from_toml(tmp_path / "p.toml"))
+    d = paper_exact["design"]  # paper.toml with [firmware] flow = "exact"
     assert d.flow.tables is not None
     n_pow, q_max = d.flow.n_pow, int(d.flow.tables.q_rows.max())
     for name, src in d.firmware_sources().items():

@@ -10,7 +10,6 @@ of the stability region must separate converging from diverging runs.
 
 from __future__ import annotations
 
-import copy
 import math
 from typing import Any
 
@@ -24,14 +23,12 @@ from host_design.plain import plain_system
 
 
 @pytest.fixture(scope="module")
-def designs(paper, tmp_path_factory) -> dict[str, dict[str, Any]]:
-    out = {"paper": paper}
-    raw = random_plant_doc(0, False, True)
-    raw_rr = copy.deepcopy(raw)
+def designs(paper, random_cases, tmp_path_factory) -> dict[str, dict[str, Any]]:
+    out = {"paper": paper, "rand0n": random_cases["rand0n"]}
+    raw_rr = random_plant_doc(0, False, True)  # rand0n with round robin on both channels
     raw_rr["protocol"] = {"slow": "round_robin", "fast": "round_robin"}
     raw_rr["name"] = "rand0rr"
-    for r in (raw, raw_rr):
-        out[r["name"]] = design_full(r, tmp_path_factory.mktemp(r["name"]))
+    out["rand0rr"] = design_full(raw_rr, tmp_path_factory.mktemp("rand0rr"))
     return out
 
 
