@@ -13,7 +13,14 @@ from pathlib import Path
 
 from host_design.api import design
 from host_design.errors import DesignError
+from host_design.files import check_out
 from host_design.plant import load_plant
+
+# The top-level entries of a design's output directory (Design.files()); the figure
+# only when the conservatism is measured. An existing --out may hold these and nothing
+# else, which is checked before the design is computed.
+_OUTPUT_ENTRIES = ("design.json", "report.md", "firmware", "harness")
+_FIGURE_ENTRY = "conservatism.png"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,7 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.out == "":
             raise DesignError("--out: must be a non-empty path")
         plant = load_plant(args.plant)
-        result = design(plant, conservatism=not args.no_conservatism)
+        conservatism = not args.no_conservatism
+        # refused now rather than after the design's seconds of work (write checks again)
+        check_out(args.out, _OUTPUT_ENTRIES + ((_FIGURE_ENTRY,) if conservatism else ()))
+        result = design(plant, conservatism=conservatism)
         result.write(args.out)  # everything is computed: only now touch the output directory
     except DesignError as exc:
         sys.stderr.write(f"host_design: error: {_one_line(str(exc))}\n")

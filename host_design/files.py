@@ -18,6 +18,10 @@ never written through. ``out`` itself must be a real directory (not a link)
 that holds nothing but entries of the tree being written (for a design:
 design.json, report.md, firmware/, harness/), so that replacing it cannot
 delete anything else.
+
+:func:`check_out` makes the same refusals beforehand, without writing anything, so
+that the command line refuses an unusable ``out`` before it computes the design;
+:func:`write_tree` still checks again when it writes.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import os
 import shutil
 import stat
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path, PurePosixPath
 
 from host_design.errors import OutputError
@@ -121,6 +125,62 @@ def _place(tmp: Path, out: Path, exists: bool) -> Path | None:
     return aside
 
 
+def _out_path(out: str | os.PathLike[str]) -> Path:
+    if str(out) == "":
+        raise OutputError("--out: must be a non-empty path")
+    path = Path(out)
+    if path.name in ("", ".", ".."):
+        path = Path(os.path.abspath(path))
+    return path
+
+
+def _probe_parent(out: Path) -> None:
+    """Raise the OSError write_tree would meet creating ``out``'s parent and its temporary
+    directory there; create nothing that stays (a probe directory is removed at once)."""
+    parent, missing = out.parent, None
+    base = parent
+    while not os.path.lexists(base) and base.parent != base:
+        missing, base = base, base.parent
+    if missing is None or not os.path.isdir(base):
+        # Nothing is created here: the parent exists (then only a non-directory fails),
+        # or a non-directory blocks the path, under which no mkdir can succeed.
+        parent.mkdir(parents=True, exist_ok=True)
+    if missing is None:
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+        return
+    # write_tree would create ``missing`` in ``base`` first; a probe directory there fails
+    # the same way (permissions, a read-only or full file system) and is named like it.
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=base))
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(missing)) from None
+
+
+def check_out(out: str | os.PathLike[str], entries: Iterable[str]) -> None:
+    """Refuse ``out`` as :func:`write_tree` would, before there is anything to write.
+
+    Parameters
+    ----------
+    out : str or os.PathLike
+        The output directory that a later :func:`write_tree` will write.
+    entries : Iterable[str]
+        The top-level entries of what will be written (``design.json``, ``firmware``,
+        ...): an existing ``out`` may hold these and nothing else.
+
+    Raises
+    ------
+    OutputError
+        With write_tree's message: ``out`` is empty, a symbolic link, not a directory,
+        holds other entries, or it or its temporary directory cannot be created.
+    """
+    path = _out_path(out)
+    _check_existing(path, frozenset(entries))
+    try:
+        _probe_parent(path)
+    except OSError as exc:
+        raise OutputError(f"--out {exc.filename or path}: {exc.strerror or exc}") from None
+
+
 def write_tree(files: Mapping[str, bytes], out: str | os.PathLike[str]) -> None:
     """Write ``files`` (relative POSIX path -> bytes) as the directory ``out``, atomically.
 
@@ -137,11 +197,7 @@ def write_tree(files: Mapping[str, bytes], out: str | os.PathLike[str]) -> None:
         ``out`` is empty, a symbolic link, not a directory, or holds entries the
         design tool did not write; or writing failed (then ``out`` is unchanged).
     """
-    if str(out) == "":
-        raise OutputError("--out: must be a non-empty path")
-    out = Path(out)
-    if out.name in ("", ".", ".."):
-        out = Path(os.path.abspath(out))
+    out = _out_path(out)
     for rel in files:
         parts = PurePosixPath(rel).parts
         if not parts or PurePosixPath(rel).is_absolute() or ".." in parts:

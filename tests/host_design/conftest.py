@@ -8,11 +8,13 @@ tests need.
 
 from __future__ import annotations
 
+import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from host_design import Plant
@@ -96,3 +98,45 @@ def random_cases(tmp_path_factory: pytest.TempPathFactory) -> Mapping[str, dict[
 def random_designs(random_cases: Mapping[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """design.json (parsed) of each of the three random plants of :func:`random_cases`."""
     return {name: random_cases[name]["doc"] for name in RANDOM_PLANTS}
+
+
+def same_plant(a: Any, b: Any) -> bool:
+    """Whether two plants (or any of their fields) are equal, arrays by value."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a) is type(b) and all(
+            same_plant(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)
+        )
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(a, b))
+    if isinstance(a, Mapping):
+        return (
+            isinstance(b, Mapping)
+            and a.keys() == b.keys()
+            and all(same_plant(a[k], b[k]) for k in a)
+        )
+    if isinstance(a, list | tuple):
+        return (
+            isinstance(b, list | tuple)
+            and len(a) == len(b)
+            and all(same_plant(x, y) for x, y in zip(a, b, strict=True))
+        )
+    return bool(a == b)
+
+
+@pytest.fixture
+def cli_paper_design(paper: dict[str, Any], monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """The command line as it is, except that the design it computes for paper.toml with
+    the measured conservatism (its default) is the session's: for the tests of what it
+    does with --out, which is the same whichever process computed that design. Any other
+    plant or option is designed as usual."""
+    import host_design.cli as cli
+
+    real = cli.design
+
+    def design(plant: Plant, options: Any = None, *, conservatism: bool = False) -> Any:
+        if options is None and conservatism and same_plant(plant, paper["plant"]):
+            return paper["design"]
+        return real(plant, options, conservatism=conservatism)
+
+    monkeypatch.setattr(cli, "design", design)
+    yield

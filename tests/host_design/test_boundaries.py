@@ -160,7 +160,7 @@ def test_huge_dimensions_are_refused_before_any_work():
     assert info.value.field == "A11" and "capacity 10" in info.value.problem
 
 
-def test_existing_out_is_untouched_by_a_failing_run(tmp_path, capsys):
+def test_existing_out_is_untouched_by_a_failing_run(tmp_path, capsys, cli_paper_design):
     out = tmp_path / "out"
     ok = tmp_path / "ok.toml"
     ok.write_text(PAPER_TEXT)

@@ -95,7 +95,7 @@ def paper_files(paper) -> dict[str, bytes]:
     return paper["design"].files()  # with the measured conservatism, as the command line
 
 
-def test_links_inside_out_are_not_followed(tmp_path, paper_files):
+def test_links_inside_out_are_not_followed(tmp_path, paper_files, cli_paper_design):
     out = tmp_path / "out"
     files_mod.write_tree(paper_files, out)
     victim = tmp_path / "victim.txt"
@@ -140,9 +140,74 @@ def test_out_holding_other_files_is_refused(tmp_path, capsys):
     assert _tree(out) == {"notes.txt": b"mine"}
 
 
+def _refuse_before_designing(tmp_path: Path, case: str) -> tuple[Path, list[str]]:
+    """An unusable --out of the kind ``case`` under tmp_path; the extra arguments."""
+    out = tmp_path / "out"
+    if case == "a link":
+        (tmp_path / "real").mkdir()
+        out.symlink_to(tmp_path / "real", target_is_directory=True)
+    elif case == "foreign files":
+        out.mkdir()
+        (out / "notes.txt").write_text("mine")
+    elif case == "a file":
+        out.write_text("x")
+    elif case == "under a file":
+        (tmp_path / "f").write_text("x")
+        out = tmp_path / "f" / "a" / "out"
+    elif case == "procfs":  # no directory can be created there, even by root
+        out = Path("/proc/spo-host-design-test/out")
+    else:  # a design's figure, which a run without the conservatism would not write
+        out.mkdir()
+        for name in ("design.json", "report.md", "conservatism.png"):
+            (out / name).write_text("older")
+        return out, ["--no-conservatism"]
+    return out, []
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["a link", "foreign files", "a file", "under a file", "procfs", "figure, no conservatism"],
+)
+def test_an_unusable_out_is_refused_before_the_design_is_computed(
+    tmp_path, monkeypatch, capsys, case
+):
+    """The command line refuses --out with the very message of the final write, exit 2,
+    without computing the design (seconds, most of a minute for a search) first."""
+    import host_design.cli as cli
+
+    def no_design(*_args: object, **_kwargs: object) -> None:
+        raise AssertionError("the design was computed before --out was checked")
+
+    monkeypatch.setattr(cli, "design", no_design)
+    out, extra = _refuse_before_designing(tmp_path, case)
+    before = _tree(tmp_path)
+    rc = main(["design", str(PAPER), "--out", str(out), "--quiet", *extra])
+    err = capsys.readouterr().err
+    assert _tree(tmp_path) == before  # nothing created, not even out's parents
+    entries = ["design.json", "report.md", "firmware/spo_design.h", "harness/spo_model.h"]
+    entries += [] if extra else ["conservatism.png"]
+    with pytest.raises(OutputError) as final:  # what writing the files would say
+        files_mod.write_tree(dict.fromkeys(entries, b""), out)
+    assert (rc, err) == (2, f"host_design: error: {final.value}\n")
+
+
+def test_the_cli_checks_out_for_what_a_design_writes(paper, paper_plain):
+    """The entries --out is checked for before the design are those a design writes: the
+    figure exactly when the conservatism is measured."""
+    import host_design.cli as cli
+    from host_design.conservatism import FIGURE_NAME
+
+    def top(files: dict[str, bytes]) -> set[str]:
+        return {rel.split("/", 1)[0] for rel in files}
+
+    assert cli._FIGURE_ENTRY == FIGURE_NAME
+    assert top(paper["design"].files()) == {*cli._OUTPUT_ENTRIES, cli._FIGURE_ENTRY}
+    assert top(paper_plain["design"].files()) == set(cli._OUTPUT_ENTRIES)
+
+
 @pytest.mark.parametrize("where", ["third file", "exchange"])
 def test_a_failure_mid_write_leaves_the_old_out_exactly_as_it_was(
-    tmp_path, monkeypatch, capsys, paper_files, where
+    tmp_path, monkeypatch, capsys, paper_files, cli_paper_design, where
 ):
     out = tmp_path / "out"
     old = {k: v.replace(b"paper", b"older") for k, v in paper_files.items()}
