@@ -9,18 +9,35 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from host_design.api import design
 from host_design.errors import DesignError
 from host_design.files import check_out
-from host_design.plant import load_plant
+from host_design.plant import Options, Plant, load_plant
+
+if TYPE_CHECKING:
+    from host_design.result import Design
 
 # The top-level entries of a design's output directory (Design.files()); the figure
 # only when the conservatism is measured. An existing --out may hold these and nothing
 # else, which is checked before the design is computed.
 _OUTPUT_ENTRIES = ("design.json", "report.md", "firmware", "harness")
 _FIGURE_ENTRY = "conservatism.png"
+
+
+def design(
+    plant: Plant,
+    options: Options | Mapping[str, Any] | None = None,
+    *,
+    conservatism: bool = False,
+) -> Design:
+    """:func:`host_design.design`, imported on the first call: ``--help`` and the refusal
+    of a plant file or of --out load neither the solvers nor the search."""
+    from host_design.api import design as design_
+
+    return design_(plant, options, conservatism=conservatism)
 
 
 class _Parser(argparse.ArgumentParser):
