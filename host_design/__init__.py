@@ -25,7 +25,7 @@ from typing import Any as _Any
 
 __version__ = "0.1.0"
 
-if _TYPE_CHECKING:
+if _TYPE_CHECKING:  # pragma: no cover (for type checkers only)
     from host_design.api import design
     from host_design.errors import (
         CertificateError,

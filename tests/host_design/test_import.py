@@ -99,3 +99,18 @@ def test_the_command_line_loads_the_solvers_only_to_design(tmp_path):
         "assert not loaded, loaded\n"
         "print('ok')\n"
     )
+
+
+def test_the_design_attribute_can_be_replaced_and_restored(monkeypatch):
+    import host_design.api
+
+    def fake(*_args: object, **_kwargs: object) -> None:
+        raise AssertionError("not to be called")
+
+    monkeypatch.setattr(host_design, "design", fake)
+    assert host_design.design is fake
+    monkeypatch.undo()
+    assert host_design.design is host_design.api.design
+    host_design.design = fake
+    del host_design.design
+    assert host_design.design is host_design.api.design
