@@ -37,6 +37,39 @@ def design_case(plant: Plant, out: Path, conservatism: bool = False) -> dict[str
             "doc": json.loads((out / "design.json").read_text())}  # fmt: skip
 
 
+def assembled_case(plant: Plant, searched: dict[str, Any], out: Path) -> dict[str, Any]:
+    """:func:`design_case` of ``plant``, a variant of the plant of ``searched`` (a
+    :func:`design_case`) in its ``[firmware]`` table only, without a second search: the
+    search reads no ``[firmware]`` (test_codegen checks that it finds the same point), so
+    ``design(plant)`` is the assembly of the searched point for ``plant``, as
+    host_design.api assembles it (not for the paper's plant, which design() also compares
+    with the paper)."""
+    from host_design.numerics import named, strict
+    from host_design.paper import is_paper_plant
+    from host_design.result import assemble
+
+    base = searched["plant"]
+    assert not is_paper_plant(plant) and plant.firmware != base.firmware
+    assert same_plant(dataclasses.replace(plant, firmware=base.firmware), base)
+    dz, point = searched["designer"], searched["point"]
+    with strict(), named("design (derived quantities)"):
+        result = assemble(plant, dz.ps, dz.pf, point)
+    result.write(out)
+    return {"plant": plant, "design": result, "out": out, "designer": dz, "point": point,
+            "doc": json.loads((out / "design.json").read_text())}  # fmt: skip
+
+
+def exact_flow(name_or_text: str, tmp: Path) -> Plant:
+    """An example plant (by name) or a plant file's text, with `[firmware] flow = "exact"`."""
+    text = name_or_text
+    if "\n" not in text:
+        text = (EXAMPLES / f"{name_or_text}.toml").read_text()
+    tmp.mkdir(parents=True, exist_ok=True)
+    plant_file = tmp / "exact.toml"
+    plant_file.write_text(text + '\n[firmware]\nflow = "exact"\n')
+    return Plant.from_toml(plant_file)
+
+
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     # with the measured conservatism, as the command line writes it (about 1 s here)

@@ -8,6 +8,7 @@ previous contents byte for byte).
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -25,11 +26,13 @@ PAPER_TEXT = (ROOT / "host_design/examples/paper.toml").read_text()
 MULTI_TEXT = (ROOT / "host_design/examples/multinode.toml").read_text()
 
 
-def _run(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str, Path]:
+def _run(
+    tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str], *extra: str
+) -> tuple[int, str, Path]:
     plant = tmp_path / "plant.toml"
     plant.write_text(text)
     out = tmp_path / "out"
-    rc = main(["design", str(plant), "--out", str(out), "--quiet"])
+    rc = main(["design", str(plant), "--out", str(out), "--quiet", *extra])
     cap = capsys.readouterr()
     assert cap.out == ""
     return rc, cap.err, out
@@ -196,30 +199,37 @@ def test_tiny_lambda_star_fall_time_matches_T():
         assert fall_time(L, g, 1e-9, 0.0) == pytest.approx(mati_T(L, g, 1e-9), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_design_json_is_deterministic_across_processes(tmp_path):
-    """A search-mode design run twice in fresh processes gives identical bytes in every
-    output file (no randomness, no dependence on process state)."""
+    """A search-mode design run by the command line in a fresh process gives identical
+    bytes in every output file to the library's design in this process (no randomness,
+    no dependence on process state: this process has run other designs and tests, and
+    the fresh one hashes strings with another seed)."""
     text = MULTI_TEXT.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
     text = text.replace("k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]")
     assert "k1 = [1.0, 1.2]" in text
     plant = tmp_path / "plant.toml"
     plant.write_text(text)
-    outs = []
-    for i in range(2):
-        out = tmp_path / f"o{i}"
-        r = subprocess.run(
-            [sys.executable, "-m", "host_design", "design", str(plant), "--out", str(out),
-             "--quiet"], capture_output=True, text=True, cwd=ROOT, check=False,
-        )  # fmt: skip
-        assert r.returncode == 0 and r.stderr == "" and r.stdout == ""
-        outs.append({p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()})
-    assert len(outs[0]) == 6 and outs[0] == outs[1]  # conservatism.png included
-    # and the command line designs exactly what the library designs in this process
-    # (the numerical policy, warnings are errors, is the library's, the same for both)
-    from host_design import design
+    out = tmp_path / "o"
+    # a hash seed other than this process's (PYTHONHASHSEED=0 turns randomisation off)
+    seed = "1" if os.environ.get("PYTHONHASHSEED") == "0" else "0"
+    # the fresh process runs while this one designs (a second core, when there is one)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "host_design", "design", str(plant), "--out", str(out),
+         "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+        env={**os.environ, "PYTHONHASHSEED": seed},
+    )  # fmt: skip
+    try:
+        # the numerical policy, warnings are errors, is the library's, the same for both
+        from host_design import design
 
-    lib = design(parse_plant(tomllib.loads(text), default_name="plant"), conservatism=True).files()
-    assert {Path(k): v for k, v in lib.items()} == outs[0]
+        lib = design(parse_plant(tomllib.loads(text), default_name="plant"), conservatism=True)
+    finally:
+        stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0 and stderr == "" and stdout == ""
+    cli = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert len(cli) == 6 and Path("conservatism.png") in cli
+    assert {Path(k): v for k, v in lib.files().items()} == cli
 
 
 def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
@@ -295,7 +305,8 @@ def test_a_plant_named_paper_is_not_compared_with_the_paper(tmp_path, capsys, va
             "A11 = [[0.001, 0.0], [0.0, -1.2]]", "A11 = [[-0.5, 0.0], [0.0, -1.2]]"
         )
         assert "A11 = [[-0.5" in text
-    rc, err, out = _run(tmp_path, text, capsys)
+    # the comparison with the paper does not depend on the measured conservatism
+    rc, err, out = _run(tmp_path, text, capsys, "--no-conservatism")
     assert rc == 0, err
     report = (out / "report.md").read_text()
     assert "Against the paper" not in report and "## Appendix constants" in report

@@ -12,13 +12,17 @@ EXACT_BOUND (exact flow) of an exact (matrix exponential) numpy evaluation of
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assembled_case, design_case, exact_flow
 from scipy.linalg import expm
+
+from host_design import FirmwareOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
@@ -65,25 +69,28 @@ def _run(exe: Path) -> np.ndarray:
     return np.loadtxt(r.stdout.splitlines())
 
 
-def _exact_design(name: str, out: Path) -> dict:
-    """The example plant with `[firmware] flow = "exact"`, designed into ``out``."""
-    import json
-
-    from host_design import Plant, design
-
-    text = (ROOT / "host_design" / "examples" / f"{name}.toml").read_text()
-    plant_file = out / f"{name}_exact.toml"
-    out.mkdir(parents=True, exist_ok=True)
-    plant_file.write_text(text + '\n[firmware]\nflow = "exact"\n')
-    plant = Plant.from_toml(plant_file)
-    design(plant).write(out / "design")
-    doc = json.loads((out / "design" / "design.json").read_text())
-    return {"plant": plant, "out": out / "design", "doc": doc}
-
-
 @pytest.fixture(scope="module")
-def multinode_exact(tmp_path_factory):
-    return _exact_design("multinode", tmp_path_factory.mktemp("multinode_exact"))
+def multinode_exact(multinode, tmp_path_factory):
+    """multinode.toml with `[firmware] flow = "exact"`: the session's multinode search
+    assembled for it (conftest.assembled_case), as design() of that plant file designs it."""
+    tmp = tmp_path_factory.mktemp("multinode_exact")
+    return assembled_case(exact_flow("multinode", tmp), multinode, tmp / "design")
+
+
+def test_the_firmware_flow_does_not_change_the_searched_point(tmp_path):
+    """What multinode_exact relies on: design() of a search plant with the exact flow is
+    its Euler design's searched point assembled for it (a search of four candidates)."""
+    from host_design import design
+
+    text = (ROOT / "host_design" / "examples" / "multinode.toml").read_text()
+    text = text.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
+    text = text.replace("k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]")
+    assert "k1 = [1.0, 1.2]" in text
+    plant = exact_flow(text, tmp_path)
+    euler = design_case(dataclasses.replace(plant, firmware=FirmwareOptions()), tmp_path / "e")
+    assembled = assembled_case(plant, euler, tmp_path / "a")
+    assert assembled["design"].flow.kind == "exact"
+    assert assembled["design"].files() == design(plant).files()
 
 
 # paper, multinode and paper_exact: the session's (conftest.py)

@@ -39,7 +39,10 @@ def test_corpus_case(name, monkeypatch, tmp_path, capsys):
     want = EXPECTED[name]
     monkeypatch.chdir(CORPUS)  # messages name the file as given on the command line
     out = tmp_path / "out"
-    rc = main(["design", name, "--out", str(out), "--quiet"])
+    # a case the tool accepts is designed without the measured conservatism, which reads
+    # nothing the corpus varies (strings, comments, ranges); refusals come before it
+    extra = ["--no-conservatism"] if want["exit"] == 0 else []
+    rc = main(["design", name, "--out", str(out), "--quiet", *extra])
     cap = capsys.readouterr()
     assert (rc, cap.err) == (want["exit"], want["stderr"])
     assert cap.out == ""

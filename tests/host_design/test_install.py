@@ -58,18 +58,22 @@ def test_no_sys_path_or_pythonpath_tricks_in_code_or_tests():
 
 
 def test_design_tool_runs_outside_the_repository(tmp_path):
-    for cmd in (
-        [sys.executable, "-m", "host_design"],
-        [str(Path(sys.executable).parent / "spo-design")],
+    # the full default design once (with the measured conservatism and its figure), and
+    # the console script without it: what differs between the two is the entry point
+    for cmd, extra in (
+        ([sys.executable, "-m", "host_design"], []),
+        ([str(Path(sys.executable).parent / "spo-design")], ["--no-conservatism"]),
     ):
         out = tmp_path / Path(cmd[-1]).name
+        paper = str(ROOT / "host_design/examples/paper.toml")
         proc = subprocess.run(
-            [*cmd, "design", str(ROOT / "host_design/examples/paper.toml"), "--out", str(out)],
+            [*cmd, "design", paper, "--out", str(out), *extra],
             cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, check=False,
         )  # fmt: skip
         assert proc.returncode == 0, proc.stderr
         assert (out / "design.json").is_file()
         assert (out / "firmware" / "spo_design.c").is_file()
+        assert (out / "conservatism.png").is_file() == (not extra)
 
 
 def test_harness_scripts_run_outside_the_repository(tmp_path):
