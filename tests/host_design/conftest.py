@@ -24,8 +24,24 @@ ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "host_design" / "examples"
 PAPER = EXAMPLES / "paper.toml"
 
+HERE = Path(__file__).resolve().parent
 # (seed, couple, split) of the seeded random plants of hybrid.random_plant_doc
 RANDOM_PLANTS = {"rand1c": (1, True, False), "rand5": (5, False, False), "rand0n": (0, False, True)}
+
+# Designs that take more than 3 s to compute (the multinode search most of a minute, each
+# random plant a few seconds): a test that needs one is slow, like a test that takes more
+# than 3 s itself (marked where it is defined). `pytest -m "not slow"` leaves them out;
+# the paper's designs, seconds in all and used by most tests, are not among these.
+SLOW_FIXTURES = frozenset({"multinode", "random_cases", "random_designs"})
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.is_relative_to(HERE) and SLOW_FIXTURES & set(
+            getattr(item, "fixturenames", ())
+        ):
+            item.add_marker(pytest.mark.slow)
 
 
 def design_case(plant: Plant, out: Path, conservatism: bool = False) -> dict[str, Any]:

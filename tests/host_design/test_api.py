@@ -40,6 +40,7 @@ def _docs_example() -> tuple[str, str]:
     return code.group(1), out.group(1)
 
 
+@pytest.mark.slow
 def test_the_example_in_the_docs_runs_and_prints_what_the_docs_say(tmp_path, monkeypatch):
     code, expected = _docs_example()
     monkeypatch.chdir(tmp_path)
@@ -50,7 +51,9 @@ def test_the_example_in_the_docs_runs_and_prints_what_the_docs_say(tmp_path, mon
     assert (tmp_path / "build/design/tiny/harness/spo_model.h").is_file()
 
 
-@pytest.mark.parametrize("module", ["host_design.api", "host_design.plant"])
+@pytest.mark.parametrize(
+    "module", [pytest.param("host_design.api", marks=pytest.mark.slow), "host_design.plant"]
+)
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
@@ -85,6 +88,7 @@ def _paper_kwargs() -> dict:
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_from_matrices_designs_what_the_plant_file_designs(paper_plain):
     from_file = paper_plain["design"]  # design(Plant.from_toml(PAPER))
     from_arrays = design(Plant.from_matrices(**_paper_kwargs()))
@@ -114,6 +118,7 @@ def test_from_matrices_names_a_bad_argument_by_its_plant_file_key():
         FirmwareOptions(flow="exact", step_us=True)  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_the_firmware_table_from_python_designs_what_the_plant_file_designs(
     paper_exact, paper_plain
 ):

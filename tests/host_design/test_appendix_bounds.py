@@ -206,6 +206,7 @@ def _assert_all_hold(res: dict[str, dict]) -> None:
     assert not bad, f"violated: {bad}"
 
 
+@pytest.mark.slow
 def test_paper_example_constants(paper):
     res = run_checks(paper["doc"], seed=1)
     _assert_all_hold(res)
@@ -273,6 +274,7 @@ if __name__ == "__main__":  # print the table of largest ratios
         print(f"| {k} | " + " | ".join(cells) + " |")
 
 
+@pytest.mark.slow
 def test_larger_plant_with_coupling_constants(tmp_path):
     """n_x = n_z = 4, nodes of two rows (round robin slow, try-once-discard fast), B2 and
     L2s nonzero so that every constant is active."""

@@ -105,7 +105,15 @@ TEXT_CASES = [
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize(("what", "sub", "fragments"), TEXT_CASES, ids=[c[0] for c in TEXT_CASES])
+# the cases refused only once the design is computed, in the firmware's timing (seconds)
+SLOW_TEXT_CASES = {"fast MATI below 1 us", "Euler step below 1 us"}
+
+
+@pytest.mark.parametrize(
+    ("what", "sub", "fragments"),
+    [pytest.param(*c, id=c[0], marks=[pytest.mark.slow] if c[0] in SLOW_TEXT_CASES else [])
+     for c in TEXT_CASES],
+)  # fmt: skip
 def test_malformed_plant_file_is_one_line_exit_2(tmp_path, capsys, what, sub, fragments):
     old, new = sub
     assert old in PAPER_TEXT, what
@@ -163,6 +171,7 @@ def test_huge_dimensions_are_refused_before_any_work():
     assert info.value.field == "A11" and "capacity 10" in info.value.problem
 
 
+@pytest.mark.slow
 def test_existing_out_is_untouched_by_a_failing_run(tmp_path, capsys, cli_paper_design):
     out = tmp_path / "out"
     ok = tmp_path / "ok.toml"
@@ -232,6 +241,7 @@ def test_design_json_is_deterministic_across_processes(tmp_path):
     assert {Path(k): v for k, v in lib.files().items()} == cli
 
 
+@pytest.mark.slow
 def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
     plant = tmp_path / "plant.toml"
     plant.write_text(PAPER_TEXT.replace("epsilon = 0.016", "epsilon = 1e-300"))
@@ -244,6 +254,7 @@ def test_subprocess_numerical_failure_has_no_traceback(tmp_path):
     assert "Warning" not in r.stderr and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_search_skips_a_candidate_on_which_the_numerics_break(monkeypatch):
     """A LinAlgError or overflow at one grid point is a failed candidate, not a failed
     search: the best of the others wins (it used to abort the whole search)."""
@@ -289,6 +300,7 @@ def test_unreadable_plant_file_is_one_line_exit_2(tmp_path, capsys, kind, fragme
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["other_dims", "other_values"])
 def test_a_plant_named_paper_is_not_compared_with_the_paper(tmp_path, capsys, variant):
     """The report's comparison with Section 6 is for the paper's plant only: another

@@ -77,6 +77,7 @@ def multinode_exact(multinode, tmp_path_factory):
     return assembled_case(exact_flow("multinode", tmp), multinode, tmp / "design")
 
 
+@pytest.mark.slow
 def test_the_firmware_flow_does_not_change_the_searched_point(tmp_path):
     """What multinode_exact relies on: design() of a search plant with the exact flow is
     its Euler design's searched point assembled for it (a search of four candidates)."""
@@ -103,6 +104,8 @@ def trajectories(request, tmp_path_factory):
     return case, f, q
 
 
+# two builds of the firmware with the design and a run of each: seconds per design
+@pytest.mark.slow
 def test_fixed_matches_float_within_bound(trajectories):
     _case, f, q = trajectories
     assert f.shape == q.shape and f.shape[0] == 201
@@ -199,6 +202,7 @@ def _reference(case) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_float_observer_matches_exact_reference(trajectories):
     case, f, _q = trajectories
     ref = _reference(case)

@@ -34,7 +34,17 @@ def test_the_corpus_is_what_its_generator_writes():
         assert (CORPUS / name).read_bytes() == data, name
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
+# the cases that are designed (accepted, or refused by the firmware's timing): seconds each
+SLOW_CASES = {"brackets_in_strings.toml", "note_tab_newline.toml", "epsilon_1e-7.toml"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_CASES else [])
+        for n in sorted(EXPECTED)
+    ],
+)
 def test_corpus_case(name, monkeypatch, tmp_path, capsys):
     want = EXPECTED[name]
     monkeypatch.chdir(CORPUS)  # messages name the file as given on the command line

@@ -105,6 +105,7 @@ def test_diss_formulas_are_consistent(paper):
     assert 0 < a["mu1"] < a["mu"] < a["Lambda11"]
 
 
+@pytest.mark.slow
 def test_design_is_reproducible_byte_for_byte(paper, tmp_path):
     from pathlib import Path
 

@@ -222,6 +222,7 @@ def test_diss_bound_along_simulated_runs(designs):
             assert np.all(xs <= bound), (name, norm, float(np.max(xs / bound)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("eps", [1e-4, 3e-4, 1e-3, 3e-3, 0.016, 0.05, 0.1, 0.3, 0.5])
 def test_eps_sweep_of_the_paper_gains(paper, eps):
     """The SDPs solve and re-verify from eps = 1e-4 to 0.5 (fast coordinates scaled by
@@ -273,6 +274,7 @@ def test_an_inaccurate_or_wrong_solver_result_is_an_error(paper, monkeypatch):
         direct_certificate(plant, gains, dz.ps, dz.pf, ref, "gamma")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n, seed", [(2, 3), (3, 4), (4, 5)])
 def test_random_plants_are_certified_or_refused_with_a_reason(n, seed):
     from host_design.bench import random_plant

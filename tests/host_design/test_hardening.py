@@ -95,6 +95,7 @@ def paper_files(paper) -> dict[str, bytes]:
     return paper["design"].files()  # with the measured conservatism, as the command line
 
 
+@pytest.mark.slow
 def test_links_inside_out_are_not_followed(tmp_path, paper_files, cli_paper_design):
     out = tmp_path / "out"
     files_mod.write_tree(paper_files, out)
@@ -191,6 +192,7 @@ def test_an_unusable_out_is_refused_before_the_design_is_computed(
     assert (rc, err) == (2, f"host_design: error: {final.value}\n")
 
 
+@pytest.mark.slow
 def test_the_cli_checks_out_for_what_a_design_writes(paper, paper_plain):
     """The entries --out is checked for before the design are those a design writes: the
     figure exactly when the conservatism is measured."""
@@ -205,6 +207,7 @@ def test_the_cli_checks_out_for_what_a_design_writes(paper, paper_plain):
     assert top(paper_plain["design"].files()) == set(cli._OUTPUT_ENTRIES)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["third file", "exchange"])
 def test_a_failure_mid_write_leaves_the_old_out_exactly_as_it_was(
     tmp_path, monkeypatch, capsys, paper_files, cli_paper_design, where

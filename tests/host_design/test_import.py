@@ -45,6 +45,7 @@ def test_reading_a_design_json_loads_no_solver(paper):
     )
 
 
+@pytest.mark.slow
 def test_design_is_the_function_whichever_module_is_imported_first():
     """host_design/design.py (the search) shares its name with the public function; the
     package's ``design`` stays the function when the search module is imported first."""

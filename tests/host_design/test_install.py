@@ -11,6 +11,8 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {
     "spo-design": "host_design.cli:main",
@@ -57,6 +59,7 @@ def test_no_sys_path_or_pythonpath_tricks_in_code_or_tests():
     assert not offenders, offenders
 
 
+@pytest.mark.slow
 def test_design_tool_runs_outside_the_repository(tmp_path):
     # the full default design once (with the measured conservatism and its figure), and
     # the console script without it: what differs between the two is the entry point
@@ -76,6 +79,7 @@ def test_design_tool_runs_outside_the_repository(tmp_path):
         assert (out / "conservatism.png").is_file() == (not extra)
 
 
+@pytest.mark.slow
 def test_harness_scripts_run_outside_the_repository(tmp_path):
     for name in ("spo-harness-demo", "spo-harness-live", "spo-campaign"):
         proc = subprocess.run(

@@ -166,6 +166,7 @@ def test_report_opens_with_the_issued_certificate_and_the_method_table(paper):
     assert "| the paper's printed numbers (Section 6) | yes (printed) | 0.016 |" in report
 
 
+@pytest.mark.slow
 def test_objective_mati_issues_a_box_other_than_the_plants_timing():
     """With objective `mati` the issued MATIs are the direct certificate's largest box,
     not the plant's tau_mati_s; the firmware and the harness model follow it."""
@@ -180,6 +181,7 @@ def test_objective_mati_issues_a_box_other_than_the_plants_timing():
     assert doc["conservatism"]["measured"] is False  # the library's default
 
 
+@pytest.mark.slow
 def test_forcing_the_method_changes_the_issued_certificate(paper):
     plant = paper["plant"]
     forced = design(_with(plant, method="singular_perturbation"))
@@ -195,6 +197,7 @@ def test_forcing_the_method_changes_the_issued_certificate(paper):
     assert direct.issued.gamma_v1 == paper["point"].direct.diss.gamma_v1
 
 
+@pytest.mark.slow
 def test_a_plant_nothing_certifies_says_why_and_uses_the_requested_matis():
     """epsilon = 0.02 exceeds the repaired chain's eps*; with design.method =
     singular_perturbation nothing may issue: design.json says method none with the

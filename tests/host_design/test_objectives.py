@@ -58,6 +58,7 @@ def test_a_solver_result_failing_reverification_is_an_error(monkeypatch, tmp_pat
     assert not (tmp_path / "design.json").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("objective", ["mati", "noise"])
 def test_the_search_on_the_direct_certificate(objective):
     """Objective ``mati`` maximises the common factor t of the certified MATIs over the

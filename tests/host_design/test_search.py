@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
 from host_design.design import Designer
 from host_design.plant import load_plant
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "host_design" / "examples"
 
 
+@pytest.mark.slow
 def test_synthesis_beats_the_paper_gains_and_stays_in_the_box():
     plant = load_plant(EXAMPLES / "paper_synth.toml")
     dz = Designer(plant)

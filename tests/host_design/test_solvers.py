@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PAPER = tomllib.loads((ROOT / "host_design/examples/paper.toml").read_text())
 
 
+@pytest.mark.slow
 def test_scs_fallback_gives_a_certified_result(monkeypatch):
     monkeypatch.setattr(lmi, "SOLVERS", ("SCS",))
     pt = Designer(parse_plant(copy.deepcopy(PAPER))).run()
