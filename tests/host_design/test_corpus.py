@@ -34,12 +34,25 @@ def test_the_corpus_is_what_its_generator_writes():
         assert (CORPUS / name).read_bytes() == data, name
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
+# the cases that are designed (accepted, or refused by the firmware's timing): seconds each
+SLOW_CASES = {"brackets_in_strings.toml", "note_tab_newline.toml", "epsilon_1e-7.toml"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_CASES else [])
+        for n in sorted(EXPECTED)
+    ],
+)
 def test_corpus_case(name, monkeypatch, tmp_path, capsys):
     want = EXPECTED[name]
     monkeypatch.chdir(CORPUS)  # messages name the file as given on the command line
     out = tmp_path / "out"
-    rc = main(["design", name, "--out", str(out), "--quiet"])
+    # a case the tool accepts is designed without the measured conservatism, which reads
+    # nothing the corpus varies (strings, comments, ranges); refusals come before it
+    extra = ["--no-conservatism"] if want["exit"] == 0 else []
+    rc = main(["design", name, "--out", str(out), "--quiet", *extra])
     cap = capsys.readouterr()
     assert (rc, cap.err) == (want["exit"], want["stderr"])
     assert cap.out == ""
