@@ -8,24 +8,35 @@ names what it depends on. No number of a design that produced one is used.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
-from scipy.integrate import IntegrationWarning
 
 from host_design.errors import DesignError, NumericalError
 
-# What numpy, scipy and the standard library raise when a computation on finite
-# input breaks down (with warnings turned into errors by strict()).
-FAILURES: tuple[type[BaseException], ...] = (
-    np.linalg.LinAlgError,
-    ArithmeticError,
-    ValueError,
-    RuntimeWarning,
-    IntegrationWarning,
-)
+
+@functools.cache
+def _integration_warning() -> type[Warning]:
+    # scipy.integrate takes most of a second to import; reading a plant file or a
+    # design.json (every harness tool, every Dask worker) never needs it.
+    from scipy.integrate import IntegrationWarning
+
+    return IntegrationWarning
+
+
+def failures() -> tuple[type[BaseException], ...]:
+    """What numpy, scipy and the standard library raise when a computation on finite
+    input breaks down (with warnings turned into errors by strict())."""
+    return (
+        np.linalg.LinAlgError,
+        ArithmeticError,
+        ValueError,
+        RuntimeWarning,
+        _integration_warning(),
+    )
 
 
 @contextmanager
@@ -33,7 +44,7 @@ def strict() -> Iterator[None]:
     """Turn numpy's and scipy's numerical warnings into exceptions inside the block."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        warnings.simplefilter("error", IntegrationWarning)
+        warnings.simplefilter("error", _integration_warning())
         yield
 
 
@@ -48,6 +59,6 @@ def named(field: str) -> Iterator[None]:
         yield
     except DesignError:
         raise
-    except FAILURES as exc:
+    except failures() as exc:
         msg = " ".join(str(exc).split()) or "no message"
         raise NumericalError(field, f"{type(exc).__name__}: {msg}") from None

@@ -23,16 +23,18 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 
 from .campaign_designs import DEFAULT_CACHE, Variant, prepare
-from .campaign_engine import Engine, stderr_progress
 from .campaign_file import DESIGN_AXES, Campaign, CampaignError, load_campaign
 from .campaign_store import ResultStore, check_dir, write_atomic
 from .campaign_tasks import build_runs, build_tasks
 from .paths import BUILD, HarnessToolError
+
+if TYPE_CHECKING:
+    from .campaign_engine import Engine
 
 
 @dataclass
@@ -97,6 +99,8 @@ def run_grid(
     columns += [r.columns() for r in runs]
     stored = store.results()
     tasks = build_tasks([r for r in runs if r.key not in stored], campaign.batch)
+    from .campaign_engine import stderr_progress
+
     progress = stderr_progress(campaign.name, sum(t.size for t in tasks), quiet)
     engine.run(tasks, lambda t, rows: store.write(t.key, rows), progress)
     return len(tasks), sum(t.size for t in tasks)
@@ -164,6 +168,10 @@ def run_campaign(
     # designs.
     check_dir(out)
     variants = prepare(campaign, cache)
+    # Dask is imported only once there is something to run: bad arguments and refused
+    # inputs are answered without it.
+    from .campaign_engine import Engine
+
     with Engine(scheduler, workers, connect_timeout_s) as engine:
         store = ResultStore(out)
         t_ready = time.perf_counter()
