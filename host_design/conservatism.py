@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_design.falsify import Falsification, falsify
-from host_design.monodromy import Periodic, growth
+from host_design.monodromy import Periodic, growth, growths
 from host_design.plain import PlainSystem, plain_system
 
 if TYPE_CHECKING:
@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 EDGE_RTOL = 0.01  # boundary periods located to 1 %
 H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
+GROWTH_STARTS = 2  # try-once-discard: random initial states per grid point
 FIGURE_NAME = "conservatism.png"  # what the design tool writes into --out
 DESIGN_POINTS = 12  # grid points per axis for a design (multinode: about 2 s)
 FALSIFY_STEPS = 300  # transmissions per attacked sequence for a design
@@ -90,7 +91,7 @@ class Conservatism:
 
 
 def _growth(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> Periodic:
-    return growth(s, hs, hf, kinds, starts=2, budget=TOD_BUDGET)
+    return growth(s, hs, hf, kinds, starts=GROWTH_STARTS, budget=TOD_BUDGET)
 
 
 def _stable(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> bool:
@@ -161,15 +162,10 @@ def conservatism(
     hi_s = 3.0 * max(fin_s + [b.tau_s for b in boxes])
     hi_f = 3.0 * max(fin_f + [b.tau_f for b in boxes])
     g_s, g_f = np.geomspace(lo_s, hi_s, points), np.geomspace(lo_f, hi_f, points)
-    grid = []
-    exact = True
-    for h1 in g_s:
-        row = []
-        for h2 in g_f:
-            per = _growth(s, kinds, float(h1), float(h2))
-            exact = exact and per.exact
-            row.append(per.growth)
-        grid.append(tuple(row))
+    pairs = [(float(h1), float(h2)) for h1 in g_s for h2 in g_f]
+    pers = growths(s, pairs, kinds, starts=GROWTH_STARTS, budget=TOD_BUDGET)
+    exact = all(per.exact for per in pers)
+    grid = [tuple(per.growth for per in pers[i * points : (i + 1) * points]) for i in range(points)]
     return Conservatism(
         tuple(float(v) for v in g_s), tuple(float(v) for v in g_f), tuple(grid), exact,
         tuple(edges),

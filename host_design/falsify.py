@@ -30,7 +30,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from host_design.direct import DirectCertificate
-from host_design.monodromy import growth
+from host_design.monodromy import growths
 from host_design.plain import PlainSystem
 from host_design.protocol import ProtocolConstants
 
@@ -331,12 +331,12 @@ def falsify(
             if ex > worst:
                 worst, where = ex, f"{name} sequence {k}, transmission {at}"
     margin = -math.inf
-    kinds_p = (prot_s.kind, prot_f.kind)
-    for hs in np.geomspace(cert.tau_mati_s / 50.0, cert.tau_mati_s, grid):
-        for hf in np.geomspace(cert.tau_mati_f / 50.0, cert.tau_mati_f, grid):
-            per = growth(s, float(hs), float(hf), kinds_p)
-            if per.h_s > cert.tau_mati_s * (1 + 1e-12) or per.h_f > cert.tau_mati_f * (1 + 1e-12):
-                continue  # rounding of the shorter period can only shorten it; never longer
-            margin = max(margin, per.growth + 0.5 * cert.rate_U)
-            worst_growth = max(worst_growth, per.growth)
+    pairs = [(float(hs), float(hf))
+             for hs in np.geomspace(cert.tau_mati_s / 50.0, cert.tau_mati_s, grid)
+             for hf in np.geomspace(cert.tau_mati_f / 50.0, cert.tau_mati_f, grid)]  # fmt: skip
+    for per in growths(s, pairs, (prot_s.kind, prot_f.kind)):
+        if per.h_s > cert.tau_mati_s * (1 + 1e-12) or per.h_f > cert.tau_mati_f * (1 + 1e-12):
+            continue  # rounding of the shorter period can only shorten it; never longer
+        margin = max(margin, per.growth + 0.5 * cert.rate_U)
+        worst_growth = max(worst_growth, per.growth)
     return Falsification(worst, worst_j, margin, worst_growth, total, where)

@@ -165,9 +165,92 @@ def propagate(
     return out
 
 
-def _tod_node(e: np.ndarray, rows: tuple[tuple[int, int], ...]) -> int:
-    """Try-once-discard: the node with the largest error (ties: the lowest index)."""
-    return int(np.argmax([float(e[a:b] @ e[a:b]) for a, b in rows]))
+class _Channel:
+    """One channel's transmissions applied to a batch of states, one state per row.
+
+    Column j of ``sq`` sums the squared entries of node j's error (try-once-discard);
+    row j of ``keep`` is the diagonal of its reset J_j, so that x J_j^T = x * keep[j].
+    """
+
+    def __init__(self, s: PlainSystem, ch: str, kind: str) -> None:
+        rows = s.slow_rows if ch == "slow" else s.fast_rows
+        off = s.n + (0 if ch == "slow" else s.k_s)
+        dim = s.n + s.k_s + s.k_f
+        self.name = ch
+        self.ell = len(rows)
+        self.tod = kind == "tod"
+        self.sq = np.zeros((dim, self.ell))
+        self.keep = np.ones((self.ell, dim))
+        for j, (a, b) in enumerate(rows):
+            self.sq[off + a : off + b, j] = 1.0
+            self.keep[j, off + a : off + b] = 0.0
+
+    def nodes(self, x: np.ndarray, count: np.ndarray) -> np.ndarray:
+        """The node that transmits from each state: try-once-discard the largest error
+        (ties: the lowest index), a cyclic order the next after ``count`` transmissions."""
+        if self.tod:
+            return ((x * x) @ self.sq).argmax(axis=1)
+        return count % self.ell
+
+    def jump(self, x: np.ndarray, count: np.ndarray) -> np.ndarray:
+        """The states after one transmission; advances ``count`` (cyclic orders only)."""
+        node = self.nodes(x, count)
+        if not self.tod:
+            count += 1
+        return x * self.keep[node]
+
+
+@dataclass
+class _Schedule:
+    """The periodic schedule of one (h_s, h_f) for try-once-discard (see :func:`growth`)."""
+
+    h_s: float
+    h_f: float
+    freq: str  # the more frequent channel
+    n: int  # its transmissions per transmission of the other
+    h: float  # its period
+    periods: int  # base periods iterated from each initial state
+    flows: np.ndarray  # (3, dim, dim): e_a^T, e_b^T, e_full^T (states are rows)
+    block: np.ndarray | None  # cyclic frequent channel: (ell, dim, dim), see _iterate
+
+
+def _schedule(
+    s: PlainSystem,
+    h_s: float,
+    h_f: float,
+    kinds: dict[str, str],
+    phase: float,
+    periods: int,
+    budget: int,
+    expm_of: dict[float, np.ndarray],
+) -> _Schedule | None:
+    """The schedule of (h_s, h_f), or None when one period alone exceeds the budget."""
+    hs, hf, freq, n = _base(h_s, h_f)
+    h = hf if freq == "fast" else hs
+    tod_freq = kinds[freq] == "tod"
+    if tod_freq and n > budget:
+        return None
+    f = s.flow_matrix()
+
+    def flow(t: float) -> np.ndarray:
+        # the same interval recurs (phase 1/2, a row or column of a grid): one expm each
+        if t not in expm_of:
+            expm_of[t] = expm(f * t)
+        return expm_of[t]
+
+    e_full, e_a, e_b = flow(h), flow(phase * h), flow((1.0 - phase) * h)
+    block = None
+    if not tod_freq:
+        cycle = [s.reset(freq, k) @ e_full for k in range(len(_rows(s, freq)))]
+        block = np.array([_run(cycle, k, n - 1).T for k in range(len(cycle))])
+    return _Schedule(
+        hs, hf, freq, n, h, max(2, min(periods, budget // n)) if tod_freq else periods,
+        np.array([e_a.T, e_b.T, e_full.T]), block,
+    )  # fmt: skip
+
+
+def _rows(s: PlainSystem, ch: str) -> tuple[tuple[int, int], ...]:
+    return s.slow_rows if ch == "slow" else s.fast_rows
 
 
 def growth(
@@ -195,76 +278,201 @@ def growth(
         Try-once-discard only: base periods iterated (at most ``budget`` transmissions
         per initial state), random initial states, their seed.
     """
+    return growths(s, [(h_s, h_f)], protocol, phase, periods, starts, seed, budget)[0]
+
+
+def growths(
+    s: PlainSystem,
+    pairs: list[tuple[float, float]],
+    protocol: tuple[str, str] = ("round_robin", "round_robin"),
+    phase: float = 0.5,
+    periods: int = 40,
+    starts: int = 4,
+    seed: int = 0,
+    budget: int = 20000,
+) -> list[Periodic]:
+    """:func:`growth` of each (h_s, h_f) of ``pairs``; try-once-discard iterates them side
+    by side (the same computation as one at a time, to rounding)."""
     with np.errstate(over="ignore", invalid="ignore"):
         # an unstable schedule overflows: that is an answer (rho = inf), not a warning
-        return _growth(s, h_s, h_f, protocol, phase, periods, starts, seed, budget)
+        if "tod" not in protocol:
+            return [_exact(s, h_s, h_f, phase) for h_s, h_f in pairs]
+        return _tod_growths(s, pairs, protocol, phase, periods, starts, seed, budget)
 
 
-def _growth(
+def _exact(s: PlainSystem, h_s: float, h_f: float, phase: float) -> Periodic:
+    """Spectral radius of the monodromy (theory.md A17)."""
+    phi, period, hs, hf = monodromy(s, h_s, h_f, phase)
+    if not np.all(np.isfinite(phi)):
+        return Periodic(hs, hf, math.inf, math.inf, True)
+    rho = float(np.max(np.abs(np.linalg.eigvals(phi))))
+    g = math.log(rho) / period if rho > 0.0 else -math.inf
+    return Periodic(hs, hf, rho, g, True)
+
+
+def _tod_growths(
     s: PlainSystem,
-    h_s: float,
-    h_f: float,
+    pairs: list[tuple[float, float]],
     protocol: tuple[str, str],
     phase: float,
     periods: int,
     starts: int,
     seed: int,
     budget: int,
-) -> Periodic:
-    if "tod" not in protocol:
-        phi, period, hs, hf = monodromy(s, h_s, h_f, phase)
-        if not np.all(np.isfinite(phi)):
-            return Periodic(hs, hf, math.inf, math.inf, True)
-        rho = float(np.max(np.abs(np.linalg.eigvals(phi))))
-        g = math.log(rho) / period if rho > 0.0 else -math.inf
-        return Periodic(hs, hf, rho, g, True)
-    hs, hf, freq, n = _base(h_s, h_f)
-    rare = "slow" if freq == "fast" else "fast"
-    h = hf if freq == "fast" else hs
-    f = s.flow_matrix()
-    e_full, e_a, e_b = expm(f * h), expm(f * (phase * h)), expm(f * ((1.0 - phase) * h))
-    rows = {"slow": s.slow_rows, "fast": s.fast_rows}
-    offs = {"slow": (s.n, s.n + s.k_s), "fast": (s.n + s.k_s, s.n + s.k_s + s.k_f)}
+) -> list[Periodic]:
+    """Largest growth rate of |x| over ``starts`` random initial states (theory.md A17).
+
+    For each pair, start k begins where start k - 1 left every cyclic order (as if run
+    one after the other), which depends on whether an earlier start stopped early (an
+    overflow). The starts of all pairs run side by side assuming none stops early; the
+    rows whose cyclic positions that assumption got wrong are run again until none is.
+    """
     kinds = {"slow": protocol[0], "fast": protocol[1]}
-    counters = {"slow": 0, "fast": 0}
-    resets = {(ch, j): s.reset(ch, j) for ch in rows for j in range(len(rows[ch]))}
-
-    def jump(ch: str, x: np.ndarray) -> np.ndarray:
-        a, b = offs[ch]
-        if kinds[ch] == "tod":
-            j = _tod_node(x[a:b], rows[ch])
-        else:
-            j = counters[ch] % len(rows[ch])
-        counters[ch] += 1
-        return resets[(ch, j)] @ x
-
-    cycle = [resets[(freq, k)] @ e_full for k in range(len(rows[freq]))]
-    tod_freq = kinds[freq] == "tod"
-    if tod_freq and n > budget:
-        # one period alone exceeds the budget: not evaluated (callers treat NaN as unknown)
-        return Periodic(hs, hf, math.nan, math.nan, False)
+    chans = {ch: _Channel(s, ch, kinds[ch]) for ch in ("slow", "fast")}
+    expm_of: dict[float, np.ndarray] = {}
+    scheds = [_schedule(s, h_s, h_f, kinds, phase, periods, budget, expm_of)
+              for h_s, h_f in pairs]  # fmt: skip
     rng = np.random.default_rng(seed)
     dim = s.n + s.k_s + s.k_f
-    periods = max(2, min(periods, budget // n)) if tod_freq else periods
-    worst = -math.inf
-    for _ in range(starts):
+    x0 = np.zeros((starts, dim))
+    for k in range(starts):  # the same initial states for every pair
         x = rng.standard_normal(dim)
-        x /= np.linalg.norm(x)
-        log_norm = 0.0
-        for _m in range(periods):
-            x = jump(freq, e_b @ jump(rare, e_a @ x))
-            if tod_freq:
-                for _k in range(n - 1):
-                    x = jump(freq, e_full @ x)
-            else:  # a cyclic frequent channel between two state-dependent rare jumps
-                x = _run(cycle, counters[freq], n - 1) @ x
-                counters[freq] += n - 1
-            nrm = float(np.linalg.norm(x))
-            if not (math.isfinite(nrm) and nrm > 0.0):
-                log_norm = math.inf if not math.isfinite(nrm) else -math.inf
+        x0[k] = x / np.linalg.norm(x)
+    log_norm = np.full((len(pairs), starts), -math.inf)
+    for freq in ("slow", "fast"):
+        group = [g for g, sc in enumerate(scheds) if sc is not None and sc.freq == freq]
+        if not group or starts == 0:
+            continue
+        rare = "fast" if freq == "slow" else "slow"
+        gs = [scheds[g] for g in group]
+        assert all(sc is not None for sc in gs)
+        per = {rare: np.ones(len(gs), dtype=np.int64),
+               freq: np.array([sc.n for sc in gs], dtype=np.int64)}  # fmt: skip
+        cyclic = [ch for ch in (rare, freq) if not chans[ch].tod and chans[ch].ell > 1]
+        done = np.array([[sc.periods] * starts for sc in gs], dtype=np.int64)  # type: ignore[union-attr]
+        used: dict[str, np.ndarray] | None = None
+        out = np.zeros((len(gs), starts))
+        while True:
+            before = np.cumsum(done, axis=1) - done  # periods run by the earlier starts
+            offs = {ch: before * per[ch][:, None] for ch in (rare, freq)}
+            if used is None:
+                redo = np.ones(done.shape, dtype=bool)
+            else:
+                redo = np.zeros(done.shape, dtype=bool)
+                for ch in cyclic:
+                    redo |= offs[ch] % chans[ch].ell != used[ch] % chans[ch].ell
+                if not redo.any():
+                    break
+            gi, ki = np.nonzero(redo)
+            ln, dn = _iterate(chans[freq], chans[rare], [gs[g] for g in gi], x0[ki],  # type: ignore[misc]
+                              offs[rare][gi, ki], offs[freq][gi, ki])  # fmt: skip
+            out[gi, ki], done[gi, ki] = ln, dn
+            used = offs
+            if not cyclic:
                 break
-            log_norm += math.log(nrm)
-            x /= nrm
-        worst = max(worst, log_norm / (periods * n * h))
-    rho = math.exp(worst * n * h) if math.isfinite(worst) else (math.inf if worst > 0 else 0.0)
-    return Periodic(hs, hf, rho, worst, False)
+        log_norm[group] = out
+    result = []
+    for g, sc in enumerate(scheds):
+        if sc is None:
+            # one period alone exceeds the budget: not evaluated (callers treat NaN as unknown)
+            hs, hf, _, _ = _base(*pairs[g])
+            result.append(Periodic(hs, hf, math.nan, math.nan, False))
+            continue
+        t = sc.periods * sc.n * sc.h
+        worst = float(np.max(log_norm[g] / t, initial=-math.inf))
+        rho = math.exp(worst * sc.n * sc.h) if math.isfinite(worst) else (
+            math.inf if worst > 0 else 0.0)  # fmt: skip
+        result.append(Periodic(sc.h_s, sc.h_f, rho, worst, False))
+    return result
+
+
+def _iterate(
+    cf: _Channel,
+    cr: _Channel,
+    rows: list[_Schedule],
+    x0: np.ndarray,
+    count_r: np.ndarray,
+    count_f: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(sum of ln|x| at the ends of the periods, periods run) from each row of ``x0`` under
+    the schedule of the same row of ``rows`` (all with the frequent channel ``cf``).
+
+    A period: e_a and a transmission of ``cr``; e_b and one of ``cf``; then n - 1 times
+    e_full and one of ``cf`` (a cyclic ``cf``: their product ``block``, one event); then
+    |x| is logged and x normalised. A state whose norm overflows or vanishes stops at
+    the end of that period, its sum then +inf or -inf. The rows advance one event at a
+    time together; ``count_r``, ``count_f``: transmissions before, for cyclic orders.
+    """
+    x = x0.copy()
+    count_r, count_f = count_r.copy(), count_f.copy()
+    ids = np.arange(len(rows))
+    length = np.array([sc.n + 1 if cf.tod else 3 for sc in rows], dtype=np.int64)
+    stop_at = length * np.array([sc.periods for sc in rows], dtype=np.int64)
+    n_minus = np.array([sc.n - 1 for sc in rows], dtype=np.int64)
+    flows = np.array([sc.flows for sc in rows])  # (rows, 3, dim, dim)
+    blocks = None if cf.tod else np.array([sc.block for sc in rows])
+    log_norm = np.zeros(len(rows))
+    done = np.zeros(len(rows), dtype=np.int64)
+    # one schedule for every row (one pair): its matrices multiply all states at once
+    shared = all(sc is rows[0] for sc in rows)
+
+    def apply(m: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return x @ m[0] if shared else np.matmul(x[:, None, :], m)[:, 0, :]
+
+    t = 0
+    period = int(length[0]) if np.all(length == length[0]) else 0  # 0: lengths differ
+    while len(ids):
+        if period:
+            p = t % period
+            if p == 0:
+                x = cr.jump(apply(flows[:, 0], x), count_r)
+            elif p == 1:
+                x = cf.jump(apply(flows[:, 1], x), count_f)
+            elif blocks is None:
+                x = cf.jump(apply(flows[:, 2], x), count_f)
+            else:
+                pick = blocks[np.arange(len(x)), count_f % cf.ell]
+                x = np.matmul(x[:, None, :], pick)[:, 0, :]
+                count_f += n_minus
+            ends = np.arange(len(x)) if p == period - 1 else None
+        else:  # try-once-discard on the frequent channel: lengths differ only then
+            pos = t % length
+            y = apply(flows[:, 2], x)
+            first, second = np.flatnonzero(pos == 0), np.flatnonzero(pos == 1)
+            if len(first):
+                y[first] = apply(flows[first, 0], x[first])
+            if len(second):
+                y[second] = apply(flows[second, 1], x[second])
+            keep = cf.keep[cf.nodes(y, count_f)]
+            if len(first):
+                keep[first] = cr.keep[cr.nodes(y[first], count_r[first])]
+                count_r[first] += 1
+            x = y * keep
+            ends = np.flatnonzero(pos == length - 1)
+        t += 1
+        if ends is None or not len(ends):
+            continue
+        xe = x[ends]
+        nrm = np.sqrt(np.einsum("si,si->s", xe, xe))
+        ok = np.isfinite(nrm) & (nrm > 0.0)
+        done[ids[ends]] += 1
+        log_norm[ids[ends[ok]]] += np.log(nrm[ok])
+        log_norm[ids[ends[~ok]]] = np.where(np.isfinite(nrm[~ok]), -math.inf, math.inf)
+        x[ends[ok]] = xe[ok] / nrm[ok, None]
+        retire = t >= stop_at
+        retire[ends[~ok]] = True
+        if retire.any():
+            live = ~retire
+            ids, x, length, stop_at, n_minus = (
+                ids[live],
+                x[live],
+                length[live],
+                stop_at[live],
+                n_minus[live],
+            )
+            count_r, count_f, flows = count_r[live], count_f[live], flows[live]
+            if blocks is not None:
+                blocks = blocks[live]
+            if len(ids) and not period and np.all(length == length[0]):
+                period = int(length[0])
+    return log_norm, done
