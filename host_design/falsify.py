@@ -117,9 +117,18 @@ def _phi(L: float, gamma: float, eta: float, lam: float, t_end: float) -> Callab
 
     sol = solve_ivp(rhs, (0.0, t_end), [1.0 / lam], rtol=1e-12, atol=1e-14, dense_output=True)
     dense = sol.sol
+    # the simulations evaluate phi only at whole numbers of ticks up to the MATI, the same
+    # few hundred clock values over and over; the dense output is the costly part of U
+    memo: dict[float, float] = {}
 
     def phi(t: float) -> float:
-        return float(dense(min(max(t, 0.0), t_end))[0])
+        t = min(max(t, 0.0), t_end)
+        hit = memo.get(t)
+        if hit is None:
+            hit = float(dense(t)[0])
+            if len(memo) < 1 << 16:
+                memo[t] = hit
+        return hit
 
     return phi
 
