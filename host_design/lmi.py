@@ -21,7 +21,7 @@ that fails re-verification raises CertificateError; it is never returned.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cvxpy as cp
 import numpy as np
@@ -34,6 +34,8 @@ P_MIN = 1e-6  # P >= P_MIN I
 SOLVERS = ("CLARABEL", "SCS")  # tried in order; SCS is the fallback
 MARGINS = (1e-7, 1e-5, 1e-3)  # strictness margins tried in turn, relative to the LMI's scale
 VERIFY_RTOL = 1e-9  # re-verification: lambda_max(LMI) <= VERIFY_RTOL * max(1, |LMI|)
+
+_scs_solves = 0  # SCS calls so far (Condition.solve keeps no result SCS had a part in)
 
 
 @dataclass
@@ -51,8 +53,11 @@ class LMIResult:
 
 def _solve(prob: cp.Problem, condition: str) -> str:
     """Solve with Clarabel, fall back to SCS; return the solver name or raise."""
+    global _scs_solves
     last = ""
     for solver in SOLVERS:
+        if solver == "SCS":
+            _scs_solves += 1
         try:
             # "inaccurate" results are accepted only because every result is
             # re-verified afterwards; cvxpy's warning about them is noise here.
@@ -178,9 +183,16 @@ class Condition:
             base2 = base1
             second = cp.Minimize(cp.trace(P))
         self.stage2 = cp.Problem(second, [*base2, self.g <= self.gcap])
+        self._solved: dict[tuple[object, ...], LMIResult] = {}
 
     def solve(self, A: np.ndarray, B: np.ndarray, AH: np.ndarray, a_rho: float) -> LMIResult:
         """Solve and certify; retry with a wider strictness margin if needed.
+
+        A search meets the same data many times (Condition 1 does not depend on the
+        slow gains at all); a result Clarabel alone produced is kept and returned again
+        for the same data, since an interior-point solve of the same data gives the same
+        result. SCS warm-starts from its previous solution, so a result it had a part in
+        is recomputed each time, as is a failure.
 
         An interior-point result (Clarabel) certifies at the smallest margin. A
         first-order result (the SCS fallback) is accurate only to about 1e-4, and
@@ -188,14 +200,23 @@ class Condition:
         margin keeps the LMI strict enough for the re-verification in numpy to
         pass. The re-verification stays the only judge: the last failure is raised.
         """
+        key = (*((m.shape, m.dtype.str, m.tobytes()) for m in (A, B, AH)), float(a_rho))
+        hit = self._solved.get(key)
+        if hit is not None:
+            return replace(hit, P=hit.P.copy())
+        scs_before = _scs_solves
         q = AH.T @ AH
         scale = 1.0 + float(np.linalg.norm(q, 2)) + a_rho
         for rel in MARGINS:
             try:
-                return self._solve_at(A, B, AH, a_rho, q, rel * scale)
+                out = self._solve_at(A, B, AH, a_rho, q, rel * scale)
             except CertificateError:
                 if rel == MARGINS[-1]:
                     raise
+                continue
+            if _scs_solves == scs_before:
+                self._solved[key] = replace(out, P=out.P.copy())
+            return out
         raise AssertionError("unreachable")  # MARGINS is non-empty
 
     def _solve_at(
