@@ -95,7 +95,9 @@ def monodromy(
     rows = {"slow": s.slow_rows, "fast": s.fast_rows}
     f = s.flow_matrix()
     e_full = expm(f * h)
-    e_a, e_b = expm(f * (phase * h)), expm(f * ((1.0 - phase) * h))
+    t_a, t_b = phase * h, (1.0 - phase) * h
+    e_a = expm(f * t_a)
+    e_b = e_a if t_b == t_a else expm(f * t_b)  # phase 1/2: the same matrix
     cycle = [s.reset(freq, k) @ e_full for k in range(len(rows[freq]))]
     ell_r, ell_q = len(rows[rare]), len(rows[freq])
     phi = np.eye(s.n + s.k_s + s.k_f)
