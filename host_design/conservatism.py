@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from collections.abc import Generator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_design.falsify import Falsification, falsify
-from host_design.monodromy import Periodic, growth, growths
+from host_design.monodromy import growths
 from host_design.plain import PlainSystem, plain_system
 
 if TYPE_CHECKING:
@@ -36,6 +37,7 @@ EDGE_RTOL = 0.01  # boundary periods located to 1 %
 H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
 GROWTH_STARTS = 2  # try-once-discard: random initial states per grid point
+SCAN_AHEAD = (4, 3)  # try-once-discard edge scans: doublings, bisection levels per batch
 FIGURE_NAME = "conservatism.png"  # what the design tool writes into --out
 DESIGN_POINTS = 12  # grid points per axis for a design (multinode: about 2 s)
 FALSIFY_STEPS = 300  # transmissions per attacked sequence for a design
@@ -90,43 +92,114 @@ class Conservatism:
     edges: tuple[Edge, ...]
 
 
-def _growth(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> Periodic:
-    return growth(s, hs, hf, kinds, starts=GROWTH_STARTS, budget=TOD_BUDGET)
+Pair = tuple[float, float]
+Scan = Generator[list[Pair], dict[Pair, float], tuple[float, bool]]
 
 
-def _stable(s: PlainSystem, kinds: tuple[str, str], hs: float, hf: float) -> bool:
-    return _growth(s, kinds, hs, hf).stable
+def _scan(start: float, other: float, slow: bool, doublings: int, levels: int) -> Scan:
+    """Scan one axis of a box's edge: returns (largest converging period above ``start``,
+    whether the scan stayed open), the other channel's period fixed at ``other``.
 
+    A generator: it yields the (h_s, h_f) it needs next and is sent their growth rates.
+    Upwards from ``start`` the period doubles until periodic sampling stops converging,
+    then bisection (geometric) locates the edge to EDGE_RTOL. It asks for ``doublings``
+    doublings at once, and for every midpoint of the next ``levels`` bisection steps:
+    with more than one, more periods than the scan uses, but in one batch (see
+    :func:`_run_scans`). The periods it uses, and what it does with them, do not depend
+    on how far ahead it asks.
+    """
 
-def _limit(
-    s: PlainSystem, kinds: tuple[str, str], start: float, other: float, slow: bool
-) -> tuple[float, bool]:
-    """(largest converging period above ``start`` on one axis, whether the scan stayed open)."""
-
-    def g(h: float) -> float:
-        return (_growth(s, kinds, h, other) if slow else _growth(s, kinds, other, h)).growth
+    def at(h: float) -> Pair:
+        return (h, other) if slow else (other, h)
 
     lo, hi = start, min(start * 2.0, H_MAX)
-    while True:
-        v = g(hi)
-        if math.isnan(v):
-            return lo, True
-        if not v < 0.0:
-            break
-        lo = hi
-        if hi >= H_MAX:
-            return lo, True
-        hi = min(hi * 2.0, H_MAX)
+    rising = True
+    while rising:
+        ahead = [hi]
+        while len(ahead) < doublings and ahead[-1] < H_MAX:
+            ahead.append(min(ahead[-1] * 2.0, H_MAX))
+        got = yield [at(h) for h in ahead]
+        for h in ahead:  # hi == h
+            v = got[at(h)]
+            if math.isnan(v):
+                return lo, True
+            if not v < 0.0:
+                rising = False
+                break
+            lo = h
+            if h >= H_MAX:
+                return lo, True
+            hi = min(h * 2.0, H_MAX)
     while hi / lo > 1.0 + EDGE_RTOL:
-        mid = math.sqrt(lo * hi)
-        v = g(mid)
-        if math.isnan(v):
-            return lo, True
-        if v < 0.0:
-            lo = mid
-        else:
-            hi = mid
+        got = yield [at(m) for m in _midpoints(lo, hi, levels)]
+        for _ in range(levels):
+            if not hi / lo > 1.0 + EDGE_RTOL:
+                break
+            mid = math.sqrt(lo * hi)
+            v = got[at(mid)]
+            if math.isnan(v):
+                return lo, True
+            if v < 0.0:
+                lo = mid
+            else:
+                hi = mid
     return lo, False
+
+
+def _midpoints(lo: float, hi: float, levels: int) -> list[float]:
+    """Every midpoint the bisection of (lo, hi) can visit in its next ``levels`` steps."""
+    if not (levels and hi / lo > 1.0 + EDGE_RTOL):
+        return []
+    mid = math.sqrt(lo * hi)
+    # converging at mid, the bisection goes on in (mid, hi), otherwise in (lo, mid)
+    return [mid, *_midpoints(mid, hi, levels - 1), *_midpoints(lo, mid, levels - 1)]
+
+
+def _run_scans(
+    s: PlainSystem, kinds: tuple[str, str], scans: list[Scan]
+) -> list[tuple[float, bool]]:
+    """Drive ``scans`` side by side: each round evaluates what all of them ask for in one
+    :func:`growths` call (try-once-discard iterates a batch of periods at about the cost
+    of one)."""
+    done: dict[int, tuple[float, bool]] = {}
+    asks = {i: next(sc) for i, sc in enumerate(scans)}
+    while asks:
+        pairs = list(dict.fromkeys(p for ask in asks.values() for p in ask))
+        pers = growths(s, pairs, kinds, starts=GROWTH_STARTS, budget=TOD_BUDGET)
+        got = {p: per.growth for p, per in zip(pairs, pers, strict=True)}
+        for i in list(asks):
+            try:
+                asks[i] = scans[i].send({p: got[p] for p in asks[i]})
+            except StopIteration as stop:
+                done[i] = stop.value
+                del asks[i]
+    return [done[i] for i in range(len(scans))]
+
+
+def _edges(s: PlainSystem, kinds: tuple[str, str], boxes: list[Box]) -> list[Edge]:
+    """The edges of every box: the corner and both scans of all boxes run side by side.
+
+    Try-once-discard asks ahead (SCAN_AHEAD: a few rounds of a few dozen periods instead
+    of a few dozen rounds); the exact monodromy costs the same per period in a batch or
+    alone, so there each scan asks for one period at a time.
+    """
+    doublings, levels = SCAN_AHEAD if "tod" in kinds else (1, 1)
+    corners = [b.tau_s for b in boxes], [b.tau_f for b in boxes]
+    pers = growths(s, list(zip(*corners, strict=True)), kinds, starts=GROWTH_STARTS,
+                   budget=TOD_BUDGET)  # fmt: skip
+    stable = [per.stable for per in pers]
+    scans = []
+    for b, ok in zip(boxes, stable, strict=True):
+        if ok:
+            scans.append(_scan(b.tau_s, b.tau_f, True, doublings, levels))
+            scans.append(_scan(b.tau_f, b.tau_s, False, doublings, levels))
+    limits = iter(_run_scans(s, kinds, scans))
+    edges = []
+    for b, ok in zip(boxes, stable, strict=True):
+        hs, s_open = next(limits) if ok else (b.tau_s, False)
+        hf, f_open = next(limits) if ok else (b.tau_f, False)
+        edges.append(Edge(b, hs, hf, s_open, f_open, hs / b.tau_s, hf / b.tau_f, ok))
+    return edges
 
 
 def conservatism(
@@ -150,12 +223,7 @@ def conservatism(
     """
     if not boxes:
         raise ValueError("conservatism: no certified box to measure")
-    edges = []
-    for b in boxes:
-        corner = _stable(s, kinds, b.tau_s, b.tau_f)
-        hs, s_open = _limit(s, kinds, b.tau_s, b.tau_f, slow=True) if corner else (b.tau_s, False)
-        hf, f_open = _limit(s, kinds, b.tau_f, b.tau_s, slow=False) if corner else (b.tau_f, False)
-        edges.append(Edge(b, hs, hf, s_open, f_open, hs / b.tau_s, hf / b.tau_f, corner))
+    edges = _edges(s, kinds, boxes)
     fin_s = [e.h_s_max for e in edges]
     fin_f = [e.h_f_max for e in edges]
     lo_s, lo_f = min(b.tau_s for b in boxes) / 10.0, min(b.tau_f for b in boxes) / 10.0
