@@ -169,12 +169,13 @@ class _Sim:
 
     TICKS = 64
 
-    def __init__(self, lyap: Lyapunov, x0: np.ndarray) -> None:
+    def __init__(self, lyap: Lyapunov, x0: np.ndarray, prop: _Prop | None = None) -> None:
         self.ly = lyap
         self.s = lyap.s
         c = lyap.cert
         self.unit = min(c.tau_mati_s, c.tau_mati_f) / self.TICKS
-        self.prop = _Prop(self.s.flow_matrix(), self.unit)
+        # the same unit for every sequence attacking one certificate: ``prop`` may be shared
+        self.prop = prop if prop is not None else _Prop(self.s.flow_matrix(), self.unit)
         self.resets = {
             (ch, j): self.s.reset("slow" if ch == 0 else "fast", j)
             for ch, rows in ((0, self.s.slow_rows), (1, self.s.fast_rows))
@@ -329,10 +330,12 @@ def falsify(
         ("adversarial U", lambda: _adversary("U")),
         ("adversarial |x|", lambda: _adversary("norm")),
     ]
+    prop: _Prop | None = None
     for name, make in kinds:
         for k in range(starts):
             x0 = rng.standard_normal(dim)
-            sim = _Sim(ly, x0 / np.linalg.norm(x0))
+            sim = _Sim(ly, x0 / np.linalg.norm(x0), prop)
+            prop = sim.prop
             ex, at, ex_j, rate = _run(sim, make(), steps)
             total += steps
             worst_growth = max(worst_growth, rate)
