@@ -30,7 +30,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from host_design.direct import DirectCertificate
-from host_design.monodromy import growth
+from host_design.monodromy import growths
 from host_design.plain import PlainSystem
 from host_design.protocol import ProtocolConstants
 
@@ -117,9 +117,18 @@ def _phi(L: float, gamma: float, eta: float, lam: float, t_end: float) -> Callab
 
     sol = solve_ivp(rhs, (0.0, t_end), [1.0 / lam], rtol=1e-12, atol=1e-14, dense_output=True)
     dense = sol.sol
+    # the simulations evaluate phi only at whole numbers of ticks up to the MATI, the same
+    # few hundred clock values over and over; the dense output is the costly part of U
+    memo: dict[float, float] = {}
 
     def phi(t: float) -> float:
-        return float(dense(min(max(t, 0.0), t_end))[0])
+        t = min(max(t, 0.0), t_end)
+        hit = memo.get(t)
+        if hit is None:
+            hit = float(dense(t)[0])
+            if len(memo) < 1 << 16:
+                memo[t] = hit
+        return hit
 
     return phi
 
@@ -160,12 +169,13 @@ class _Sim:
 
     TICKS = 64
 
-    def __init__(self, lyap: Lyapunov, x0: np.ndarray) -> None:
+    def __init__(self, lyap: Lyapunov, x0: np.ndarray, prop: _Prop | None = None) -> None:
         self.ly = lyap
         self.s = lyap.s
         c = lyap.cert
         self.unit = min(c.tau_mati_s, c.tau_mati_f) / self.TICKS
-        self.prop = _Prop(self.s.flow_matrix(), self.unit)
+        # the same unit for every sequence attacking one certificate: ``prop`` may be shared
+        self.prop = prop if prop is not None else _Prop(self.s.flow_matrix(), self.unit)
         self.resets = {
             (ch, j): self.s.reset("slow" if ch == 0 else "fast", j)
             for ch, rows in ((0, self.s.slow_rows), (1, self.s.fast_rows))
@@ -320,10 +330,12 @@ def falsify(
         ("adversarial U", lambda: _adversary("U")),
         ("adversarial |x|", lambda: _adversary("norm")),
     ]
+    prop: _Prop | None = None
     for name, make in kinds:
         for k in range(starts):
             x0 = rng.standard_normal(dim)
-            sim = _Sim(ly, x0 / np.linalg.norm(x0))
+            sim = _Sim(ly, x0 / np.linalg.norm(x0), prop)
+            prop = sim.prop
             ex, at, ex_j, rate = _run(sim, make(), steps)
             total += steps
             worst_growth = max(worst_growth, rate)
@@ -331,12 +343,12 @@ def falsify(
             if ex > worst:
                 worst, where = ex, f"{name} sequence {k}, transmission {at}"
     margin = -math.inf
-    kinds_p = (prot_s.kind, prot_f.kind)
-    for hs in np.geomspace(cert.tau_mati_s / 50.0, cert.tau_mati_s, grid):
-        for hf in np.geomspace(cert.tau_mati_f / 50.0, cert.tau_mati_f, grid):
-            per = growth(s, float(hs), float(hf), kinds_p)
-            if per.h_s > cert.tau_mati_s * (1 + 1e-12) or per.h_f > cert.tau_mati_f * (1 + 1e-12):
-                continue  # rounding of the shorter period can only shorten it; never longer
-            margin = max(margin, per.growth + 0.5 * cert.rate_U)
-            worst_growth = max(worst_growth, per.growth)
+    pairs = [(float(hs), float(hf))
+             for hs in np.geomspace(cert.tau_mati_s / 50.0, cert.tau_mati_s, grid)
+             for hf in np.geomspace(cert.tau_mati_f / 50.0, cert.tau_mati_f, grid)]  # fmt: skip
+    for per in growths(s, pairs, (prot_s.kind, prot_f.kind)):
+        if per.h_s > cert.tau_mati_s * (1 + 1e-12) or per.h_f > cert.tau_mati_f * (1 + 1e-12):
+            continue  # rounding of the shorter period can only shorten it; never longer
+        margin = max(margin, per.growth + 0.5 * cert.rate_U)
+        worst_growth = max(worst_growth, per.growth)
     return Falsification(worst, worst_j, margin, worst_growth, total, where)
