@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from host_design.falsify import Falsification, falsify
+from host_design.limits import TAU_LIMIT_S
 from host_design.monodromy import growths
 from host_design.plain import PlainSystem, plain_system
 
@@ -34,7 +35,7 @@ if TYPE_CHECKING:
     from host_design.protocol import ProtocolConstants
 
 EDGE_RTOL = 0.01  # boundary periods located to 1 %
-H_MAX = 4000.0  # s: scan no period beyond the firmware's 32-bit microsecond clock
+H_MAX = TAU_LIMIT_S  # s: scan no period beyond what the firmware's clock holds
 TOD_BUDGET = 4000  # try-once-discard: transmissions per initial state and grid point
 GROWTH_STARTS = 2  # try-once-discard: random initial states per grid point
 SCAN_AHEAD = (4, 3)  # try-once-discard edge scans: doublings, bisection levels per batch

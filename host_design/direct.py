@@ -31,6 +31,7 @@ import cvxpy as cp
 import numpy as np
 
 from host_design.errors import CertificateError, DesignError, InfeasibleError, SolverError
+from host_design.limits import TAU_LIMIT_S
 from host_design.matrices import norm2, quasi_steady
 from host_design.plain import PlainSystem, plain_system
 from host_design.plant import Plant
@@ -47,7 +48,7 @@ ALPHA_FRAC = 0.5  # decay alpha of V = zeta' P zeta: this fraction of the larges
 LAMBDA_STAR_FRACS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 SIGMA_TOL = 1e-6  # closed-form correction a solver result may need before it counts as inaccurate
 STRICT = (1e-9, 1e-7, 1e-5)  # stage-3 strictness margins tried in turn (relative to the LMI)
-TAU_MAX = 4000.0  # s: no MATI beyond the firmware's 32-bit microsecond clock is certified
+TAU_MAX = TAU_LIMIT_S  # s: no MATI beyond what the firmware's clock holds is certified
 VERIFY_RTOL = 1e-9  # lambda_max(block matrix) <= VERIFY_RTOL * max(1, |block matrix|)
 T_RTOL = 1e-2  # bisections on the MATI factor t and on alpha stop at this relative width
 # Clarabel only: a first-order solver (SCS) is accurate to about 1e-4, which the closed-form

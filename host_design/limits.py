@@ -20,6 +20,16 @@ from host_design.errors import DesignError
 
 SPO_H = Path(__file__).resolve().parents[1] / "firmware" / "include" / "spo" / "spo.h"
 
+# The firmware's clock: microseconds in a wrapping uint32_t (spo.h), so a node's age
+# and every interval the configuration holds in microseconds must fit in CLOCK_US_MAX.
+CLOCK_US_MAX = 2**32 - 1
+# The longest interval the design tool accepts, certifies or scans (MATIs, the
+# conservatism scan), seconds: a round figure below CLOCK_US_MAX us (4294.97 s), so
+# that every certified interval, in microseconds, fits the firmware's counters. (The
+# harness's run-length limit, kMaxTimeS in harness/src/common.hpp, is another limit:
+# how long a simulated run may last, across any number of timer wraps.)
+TAU_LIMIT_S = 4000.0
+
 # macro name in spo.h -> field of FirmwareLimits
 MACROS = {
     "SPO_MAX_NX": "max_nx",

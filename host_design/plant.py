@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from host_design.errors import PlantFileError
-from host_design.limits import read_limits
+from host_design.limits import TAU_LIMIT_S, read_limits
 from host_design.numerics import named, strict
 from host_design.plant_file import read_plant_file
 
@@ -270,7 +270,7 @@ class Options:
                     "design.required_mati", "must be two numbers [tau_mati_s, tau_mati_f]"
                 )
             pair = tuple(
-                _bounded(v, "design.required_mati", lo=0.0, hi=4000.0, hi_open=False)
+                _bounded(v, "design.required_mati", lo=0.0, hi=TAU_LIMIT_S, hi_open=False)
                 for v in req  # type: ignore[union-attr]
             )
             put("required_mati", (pair[0], pair[1]))
@@ -915,7 +915,7 @@ def parse_plant(doc: Mapping[str, Any], default_name: str = "plant") -> Plant:
     if "tau_mati_s" not in tt:
         raise PlantFileError("timing.tau_mati_s", "missing (requested slow MATI, seconds)")
     # microseconds, uint32 in the firmware: 1 us .. 4000 s
-    tau_s = _bounded(tt["tau_mati_s"], "timing.tau_mati_s", lo=1e-6, lo_open=False, hi=4000.0)
+    tau_s = _bounded(tt["tau_mati_s"], "timing.tau_mati_s", lo=1e-6, lo_open=False, hi=TAU_LIMIT_S)
     tau_mi = _number(tt, "tau_miati_s", "timing.tau_miati_s", default=tau_s, lo=1e-6, lo_open=False)
     assert tau_mi is not None
     if tau_mi > tau_s:

@@ -36,6 +36,7 @@ from host_design.codegen import (
 )
 from host_design.direct import DirectCertificate
 from host_design.errors import DesignError, NumericalError, PlantFileError
+from host_design.limits import CLOCK_US_MAX
 from host_design.lmi import LMIResult
 from host_design.matrices import ErrorMatrices
 from host_design.plant import FIRMWARE, Plant
@@ -48,7 +49,6 @@ if TYPE_CHECKING:
     from host_design.design import DesignPoint
     from host_design.paper import PaperComparison
 
-UINT32_MAX = 2**32 - 1  # the firmware counts microseconds in uint32_t
 # The methods whose certificates a design carries (design.json ``certificates``):
 # the direct certificate at the reference / required MATI pair and at its largest MATIs
 # (docs/theory.md A12-A14), the repaired singular-perturbation chain (A15) and the
@@ -391,10 +391,10 @@ def firmware_timing(
             raise DesignError(
                 f"{what} is below the firmware's 1 us timer resolution (raise epsilon or the MATI)"
             )
-        if us > UINT32_MAX:
+        if us > CLOCK_US_MAX:
             raise DesignError(
                 f"timing.{key} = {value:.6g} s exceeds the firmware's uint32 microsecond "
-                f"counter ({UINT32_MAX} us)"
+                f"counter ({CLOCK_US_MAX} us)"
             )
         mati.append(us)
     if step_us is not None:
