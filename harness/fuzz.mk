@@ -52,21 +52,32 @@ $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS)
 	@mkdir -p $$(@D)
 	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(FUZZ_COMMON_$(1)) \
-    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9)
+    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9) \
+    $(FUZZ_LINKED_$(1))
 	$(Q)$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef
 
-# The objects every fuzz binary links besides its design's. libFuzzer builds
-# instrument all of them. The replay build (in make test) instruments the
-# datagram path (the observer role, the LCM decoding, the firmware binding and
-# library, the design loader) and links the rest (plant simulation, scenario,
-# records, network) from the harness's own build, which they never reach
-# from the fuzz target: ASan and UBSan check what is instrumented, and the
-# harness sources compile once instead of twice.
-FUZZ_SANITIZED_replay   := roles lcm_io errors
-FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay))) \
-                           $(addprefix $(OBJ)/common/,$(addsuffix .o,$(filter-out main $(FUZZ_SANITIZED_replay),$(COMMON_SRCS))))
-FUZZ_COMMON_libfuzzer   := $(addprefix $(FUZZ_DIR)/libfuzzer/common/,$(addsuffix .o,$(filter-out main,$(COMMON_SRCS))))
+# The objects every fuzz binary links besides its design's: every harness
+# source but main (the fuzz target has its own). libFuzzer builds instrument
+# all of them.
+# The replay build (in make test) instruments the datagram path (the
+# observer role, the LCM decoding, the firmware binding and library, the
+# design loader) and links the rest (plant and monitor roles, plant
+# simulation, scenario, records, network) from the harness's own build,
+# which they never reach from the fuzz target: ASan and UBSan check what is
+# instrumented, and the harness sources compile once instead of twice. Those
+# objects (FUZZ_LINKED) come last on the link line: of an inline function
+# that an instrumented and a plain object both carry the linker keeps the
+# first, and the instrumented code must get its own (Eigen's allocation
+# differs: under ASan it aligns by hand, otherwise it relies on malloc's
+# alignment, so a matrix allocated by one copy and freed by the other
+# corrupts the heap).
+FUZZ_SRCS               := $(filter-out main,$(COMMON_SRCS))
+FUZZ_SANITIZED_replay   := role_observer lcm_io errors
+FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay)))
+FUZZ_LINKED_replay      := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(filter-out $(FUZZ_SANITIZED_replay),$(FUZZ_SRCS))))
+FUZZ_COMMON_libfuzzer   := $(addprefix $(FUZZ_DIR)/libfuzzer/common/,$(addsuffix .o,$(FUZZ_SRCS)))
+FUZZ_LINKED_libfuzzer   :=
 
 # The plain driver (in make test).
 $(FUZZ_DIR)/replay/replay_main.o: $(HARNESS_DIR)/src/fuzz/replay_main.cpp

@@ -13,8 +13,12 @@
 // (deterministic runs on memq://, live runs on udpm://, each message
 // encoded and decoded), or by direct calls (decimated and summary records:
 // the same plant, network, firmware and monitor code without encoding).
+//
+// One source per role: role_plant.cpp (with the links), role_observer.cpp,
+// role_monitor.cpp.
 #pragma once
 
+#include <cmath>
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -42,6 +46,15 @@ inline const char *kChTruth = "SPO_TRUTH";
 inline const char *kChEstimate = "SPO_ESTIMATE";
 inline const char *kChError = "SPO_ERROR";
 inline const char *kChRun = "SPO_RUN";
+
+// The observer's divergence check and the monitor's (a non-finite estimate
+// is not recorded).
+inline bool all_finite(const std::vector<double> &v) {
+    for (double x : v) {
+        if (!std::isfinite(x)) return false;
+    }
+    return true;
+}
 
 struct RunInfo {
     std::string scenario, case_name, slug, scenario_file, design_name, design_sha256, build, mode, record_mode;
