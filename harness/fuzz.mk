@@ -58,8 +58,8 @@ $(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(FUZZ_COMMON_$(1)) \
 endef
 
 # The objects every fuzz binary links besides its design's: every harness
-# source but main (the fuzz target has its own). libFuzzer builds instrument
-# all of them.
+# source but the command line and the commands (the fuzz target has its own
+# main and calls none of them). libFuzzer builds instrument all of them.
 # The replay build (in make test) instruments the datagram path (the
 # observer role, the LCM decoding, the firmware binding and library, the
 # design loader) and links the rest (plant and monitor roles, plant
@@ -72,7 +72,7 @@ endef
 # differs: under ASan it aligns by hand, otherwise it relies on malloc's
 # alignment, so a matrix allocated by one copy and freed by the other
 # corrupts the heap).
-FUZZ_SRCS               := $(filter-out main,$(COMMON_SRCS))
+FUZZ_SRCS               := $(filter-out main cli cmd_%,$(COMMON_SRCS))
 FUZZ_SANITIZED_replay   := role_observer lcm_io errors
 FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay)))
 FUZZ_LINKED_replay      := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(filter-out $(FUZZ_SANITIZED_replay),$(FUZZ_SRCS))))

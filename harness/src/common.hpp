@@ -32,6 +32,10 @@ inline int64_t s_to_us(double s) { return static_cast<int64_t>(s * 1e6 + (s >= 0
 // from the int64 limit.
 constexpr double kMaxTimeS = 1e9;
 
+// Largest seed (scenario and --seed): 2^53, below which every integer is
+// exact in a double (what toml++ and strtod hand over).
+constexpr double kMaxSeed = 9007199254740992.0;
+
 // The firmware's time differences are wrap-safe only below 2^31 us
 // (spo_tdiff): the observer node must be advanced at least this often, and a
 // packet stamped further from the observer's time cannot be represented.

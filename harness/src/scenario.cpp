@@ -73,8 +73,7 @@ bool get_bool(const toml::table &t, const std::string &key, const std::string &p
 uint64_t get_seed(const toml::table &t, const std::string &path, const std::string &where, uint64_t dflt) {
     if (!t.get("seed")) return dflt;
     const double seed = get_num(t, "seed", path, where);
-    // Below 2^53 every integer is exact in the double toml++ hands over.
-    if (!(seed >= 0 && seed <= 9007199254740992.0) || seed != std::floor(seed)) {
+    if (!(seed >= 0 && seed <= kMaxSeed) || seed != std::floor(seed)) {
         fail(path, "'" + where + "seed' must be an integer in [0, 2^53]");
     }
     return static_cast<uint64_t>(seed);
