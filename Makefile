@@ -16,6 +16,12 @@ include $(ROOT)/mk/quiet.mk
 
 export ROOT BUILD VENV PY V
 
+# One BLAS thread per process: make -j and pytest-xdist already run a process
+# per core, and OpenBLAS threads on top of them oversubscribe the cores (an
+# 11 x 11 matrix exponential then takes milliseconds instead of 50 us); the
+# results are the same bit for bit.
+export OPENBLAS_NUM_THREADS := 1
+
 # Debian packages the project needs to build and test; the JDK builds the
 # Java LCM types lcm-spy decodes with, libssl-dev is the harness's libcrypto
 # (SHA-256), libcli11-dev its command-line parser.

@@ -18,7 +18,7 @@ CLANG         ?= clang
 SAN           := $(DEBUG) -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
 # The replay build (in make test) at -O0: it compiles four times faster and
 # runs only a few thousand inputs; libFuzzer at -O1.
-SAN_replay    := -O0 $(SAN)
+SAN_replay    := -O0 $(SAN) -DEIGEN_MALLOC_ALREADY_ALIGNED=1
 SAN_libfuzzer := -O1 $(SAN)
 FUZZ_CXXFLAGS := -std=c++17 -Wall -Wextra -Wpedantic -Wshadow -Werror
 
@@ -66,12 +66,13 @@ endef
 # simulation, scenario, records, network) from the harness's own build,
 # which they never reach from the fuzz target: ASan and UBSan check what is
 # instrumented, and the harness sources compile once instead of twice. Those
-# objects (FUZZ_LINKED) come last on the link line: of an inline function
-# that an instrumented and a plain object both carry the linker keeps the
-# first, and the instrumented code must get its own (Eigen's allocation
-# differs: under ASan it aligns by hand, otherwise it relies on malloc's
-# alignment, so a matrix allocated by one copy and freed by the other
-# corrupts the heap).
+# objects (FUZZ_LINKED) come last on the link line, so that of an inline
+# function both carry the linker keeps the instrumented copy. Inline code
+# must also agree on Eigen's allocation, which by default differs under ASan
+# (aligned by hand) from the plain build (malloc's own 16-byte alignment): a
+# matrix allocated by one and freed by the other corrupts the heap. The
+# replay build therefore sets EIGEN_MALLOC_ALREADY_ALIGNED=1 as the plain
+# build has it (ASan's malloc on x86-64 aligns to 16 bytes as glibc's does).
 FUZZ_SRCS               := $(filter-out main cli cmd_%,$(COMMON_SRCS))
 FUZZ_SANITIZED_replay   := role_observer lcm_io errors
 FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay)))
