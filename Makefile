@@ -22,7 +22,7 @@ export ROOT BUILD VENV PY V
 APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 libnewlib-arm-none-eabi libglib2.0-0 python3 python3-venv iproute2 \
                 nlohmann-json3-dev libtomlplusplus-dev libssl-dev libcli11-dev \
-                default-jdk-headless
+                default-jdk-headless qemu-system-arm
 
 # pytest: the slowest tests named at the end of every run, and the workers
 # of pytest-xdist (one per job).
