@@ -33,6 +33,7 @@ $(SPO_LIB_Q): $(HOST_DIR)/spo_q.o
 include $(SPO_DIR)/cross.mk
 include $(SPO_DIR)/bench.mk
 include $(SPO_DIR)/fuzz.mk
+include $(SPO_DIR)/targets/targets.mk
 
 clean:
 	rm -rf $(BUILD)/firmware

@@ -21,8 +21,13 @@ static inline spo_acc_t spo_s_acc_add(spo_num_t *num, spo_acc_t a, spo_acc_t b)
 
 /* acc + c * s, fused (one rounding) where the FPU has a fused multiply-add
  * (Cortex-M4F VFMA: one instruction instead of VMUL + VADD), else two
- * roundings. Either is within the error the float tests allow. */
-#if defined(__GNUC__) && (defined(__ARM_FEATURE_FMA) || defined(__FMA__))
+ * roundings. Either is within the error the float tests allow.
+ * -DSPO_FORCE_FMAF=1 fuses on any GCC target, through libm's fmaf where the
+ * host has no FMA instruction (link -lm): with -ffp-contract=off such a
+ * host build rounds exactly where the M4F build does, which is what the
+ * processor-in-the-loop replay compares bit for bit (docs/firmware.md). */
+#if defined(__GNUC__) && (defined(__ARM_FEATURE_FMA) || defined(__FMA__) || \
+                          (defined(SPO_FORCE_FMAF) && SPO_FORCE_FMAF))
 #define SPO_FMAF(acc, c, s) __builtin_fmaf((c), (s), (acc))
 #else
 #define SPO_FMAF(acc, c, s) ((acc) + (c) * (s))
