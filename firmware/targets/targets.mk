@@ -18,10 +18,15 @@ TGT_SRCS     := $(addprefix $(TGT_DIR)/,tgt_main.c tgt_startup.c tgt_frame.c)
 TGT_HDRS     := $(addprefix $(TGT_DIR)/,tgt_mps2.h tgt_proto.h tgt_startup.h)
 PIL_TEST_DIR := $(ROOT)/tests/firmware
 QEMU         ?= qemu-system-arm
+ARM_READELF  := $(ARM_PREFIX)readelf
 
 # image -> its library build (cross.mk) and machine
 pil_cfg      = $(if $(findstring f32,$(1)),m4f-f32-Os,m0p-q-Os)
 pil_machine  = mps2-$(firstword $(subst -, ,$(1)))
+# The architecture the linker recorded for the whole image (it merges every
+# object's attributes): v6S-M proves the M0+ image holds no ARMv7-M code,
+# which the Cortex-M3 of mps2-an385 would execute without complaint.
+pil_arch     = $(if $(findstring f32,$(1)),v7E-M,v6S-M)
 
 .PHONY: pil-images pil-host pil-check
 pil-images: $(foreach i,$(PIL_IMAGES),$(PIL_DIR)/$(i)/stack.json)
@@ -58,6 +63,8 @@ $(PIL_DIR)/$(1)/pil.elf: $(foreach s,tgt_main tgt_startup tgt_frame spo_design,$
 	$(Q)$(ARM_CC) $(call cross_cpu,$(call pil_cfg,$(1))) -Os $$(filter %.o,$$^) --specs=nano.specs \
 	  -nostartfiles -L$(TGT_DIR) -T$(TGT_DIR)/mps2_$(firstword $(subst -, ,$(1))).ld -Wl,--gc-sections \
 	  -Wl,-Map=$$(@:.elf=.map) -o $$@
+	$(Q)$(ARM_READELF) -A $$@ | grep -q "Tag_CPU_arch: $(call pil_arch,$(1))$$$$" || \
+	  { echo "pil: $$@ is not $(call pil_arch,$(1)) code" >&2; rm -f $$@; exit 1; }
 
 $(PIL_DIR)/$(1)/stack.json: $(PIL_DIR)/$(1)/pil.elf $(PIL_DIR)/$(1)/su/spo.o $(SPO_DIR)/tools/pil_stack.py
 	$(Q)$(PY) $(SPO_DIR)/tools/pil_stack.py --elf $$< --objdump $(ARM_OBJDUMP) --size $(ARM_SIZE) \

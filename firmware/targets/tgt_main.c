@@ -353,17 +353,23 @@ static void tgt_wait_hold(void)
 /* The main loop with nothing to do: busy-wait through a HOLD, or sleep
  * until the next interrupt or for 1 us, whichever comes first (see the top
  * of this file). With interrupts masked, WFI still wakes on a pending
- * interrupt, so none is lost between the test and the sleep. */
+ * interrupt, so none is lost between the test and the sleep.
+ *
+ * Bytes still to send do not keep it awake: the UART holds TXFULL until the
+ * host side has room, which QEMU's main loop learns, and the nap is what
+ * lets that loop run. So while the host is slow to read, the core naps even
+ * through a HOLD: its time then advances by 1 us per nap instead of at the
+ * instruction rate, and the transmit ring does not overflow behind it. */
 static void tgt_idle(void)
 {
     uint32_t primask;
-    if (tgt_hold_active != 0u) {
+    if (tgt_hold_active != 0u && tgt_tx_pump() == 0u) {
         tgt_wait_hold();
         return;
     }
     primask = tgt_irq_save();
     if (tgt_cmd_pending == 0u && tgt_adv_requested == tgt_adv_served &&
-        tgt_ticks == tgt_ticks_seen && tgt_hold_active == 0u && tgt_tx_pump() == 0u) {
+        tgt_ticks == tgt_ticks_seen) {
         tgt_nap_arm(TGT_NAP_TICKS);
         __asm__ volatile("wfi" ::: "memory");
     }

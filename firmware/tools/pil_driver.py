@@ -465,7 +465,10 @@ class Session:
         self.t.send(bytes(out))
         end = self.sync()
         frames = self.t.frames[start:end]  # from LOG_INIT, queued before INFO
-        diag = [diag_dict(f) for f in frames if f.type == F_DIAG_REPLY][-1]
+        diags = [diag_dict(f) for f in frames if f.type == F_DIAG_REPLY]
+        if not diags:
+            raise PilError(f"{self.t.machine}: {name}: no DIAG reply (transmit ring overflow?)")
+        diag = diags[-1]
         return {
             "name": name,
             "t0_us": t0,
