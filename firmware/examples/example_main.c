@@ -6,7 +6,9 @@
  * The peripherals are illustrative: a free-running 32-bit microsecond
  * timer (e.g. an STM32 TIM2 with a 1 MHz prescaler) and a packet radio
  * whose receive FIFO presents node id, value count and little-endian
- * values as 32-bit words. Only the spo_* calls are the point.
+ * values as 32-bit words. Only the spo_* calls are the point; the same
+ * integration on real peripherals (the CMSDK timers and UART of the MPS2
+ * boards QEMU models) is firmware/targets/tgt_main.c.
  */
 #include <stdint.h>
 #include <string.h>

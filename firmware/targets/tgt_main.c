@@ -213,7 +213,7 @@ static uint32_t tgt_hex32(const char *s)
 
 static void tgt_send_info(void)
 {
-    uint32_t w[15];
+    uint32_t w[16];
     w[0] = TGT_PROTO_VERSION;
     w[1] = TGT_SCB_CPUID;
     w[2] = TGT_SCC_ID;
@@ -234,7 +234,14 @@ static void tgt_send_info(void)
     w[12] = TGT_CLOCK_START_US;
     w[13] = tgt_hex32(SPO_DESIGN_JSON_SHA256); /* the design the image was built with */
     w[14] = spo_design.max_step_us;
-    tgt_put(TGT_F_INFO, 0u, w, 15u);
+#if defined(__ARM_FP)
+    /* rounding and flush-to-zero mode of the float build, which the replay's
+     * bit-for-bit comparison assumes IEEE (round to nearest, subnormals) */
+    __asm__ volatile("vmrs %0, fpscr" : "=r"(w[15]));
+#else
+    w[15] = 0u;
+#endif
+    tgt_put(TGT_F_INFO, 0u, w, 16u);
 }
 
 static void tgt_send_diag(void)

@@ -59,7 +59,7 @@ F_FAULT = 0xEE
 
 INFO_FIELDS = (
     "version cpuid scc_id fixed q_sig dims t0_us init_status sizeof_observer stack_size mode "
-    "period_us clock_start_us design_sha max_step_us"
+    "period_us clock_start_us design_sha max_step_us fpscr"
 ).split()
 DIAG_FIELDS = (
     "t_us accepted rejected_node rejected_length rejected_nonfinite rejected_stale "

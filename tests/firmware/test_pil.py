@@ -189,6 +189,9 @@ def test_boots_on_its_machine(name: str) -> None:
     assert info["fixed"] == want["fixed"]
     assert info["init_status"] == SPO_OK
     assert info["version"] == 1
+    # FPSCR (float build): round to nearest, no flush-to-zero, no default NaN, as the host's SSE
+    # arithmetic, which the bit-for-bit replay relies on
+    assert info["fpscr"] & 0x03C00000 == 0
 
 
 @pytest.mark.parametrize("name", PARAMS)
@@ -255,7 +258,9 @@ def test_estimates_follow_the_plant(name: str) -> None:
         scale = float(np.max(np.abs(truth)))
         ph["plant_error"] = err
         assert np.all(np.isfinite(w))
-        assert err < 0.05 * scale + 0.01, (ph["name"], err, scale)
+        # measured 1.5e-4 (command) and 1.5e-3 (period: the plant is sampled at the last
+        # packet, up to 5 ms before the estimate) of states near 1.1
+        assert err < 0.01 * scale + 1e-3, (ph["name"], err, scale)
 
 
 @pytest.mark.parametrize("name", PARAMS)
