@@ -95,7 +95,11 @@ def pil_run(name: str) -> dict:
     machine, _ = IMAGES[name]
     elf = PIL_DIR / name / "pil.elf"
     if not elf.exists():
-        pytest.fail(f"{elf} missing: run `make -C firmware pil-images` (or pil-check)")
+        # pil-check sets PIL_DIR and builds the images first; a plain `pytest tests` skips
+        missing = f"{elf} missing: run `make -C firmware pil-check`"
+        if "PIL_DIR" in os.environ:
+            pytest.fail(missing)
+        pytest.skip(missing)
     return drv.run_paper(machine, str(elf), str(DESIGN), QEMU, SHIFT, timeout=60.0)
 
 
