@@ -37,7 +37,7 @@ PYTEST_JOBS  := -n $(JOBS)
 
 .PHONY: all deps deps-apt deps-venv test test-parts check demo design designs firmware cross \
         bench soak fuzz lint live spy campaign clean help \
-        test-firmware test-cross test-host-design test-harness harness-all harness-lcmtypes fuzz-replay \
+        test-firmware test-cross test-pil pil test-host-design test-harness harness-all harness-lcmtypes fuzz-replay \
         test-designs check-parts check-firmware check-host-design check-harness
 
 all: firmware
@@ -49,6 +49,7 @@ help:
 	@echo "make design PLANT=<file.toml> OUT=<dir>   run the design tool (also: .venv/bin/spo-design)"
 	@echo "make designs the example designs the harness uses (rebuilt when their inputs change)"
 	@echo "make cross   Cortex-M4F (float) and Cortex-M0+ (fixed point) builds"
+	@echo "make pil     the firmware images booted on emulated Cortex-M4F and Cortex-M3 (QEMU), checked against the host build"
 	@echo "make bench   benchmarks (design time, observer instructions and footprint, harness speed)"
 	@echo "make soak    24 h simulated on both designs across 21 timer wraps -> build/soak/soak.json"
 	@echo "make live    live harness run over UDP multicast; make spy: lcm-spy on it"
@@ -127,13 +128,22 @@ test: deps-apt
 	@$(MAKE) -k -j$(JOBS) test-parts
 	@echo "make test: all passed"
 
-test-parts: test-firmware test-cross lint test-host-design fuzz-replay test-harness
+test-parts: test-firmware test-cross test-pil lint test-host-design fuzz-replay test-harness
 
 test-firmware: deps-apt
 	@$(MAKE) -C tests/firmware test
 
 test-cross: deps
 	@$(MAKE) -C firmware cross
+
+# The firmware images on emulated Cortex-M machines (firmware/targets/, QEMU),
+# their call sequence replayed on the host build: after test-cross, whose
+# library objects they link.
+test-pil: test-cross designs
+	@$(MAKE) -C firmware pil-check
+
+pil: deps designs
+	@$(MAKE) -C firmware pil-check
 
 test-host-design: deps-venv
 	@$(PYTEST) $(PYTEST_JOBS) tests/host_design
