@@ -234,4 +234,4 @@ spy: deps
 	@$(MAKE) -C harness spy
 
 clean:
-	rm -rf $(BUILD)
+	$(Q)rm -rf $(BUILD)

@@ -36,4 +36,4 @@ include $(SPO_DIR)/fuzz.mk
 include $(SPO_DIR)/targets/targets.mk
 
 clean:
-	rm -rf $(BUILD)/firmware
+	$(Q)rm -rf $(BUILD)/firmware

@@ -183,4 +183,4 @@ spy: $(JAR)
 	@CLASSPATH=$(JAR):$(LCM_JAR) $(LCM_SPY) -l '$(URL)'
 
 clean:
-	rm -rf $(HB) $(BUILD)/demo $(BUILD)/live $(BUILD)/soak
+	$(Q)rm -rf $(HB) $(BUILD)/demo $(BUILD)/live $(BUILD)/soak

@@ -146,4 +146,4 @@ $(OUT)/%/test_paper_run_long: $(OUT)/%/test_paper_run_long.o $(OUT)/%/exact_ref.
 	$(Q)$(CC) $^ -lcmocka -lm -o $@
 
 clean:
-	rm -rf $(OUT)
+	$(Q)rm -rf $(OUT)
