@@ -12,18 +12,31 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import importlib.util
 import json
 import os
 import struct
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "firmware" / "tools"))
-import pil_driver as drv  # noqa: E402
+
+
+def _tool(name: str) -> ModuleType:
+    """A script of firmware/tools/, loaded from its file (it is not an installed module)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "firmware" / "tools" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while it executes
+    spec.loader.exec_module(module)
+    return module
+
+
+drv = _tool("pil_driver")
 
 PIL_DIR = Path(os.environ.get("PIL_DIR", ROOT / "build" / "firmware" / "pil"))
 DESIGN = Path(os.environ.get("PIL_DESIGN", ROOT / "build" / "design" / "paper"))
