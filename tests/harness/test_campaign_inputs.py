@@ -121,8 +121,9 @@ def test_bad_base_case_and_adversarial_section(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_design_that_fails_stops_the_campaign_before_any_run(tmp_path):
-    # epsilon must be < 1 (docs/design.md): the design tool refuses the second value.
-    c = campaign(tmp_path, "eps = [0.016, 1.5]\n", head=f'plants = ["{PAPER_PLANT}"]\n')
+    # epsilon must be < 1 (docs/design.md): the design tool refuses the first value, and
+    # the campaign stops there, before the second (valid) design and before any run.
+    c = campaign(tmp_path, "eps = [1.5, 0.016]\n", head=f'plants = ["{PAPER_PLANT}"]\n')
     out = tmp_path / "out"
     line = one_line_error(cli(c, "--out", out))
     assert "the design of paper.toml (eps = 1.5) failed: host_design: error:" in line, line
