@@ -185,7 +185,7 @@ bench: deps designs
 	@$(MAKE) -C firmware bench
 	@$(PY) -m host_design.bench
 	@$(MAKE) -C harness bench
-	@$(PY) -m spo_harness.campaign_bench
+	@$(PY) -m spo_harness.campaign.bench
 
 # Campaigns of harness runs on Dask (docs/harness.md, "Campaigns"); results in
 # build/campaigns/<name>/.

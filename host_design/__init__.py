@@ -18,12 +18,10 @@ load the SDP solvers (cvxpy) and the search: only :func:`design` needs them.
 """
 
 import importlib as _importlib
-import sys as _sys
-import types as _types
 from typing import TYPE_CHECKING as _TYPE_CHECKING
 from typing import Any as _Any
 
-__version__ = "0.1.0"
+from host_design.version import __version__
 
 if _TYPE_CHECKING:  # pragma: no cover (for type checkers only)
     from host_design.api import design
@@ -37,9 +35,9 @@ if _TYPE_CHECKING:  # pragma: no cover (for type checkers only)
         PlantFileError,
         SolverError,
     )
-    from host_design.plant import FirmwareOptions, Node, Options, Plant
-    from host_design.result import Certificate, Design
-    from host_design.schema import DesignDocument, read_design_json
+    from host_design.outputs.result import Certificate, Design
+    from host_design.outputs.schema import DesignDocument, read_design_json
+    from host_design.plant.plant import FirmwareOptions, Node, Options, Plant
 
 # public name -> the module that defines it
 _EXPORTS = {
@@ -52,14 +50,14 @@ _EXPORTS = {
     "OutputError": "host_design.errors",
     "PlantFileError": "host_design.errors",
     "SolverError": "host_design.errors",
-    "FirmwareOptions": "host_design.plant",
-    "Node": "host_design.plant",
-    "Options": "host_design.plant",
-    "Plant": "host_design.plant",
-    "Certificate": "host_design.result",
-    "Design": "host_design.result",
-    "DesignDocument": "host_design.schema",
-    "read_design_json": "host_design.schema",
+    "FirmwareOptions": "host_design.plant.plant",
+    "Node": "host_design.plant.plant",
+    "Options": "host_design.plant.plant",
+    "Plant": "host_design.plant.plant",
+    "Certificate": "host_design.outputs.result",
+    "Design": "host_design.outputs.result",
+    "DesignDocument": "host_design.outputs.schema",
+    "read_design_json": "host_design.outputs.schema",
 }
 
 __all__ = [
@@ -96,32 +94,3 @@ def __getattr__(name: str) -> _Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
-
-
-class _Package(_types.ModuleType):
-    """The package's module type, for one name: ``host_design.design`` is the public
-    function :func:`host_design.api.design`, also once the search module of the same
-    name (host_design/design.py) is imported, which the import system would otherwise
-    bind as the package's attribute ``design`` in place of the function."""
-
-    @property
-    def design(self) -> _Any:
-        override = self.__dict__.get("_design_override")
-        if override is not None:
-            return override
-        from host_design.api import design
-
-        return design
-
-    @design.setter
-    def design(self, value: _Any) -> None:
-        if isinstance(value, _types.ModuleType) and value.__name__ == f"{self.__name__}.design":
-            return  # the search module being bound as a submodule: the function stays
-        self.__dict__["_design_override"] = value  # e.g. a test's monkeypatch
-
-    @design.deleter
-    def design(self) -> None:
-        self.__dict__.pop("_design_override", None)
-
-
-_sys.modules[__name__].__class__ = _Package

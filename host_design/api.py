@@ -8,13 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from host_design.conservatism import measure
-from host_design.design import Designer, DesignPoint
+from host_design.analysis.conservatism import measure
+from host_design.analysis.paper import compare, is_paper_plant
+from host_design.certificates.design import Designer, DesignPoint
 from host_design.errors import DesignError
 from host_design.numerics import named, strict
-from host_design.paper import compare, is_paper_plant
-from host_design.plant import Options, Plant
-from host_design.result import Design, InitialComparison, assemble
+from host_design.outputs.result import Design, InitialComparison, assemble
+from host_design.plant.plant import Options, Plant
 
 
 def _initial(plant: Plant, dz: Designer) -> InitialComparison:
@@ -100,7 +100,7 @@ def _design_and_search(
     conservatism: bool = False,
 ) -> tuple[Design, Designer, DesignPoint]:
     """:func:`design`, and the search's own objects it was assembled from (the
-    :class:`~host_design.design.Designer` and its winning point), for the tests of the
+    :class:`~host_design.certificates.design.Designer` and its winning point), for the tests of the
     search that would otherwise run it a second time."""
     if options is not None:
         opts = options if isinstance(options, Options) else Options.from_table(options)
@@ -116,7 +116,15 @@ def _design_and_search(
                 result = replace(result, measured=measure(plant, dz.ps, dz.pf, point))
         if is_paper_plant(plant):
             with named("design (comparison with the paper)"):
-                result = replace(result, paper=compare(result))
+                paper = compare(
+                    result.plant,
+                    result.slow_protocol,
+                    result.fast_protocol,
+                    result.json_document(),
+                    result.fast.P,
+                    result.matrices,
+                )
+                result = replace(result, paper=paper)
             if plant.gains.mode == "search":
                 result = replace(result, initial=_initial(plant, dz))
     return result, dz, point

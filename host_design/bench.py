@@ -28,13 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from host_design.certify import issued_certificate
-from host_design.conservatism import Box, conservatism, write_figure
-from host_design.design import Designer, DesignPoint
+from host_design.analysis.conservatism import Box, conservatism, write_figure
+from host_design.analysis.falsify import falsify
+from host_design.certificates.certify import issued_certificate
+from host_design.certificates.design import Designer, DesignPoint
+from host_design.certificates.plain import plain_system
 from host_design.errors import DesignError
-from host_design.falsify import falsify
-from host_design.plain import plain_system
-from host_design.plant import Plant, load_plant, parse_plant
+from host_design.plant.plant import Plant, load_plant, parse_plant
 
 EXAMPLES = Path(__file__).resolve().parent / "examples"
 FIGURE = Path("build") / "bench" / "conservatism_paper.png"

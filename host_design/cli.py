@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from host_design.errors import DesignError
-from host_design.files import check_out
-from host_design.plant import Options, Plant, load_plant
+from host_design.outputs.files import check_out
+from host_design.plant.plant import Options, Plant, load_plant
 
 if TYPE_CHECKING:
-    from host_design.result import Design
+    from host_design.outputs.result import Design
 
 # The top-level entries of a design's output directory (Design.files()); the figure
 # only when the conservatism is measured. An existing --out may hold these and nothing

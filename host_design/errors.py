@@ -65,4 +65,4 @@ class OutputError(DesignError):
 
 
 class DesignJsonError(DesignError):
-    """A design.json does not follow the schema (host_design.schema)."""
+    """A design.json does not follow the schema (host_design.outputs.schema)."""

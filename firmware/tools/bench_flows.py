@@ -44,8 +44,8 @@ from bench_unicorn import Costs, Machine, measure
 from gen_bench_config import sources
 from scipy.linalg import expm
 
-from host_design.codegen import config_arrays, exact_step_us, firmware_flow
-from host_design.plant import FIRMWARE, Plant, parse_plant
+from host_design.outputs.codegen import config_arrays, exact_step_us, firmware_flow
+from host_design.plant.plant import FIRMWARE, Plant, parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"

@@ -1,6 +1,6 @@
 """Analysis side of the spo harness: traces, LCM logs, reference solution, figures.
 
-design.json is read through host_design.schema (:func:`load_design`,
+design.json is read through host_design.outputs.schema (:func:`load_design`,
 :func:`read_certificate`); the generated LCM types through :func:`import_types`.
 The command-line tools are ``spo-harness-demo`` (``python -m spo_harness.demo``)
 and ``spo-harness-live`` (``python -m spo_harness.live``).

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from host_design.errors import DesignJsonError
-from host_design.schema import read_design_json
+from host_design.outputs.schema import read_design_json
 
 from .paths import HarnessToolError
 from .trace import Run
@@ -75,7 +75,7 @@ class Certificate:
 
 
 def read_certificate(path: Path) -> Certificate:
-    """The certificate of one design.json (read through host_design.schema)."""
+    """The certificate of one design.json (read through host_design.outputs.schema)."""
     try:
         doc = read_design_json(path)
     except DesignJsonError as e:

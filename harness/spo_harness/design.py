@@ -1,6 +1,6 @@
 """design.json (written by host_design) as numpy matrices.
 
-design.json is read only through host_design.schema, the one Python reader of
+design.json is read only through host_design.outputs.schema, the one Python reader of
 the file (its schema checks every key, shape and the node layout); this module
 gives the harness analysis its view of it.
 """
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from host_design.errors import DesignJsonError
-from host_design.schema import DesignDocument, read_design_json
+from host_design.outputs.schema import DesignDocument, read_design_json
 
 from .paths import HarnessToolError
 
@@ -48,7 +48,8 @@ class Design:
     L2f: np.ndarray
     nodes: list[Node]
     raw: dict[str, Any]
-    Hx: np.ndarray  # coords of design.json: the coefficients of H-bar (host_design.matrices)
+    # coords of design.json: the coefficients of H-bar (host_design.certificates.matrices)
+    Hx: np.ndarray
     Hys: np.ndarray
     Hus: np.ndarray
     Hv2: np.ndarray
@@ -76,14 +77,14 @@ class Design:
         """Hbar(delta_x, e_ys, e_us, v-hat) ("Change of coordinates"), one row per sample.
 
         Hbar = Hx delta_x + Hys (e_ys + v1hat) + Hv2 v2hat + Hus e_us with the
-        coefficients of design.json ``coords``, which host_design.matrices computes
+        coefficients of design.json ``coords``, which host_design.certificates.matrices computes
         (the one place H-bar is formed in Python).
         """
         return dx @ self.Hx.T + (e_ys + v1h) @ self.Hys.T + v2h @ self.Hv2.T + e_us @ self.Hus.T
 
 
 def from_document(doc: DesignDocument) -> Design:
-    """The harness's view of a design.json checked by host_design.schema."""
+    """The harness's view of a design.json checked by host_design.outputs.schema."""
     nodes = [Node(n.name, CHANNELS[n.channel], n.first, n.count) for n in doc.nodes]
     return Design(
         name=doc.name, eps=doc.epsilon, nodes=nodes, raw=doc.raw,

@@ -1,5 +1,5 @@
 // Built once per design: spo_model.h is the design's generated model
-// (host_design/modelgen.py), found on the include path of this design, and
+// (host_design/outputs/modelgen.py), found on the include path of this design, and
 // the path of its design.json is given on the command line.
 #include "design.hpp"
 

@@ -8,7 +8,7 @@ ErrorModel::ErrorModel(const Design &d) : d_(d) {}
 
 // H-bar with the coefficients host_design computed (design.json `coords`,
 // compiled in through spo_model.h): the one definition of H-bar is
-// host_design.matrices.
+// host_design.certificates.matrices.
 Vec ErrorModel::hbar(const Vec &delta_x, const Vec &e_ys, const Vec &e_us, const Vec &v1_hat,
                      const Vec &v2_hat) const {
     Vec out;

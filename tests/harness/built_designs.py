@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from spo_harness.campaign_designs import DEFAULT_CACHE, design_and_build
+from spo_harness.campaign.designs import DEFAULT_CACHE, design_and_build
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "host_design" / "examples" / "paper.toml"

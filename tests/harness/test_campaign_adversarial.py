@@ -18,10 +18,10 @@ import subprocess
 import numpy as np
 import pytest
 from conftest import ROOT, SCENARIOS
-from spo_harness.adversarial import DIVERGED, blew_up, objective
-from spo_harness.campaign import run_campaign
-from spo_harness.campaign_designs import prepare
-from spo_harness.campaign_file import load_campaign
+from spo_harness.campaign.adversarial import DIVERGED, blew_up, objective
+from spo_harness.campaign.cli import run_campaign
+from spo_harness.campaign.designs import prepare
+from spo_harness.campaign.file import load_campaign
 from spo_harness.trace import load_run
 
 PAPER = (ROOT / "host_design" / "examples" / "paper.toml").read_text()

@@ -18,10 +18,10 @@ import psutil
 import pyarrow.parquet as pq
 import pytest
 from conftest import ROOT, SCENARIOS
-from spo_harness.campaign import run_campaign
-from spo_harness.campaign_designs import prepare
-from spo_harness.campaign_file import load_campaign
-from spo_harness.campaign_tasks import build_runs, build_tasks
+from spo_harness.campaign.cli import run_campaign
+from spo_harness.campaign.designs import prepare
+from spo_harness.campaign.file import load_campaign
+from spo_harness.campaign.tasks import build_runs, build_tasks
 from spo_harness.certified import check_diss
 from spo_harness.trace import load_run
 

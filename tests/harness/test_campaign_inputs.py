@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from conftest import DESIGNS, ROOT, SCENARIOS, one_line_error
 from spo_harness.campaign import main
-from spo_harness.campaign_designs import prepare
-from spo_harness.campaign_file import AXES, load_campaign
-from spo_harness.campaign_tasks import build_runs, build_tasks
+from spo_harness.campaign.designs import prepare
+from spo_harness.campaign.file import AXES, load_campaign
+from spo_harness.campaign.tasks import build_runs, build_tasks
 
 PAPER_PLANT = ROOT / "host_design" / "examples" / "paper.toml"
 

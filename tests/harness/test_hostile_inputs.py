@@ -218,7 +218,7 @@ def _set(path, value):
     return f
 
 
-# name: (mutation, what the one Python reader of design.json, host_design.schema through
+# name: (mutation, what the one Python reader of design.json, host_design.outputs.schema through
 # spo_harness.design.load_design, says). The binary parses no design.json (its design is
 # compiled in, harness/spo_model.h): it refuses any file but the one it was built from.
 DESIGN_ERRORS = {

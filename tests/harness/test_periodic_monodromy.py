@@ -64,8 +64,8 @@ def periodic_run(harness, tmp_path_factory):
 
 
 def _system():
-    from host_design.plain import plain_system
-    from host_design.plant import load_plant
+    from host_design.certificates.plain import plain_system
+    from host_design.plant.plant import load_plant
 
     plant = load_plant(ROOT / "host_design" / "examples" / "paper.toml")
     return plant, plain_system(plant, plant.gains.evaluate({}))
@@ -84,7 +84,7 @@ def test_the_schedule_is_the_periodic_one(periodic_run):
 def test_the_harness_follows_the_plain_error_model(periodic_run):
     run, log = periodic_run
     _plant, s = _system()
-    from host_design.monodromy import propagate
+    from host_design.analysis.monodromy import propagate
 
     pk = sorted((p for p in log["SPO_PACKET"] if p.seq > 0 and p.channel in (0, 1)),
                 key=lambda p: (p.sample_utime, p.channel))  # fmt: skip
@@ -107,7 +107,7 @@ def test_the_harness_follows_the_plain_error_model(periodic_run):
 def test_the_decay_is_the_one_the_monodromy_predicts(periodic_run):
     run, _log = periodic_run
     _plant, s = _system()
-    from host_design.monodromy import propagate
+    from host_design.analysis.monodromy import propagate
 
     # the schedule repeats every 294 ms (2 slow, 49 fast transmissions): its monodromy
     period = 0.294

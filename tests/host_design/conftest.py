@@ -60,9 +60,9 @@ def assembled_case(plant: Plant, searched: dict[str, Any], out: Path) -> dict[st
     ``design(plant)`` is the assembly of the searched point for ``plant``, as
     host_design.api assembles it (not for the paper's plant, which design() also compares
     with the paper)."""
+    from host_design.analysis.paper import is_paper_plant
     from host_design.numerics import named, strict
-    from host_design.paper import is_paper_plant
-    from host_design.result import assemble
+    from host_design.outputs.result import assemble
 
     base = searched["plant"]
     assert not is_paper_plant(plant) and plant.firmware != base.firmware

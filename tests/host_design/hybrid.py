@@ -1,8 +1,8 @@
 """An independent model of the paper's hybrid error system, for tests.
 
 Everything here is rebuilt from the plant matrices and gains of a design.json
-(never from host_design.matrices or host_design.appendix), so the tests that
-use it check the design tool against the paper's definitions:
+(never from host_design.certificates.matrices or host_design.certificates.appendix), so the
+tests that use it check the design tool against the paper's definitions:
 
 * error coordinates (section "Change of coordinates"): H-bar as the solution
   of g_delta_z(..., H-bar, e_f = 0) = 0, delta_y = delta_z - H-bar, and the
@@ -495,8 +495,8 @@ def plain_derivative(
 def design_full(doc: dict[str, Any], out: Path) -> dict[str, Any]:
     """Like :func:`design_doc`, but also the plant, designer and (certified) point."""
     from host_design import Plant
-    from host_design.design import Designer
-    from host_design.result import assemble
+    from host_design.certificates.design import Designer
+    from host_design.outputs.result import assemble
 
     plant = Plant.from_dict(doc)
     dz = Designer(plant)

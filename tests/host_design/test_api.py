@@ -52,7 +52,7 @@ def test_the_example_in_the_docs_runs_and_prints_what_the_docs_say(tmp_path, mon
 
 
 @pytest.mark.parametrize(
-    "module", [pytest.param("host_design.api", marks=pytest.mark.slow), "host_design.plant"]
+    "module", [pytest.param("host_design.api", marks=pytest.mark.slow), "host_design.plant.plant"]
 )
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
@@ -187,7 +187,7 @@ def test_certificate_and_timing_agree_with_design_json(paper):
 def test_numerical_warnings_are_errors_in_the_library_too(monkeypatch):
     """The policy is the library's: a warning inside the design is a NumericalError, with
     or without the command line."""
-    design_mod = importlib.import_module("host_design.design")
+    design_mod = importlib.import_module("host_design.certificates.design")
     real = design_mod.mati_T
 
     def warns(*args: float) -> float:

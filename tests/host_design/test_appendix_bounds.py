@@ -4,7 +4,7 @@ For each design (paper example, multinode example, three random certified
 plants) and each inequality that a derived constant is meant to satisfy, both
 sides are evaluated on seeded random states of the hybrid error system —
 rebuilt independently in hybrid.py from the plant matrices and gains, not
-from host_design.matrices — and the inequality must hold on every sample.
+from host_design.certificates.matrices — and the inequality must hold on every sample.
 The largest observed ratio lhs/rhs is kept (docs/theory.md "Checked
 numerically" lists it; ``python tests/host_design/test_appendix_bounds.py``
 prints the table).

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import pytest
 
+from host_design.certificates.timing import fall_time, mati_T
 from host_design.cli import main
 from host_design.errors import PlantFileError
-from host_design.plant import parse_plant
-from host_design.timing import fall_time, mati_T
+from host_design.plant.plant import parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_TEXT = (ROOT / "host_design/examples/paper.toml").read_text()
@@ -263,7 +263,7 @@ def test_search_skips_a_candidate_on_which_the_numerics_break(monkeypatch):
     import numpy as np
 
     # the search module (host_design.design, the attribute, is the public function)
-    design_mod = importlib.import_module("host_design.design")
+    design_mod = importlib.import_module("host_design.certificates.design")
 
     text = MULTI_TEXT.replace("grid = 5", "grid = 2").replace("refine = 8", "refine = 1")
     text = text.replace("k1 = [0.2, 3.0], k2 = [0.05, 0.5]", "k1 = [1.0, 1.2], k2 = [0.05, 0.06]")
@@ -330,7 +330,7 @@ def test_the_paper_plant_is_compared_with_the_paper(paper):
 
 def test_firmware_timing_limits():
     from host_design.errors import DesignError
-    from host_design.result import EulerStep, Timing, firmware_timing
+    from host_design.outputs.result import EulerStep, Timing, firmware_timing
 
     def args(ts: float, tf: float, step: float) -> tuple[Timing, EulerStep]:
         return (Timing(tau_mati_s=ts, tau_miati_s=ts, tau_mati_f=tf, tau_miati_f=tf / 2,

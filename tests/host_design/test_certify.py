@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from host_design.certify import issued_certificate
+from host_design.certificates.certify import issued_certificate
 
 
 def test_the_paper_design_issues_the_direct_certificate(paper):

@@ -309,7 +309,7 @@ def test_firmware_table_is_validated_and_names_the_field(tmp_path, table, fragme
 
 def test_exact_step_and_report_follow_the_firmware_table(paper_exact, tmp_path):
     from host_design import Plant
-    from host_design.codegen import exact_step_us
+    from host_design.outputs.codegen import exact_step_us
 
     text = (ROOT / "host_design" / "examples" / "paper.toml").read_text()
     f = tmp_path / "p.toml"

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from host_design.timing import mati_T
+from host_design.certificates.timing import mati_T
 
 
 def test_L_s_includes_the_input_term(paper):

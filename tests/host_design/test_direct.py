@@ -5,7 +5,7 @@ observer equations, the protocols' W, the clocks integrated by solve_ivp):
 
 * the dissipation inequality U' <= -rate_U U + g |w|^2 on random states, clock
   values and protocol counters, with U' formed from the plant and observer
-  equations (not from host_design.plain);
+  equations (not from host_design.certificates.plain);
 * U+ <= U at transmissions of either channel, any node, any clock value in
   [0, tau_mati];
 * the clocks: phi_i falls from 1/lambda_i* to lambda_i* in exactly tau_mati^i
@@ -26,10 +26,10 @@ import pytest
 from hybrid import Model, Scenario, plain_derivative, simulate
 from scipy.integrate import quad
 
-from host_design.certify import issued_certificate
-from host_design.direct import DirectProblem, direct_certificate
+from host_design.certificates.certify import issued_certificate
+from host_design.certificates.direct import DirectProblem, direct_certificate
+from host_design.certificates.plain import plain_system
 from host_design.errors import CertificateError, DesignError, InfeasibleError, SolverError
-from host_design.plain import plain_system
 
 SAMPLES = 600
 
@@ -278,8 +278,8 @@ def test_an_inaccurate_or_wrong_solver_result_is_an_error(paper, monkeypatch):
 @pytest.mark.parametrize("n, seed", [(2, 3), (3, 4), (4, 5)])
 def test_random_plants_are_certified_or_refused_with_a_reason(n, seed):
     from host_design.bench import random_plant
-    from host_design.design import Designer
-    from host_design.plant import parse_plant
+    from host_design.certificates.design import Designer
+    from host_design.plant.plant import parse_plant
 
     raw = random_plant(n, seed)
     raw["protocol"] = {"slow": "tod", "fast": "round_robin"} if seed % 2 else raw["protocol"]

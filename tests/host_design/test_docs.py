@@ -8,7 +8,7 @@ import re
 import subprocess
 from pathlib import Path
 
-from host_design.schema import schema_keys
+from host_design.outputs.schema import schema_keys
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC = (ROOT / "docs" / "design.md").read_text()
@@ -54,11 +54,13 @@ def test_every_design_json_key_is_documented(paper, multinode):
 
 def test_every_schema_key_is_documented():
     missing = [k for k in schema_keys() if k.split(".")[-1] not in WORDS]
-    assert not missing, f"keys of host_design.schema.SCHEMA not in docs/design.md: {missing}"
+    assert not missing, (
+        f"keys of host_design.outputs.schema.SCHEMA not in docs/design.md: {missing}"
+    )
 
 
 def test_every_plant_file_key_is_documented():
-    from host_design.plant import _TOP_KEYS
+    from host_design.plant.plant import _TOP_KEYS
 
     assert not sorted(k for k in _TOP_KEYS if k not in WORDS)
 

@@ -224,8 +224,8 @@ def direct_cases(paper, multinode, random_cases) -> dict[str, dict[str, Any]]:
 
 
 def _attack(case: dict[str, Any], cert: Any, steps: int = 150) -> Any:
-    from host_design.falsify import falsify
-    from host_design.plain import plain_system
+    from host_design.analysis.falsify import falsify
+    from host_design.certificates.plain import plain_system
 
     s = plain_system(case["plant"], case["point"].gains)
     return falsify(s, cert, case["designer"].ps, case["designer"].pf, seed=1, steps=steps)

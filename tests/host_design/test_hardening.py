@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-import host_design.files as files_mod
+import host_design.outputs.files as files_mod
 from host_design import OutputError
 from host_design.cli import main
-from host_design.plant_file import MAX_FILE_BYTES
+from host_design.plant.plant_file import MAX_FILE_BYTES
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "host_design" / "examples" / "paper.toml"
@@ -197,7 +197,7 @@ def test_the_cli_checks_out_for_what_a_design_writes(paper, paper_plain):
     """The entries --out is checked for before the design are those a design writes: the
     figure exactly when the conservatism is measured."""
     import host_design.cli as cli
-    from host_design.conservatism import FIGURE_NAME
+    from host_design.analysis.conservatism import FIGURE_NAME
 
     def top(files: dict[str, bytes]) -> set[str]:
         return {rel.split("/", 1)[0] for rel in files}

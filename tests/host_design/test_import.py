@@ -10,8 +10,9 @@ import sys
 import pytest
 
 # modules that only the design itself needs (the solvers, the search, the figure)
-HEAVY = ("cvxpy", "host_design.api", "host_design.design", "host_design.lmi",
-         "host_design.direct", "host_design.conservatism", "matplotlib")  # fmt: skip
+HEAVY = ("cvxpy", "host_design.api", "host_design.certificates.design",
+         "host_design.certificates.lmi", "host_design.certificates.direct",
+         "host_design.analysis.conservatism", "matplotlib")  # fmt: skip
 
 
 def _python(code: str) -> None:
@@ -47,15 +48,16 @@ def test_reading_a_design_json_loads_no_solver(paper):
 
 @pytest.mark.slow
 def test_design_is_the_function_whichever_module_is_imported_first():
-    """host_design/design.py (the search) shares its name with the public function; the
-    package's ``design`` stays the function when the search module is imported first."""
+    """The search (host_design/certificates/design.py) shares its name with the public
+    function; the package's ``design`` stays the function when the search module is
+    imported first."""
     _python(
         "import importlib, host_design\n"
-        "from host_design.design import Designer\n"
+        "from host_design.certificates.design import Designer\n"
         "import host_design.api\n"
         "from host_design import design\n"
         "assert design is host_design.design is host_design.api.design, design\n"
-        "assert importlib.import_module('host_design.design').Designer is Designer\n"
+        "assert importlib.import_module('host_design.certificates.design').Designer is Designer\n"
         "print('ok')\n"
     )
 
@@ -63,9 +65,9 @@ def test_design_is_the_function_whichever_module_is_imported_first():
 def test_the_public_names_are_the_modules_own():
     import host_design.api
     import host_design.errors
-    import host_design.plant
-    import host_design.result
-    import host_design.schema
+    import host_design.outputs.result
+    import host_design.outputs.schema
+    import host_design.plant.plant
 
     assert host_design.design is host_design.api.design
     for name in host_design.__all__:
@@ -73,9 +75,9 @@ def test_the_public_names_are_the_modules_own():
         if name != "__version__":
             assert value.__module__.startswith("host_design."), name
     assert set(host_design.__all__) <= set(dir(host_design))
-    assert host_design.Plant is host_design.plant.Plant
-    assert host_design.read_design_json is host_design.schema.read_design_json
-    assert host_design.Design is host_design.result.Design
+    assert host_design.Plant is host_design.plant.plant.Plant
+    assert host_design.read_design_json is host_design.outputs.schema.read_design_json
+    assert host_design.Design is host_design.outputs.result.Design
     assert host_design.PlantFileError is host_design.errors.PlantFileError
     namespace: dict[str, object] = {}
     exec("from host_design import *", namespace)

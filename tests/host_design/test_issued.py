@@ -14,9 +14,9 @@ import pytest
 from conftest import EXAMPLES
 
 from host_design import Plant, design
-from host_design.certify import issued_certificate
-from host_design.schema import METHOD_CONSTANTS, parse_design_json
-from host_design.timing import mati_T
+from host_design.certificates.certify import issued_certificate
+from host_design.certificates.timing import mati_T
+from host_design.outputs.schema import METHOD_CONSTANTS, parse_design_json
 
 ISSUED_KEYS = ("tau_mati_s", "tau_mati_f", "tau_mati_u", "k", "rate", "gamma_v1", "gamma_v2",
                "gamma_udot")  # fmt: skip
@@ -122,8 +122,8 @@ def test_conservatism_section_and_figure(paper):
     """design.json `conservatism` is the library's measurement; the box edges are where
     periodic sampling stops converging (recomputed here with the exact monodromy), the
     falsification found nothing, and conservatism.png is the PNG the tool wrote."""
-    from host_design.monodromy import growth
-    from host_design.plain import plain_system
+    from host_design.analysis.monodromy import growth
+    from host_design.certificates.plain import plain_system
 
     d, doc = paper["design"], paper["doc"]
     cons = doc["conservatism"]

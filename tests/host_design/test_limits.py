@@ -12,8 +12,8 @@ import pytest
 
 from host_design import Plant
 from host_design.errors import DesignError, PlantFileError
-from host_design.limits import MACROS, SPO_H, read_limits
-from host_design.plant import FIRMWARE
+from host_design.plant.limits import MACROS, SPO_H, read_limits
+from host_design.plant.plant import FIRMWARE
 
 ROOT = Path(__file__).resolve().parents[2]
 CC = shutil.which("cc") or shutil.which("gcc")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
+from host_design.certificates.lmi import block_matrix, certify
 from host_design.errors import CertificateError
-from host_design.lmi import block_matrix, certify
 
 
 def test_condition1_paper_P_f_is_the_lyapunov_solution(paper):

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from hybrid import Model, Scenario, design_full, random_plant_doc, simulate
 
-from host_design.conservatism import Box, conservatism, write_figure
-from host_design.monodromy import growth, monodromy
-from host_design.plain import plain_system
+from host_design.analysis.conservatism import Box, conservatism, write_figure
+from host_design.analysis.monodromy import growth, monodromy
+from host_design.certificates.plain import plain_system
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import host_design.lmi as lmi
+import host_design.certificates.lmi as lmi
+from host_design.certificates.design import A_RHO_GRID, Designer
 from host_design.cli import main
-from host_design.design import A_RHO_GRID, Designer
-from host_design.plant import parse_plant
+from host_design.plant.plant import parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = tomllib.loads((ROOT / "host_design/examples/paper.toml").read_text())

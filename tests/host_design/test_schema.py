@@ -1,4 +1,4 @@
-"""design.json has one schema (host_design.schema): the writer follows it in both directions
+"""design.json has one schema (host_design.outputs.schema): the writer follows it in both directions
 and the reader checks every key against it."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from host_design import DesignJsonError, read_design_json
-from host_design.schema import SCHEMA, parse_design_json, schema_keys
+from host_design.outputs.schema import SCHEMA, parse_design_json, schema_keys
 
 
 def _paths(doc: dict, prefix: str = "") -> list[str]:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from host_design.design import Designer
-from host_design.plant import load_plant
+from host_design.certificates.design import Designer
+from host_design.plant.plant import load_plant
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "host_design" / "examples"
 
@@ -35,7 +35,7 @@ def test_too_large_a_grid_is_refused_before_any_solve():
     import pytest
 
     from host_design.errors import DesignError
-    from host_design.plant import parse_plant
+    from host_design.plant.plant import parse_plant
 
     doc = tomllib.loads((EXAMPLES / "paper_synth.toml").read_text())
     doc["design"]["grid"] = 13  # 13^3 = 2197 > 2000

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from host_design.certificates.timing import fall_time, lemma_eta, mati_T
 from host_design.errors import InfeasibleError
-from host_design.timing import fall_time, lemma_eta, mati_T
 
 
 def test_T_at_L_zero_matches_the_paper_T_star():

@@ -13,7 +13,7 @@ import pytest
 
 from host_design.cli import main
 from host_design.errors import PlantFileError
-from host_design.plant import parse_plant
+from host_design.plant.plant import parse_plant
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE: dict[str, Any] = tomllib.loads((ROOT / "host_design/examples/paper.toml").read_text())
