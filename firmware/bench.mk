@@ -8,7 +8,7 @@ BENCH_CFG_DIR := $(BENCH_DIR)/configs
 BENCH_CFGS   := spo_bench_paper_euler spo_bench_paper_exact spo_bench_n10_euler spo_bench_n10_exact
 BENCH_CFG_C  := $(foreach c,$(BENCH_CFGS),$(BENCH_CFG_DIR)/$(c).c)
 BENCH_SRCS   := $(SPO_SRCS) $(SPO_DIR)/bench/bench_main.c $(BENCH_CFG_C)
-BENCH_GEN    := $(SPO_DIR)/tools/gen_bench_config.py $(ROOT)/host_design/codegen.py \
+BENCH_GEN    := $(SPO_DIR)/tools/gen_bench_config.py $(ROOT)/host_design/outputs/codegen.py \
                 $(ROOT)/host_design/examples/paper.toml
 
 .PHONY: bench bench-flows bench-long

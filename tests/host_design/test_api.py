@@ -52,7 +52,12 @@ def test_the_example_in_the_docs_runs_and_prints_what_the_docs_say(tmp_path, mon
 
 
 @pytest.mark.parametrize(
-    "module", [pytest.param("host_design.api", marks=pytest.mark.slow), "host_design.plant.plant"]
+    "module",
+    [
+        pytest.param("host_design.api", marks=pytest.mark.slow),
+        # the id from before host_design/plant.py moved into host_design/plant/
+        pytest.param("host_design.plant.plant", id="host_design.plant"),
+    ],
 )
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
