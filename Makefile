@@ -77,6 +77,8 @@ deps-apt:
 
 # The venv is rebuilt only when requirements.txt or pyproject.toml changes:
 # the pinned requirements first, then the project itself in editable mode.
+# --no-compile: half the install's time goes into byte-compiling every module
+# of every package; Python compiles (and caches) only the modules it imports.
 # The build backend (setuptools, wheel) is among the pinned requirements, so
 # the project install downloads nothing.
 deps-venv: $(VENV)/.stamp
@@ -84,7 +86,7 @@ deps-venv: $(VENV)/.stamp
 $(VENV)/.stamp: requirements.txt pyproject.toml | deps-apt
 	@echo "deps: installing the pinned Python packages into $(VENV) (about a minute)"
 	@test -x $(PY) || python3 -m venv $(VENV)
-	@$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
+	@$(PY) -m pip install -q --disable-pip-version-check --no-compile -r requirements.txt
 	@$(PY) -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation \
 	  --no-index -e .
 	@touch $@
