@@ -3,6 +3,7 @@ traceback, whichever step the tool is in (here: while a harness run is going).""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -59,3 +60,14 @@ def test_ctrl_c_is_one_line_and_exit_130(tool, args, tmp_path):
     assert r.returncode == EXIT_INTERRUPTED, (r.returncode, r.stderr)
     assert r.stderr.strip().splitlines()[-1] == f"{tool}: interrupted", r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_the_exit_status_table_in_the_docs_is_the_code():
+    """docs/harness.md's table of exit statuses lists exactly spo_harness.tool's."""
+    from spo_harness import tool
+
+    text = (ROOT / "docs" / "harness.md").read_text()
+    section = text.split("## Exit statuses of the Python tools", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| (\d+) \| `(EXIT_\w+)` \|", section, re.M)
+    code = {n: getattr(tool, n) for n in dir(tool) if n.startswith("EXIT_")}
+    assert {name: int(v) for v, name in rows} == code
