@@ -188,7 +188,7 @@ check-host-design: deps-venv
 	@$(PYTEST) -m "not slow" tests/host_design
 
 check-harness: harness-all
-	@$(PYTEST) -m "not slow" tests/harness
+	@$(PYTEST) $(PYTEST_JOBS) -m "not slow" tests/harness
 
 demo: deps
 	@$(LOCKED) $(MAKE) designs
