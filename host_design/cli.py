@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit code (0, or 2 on any error)."""
+    """Run the command line; return the exit code (0, 2 on any error, 130 on Ctrl-C)."""
     args = _parser().parse_args(argv)
     t0 = time.perf_counter()
     try:
@@ -94,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     except DesignError as exc:
         sys.stderr.write(f"host_design: error: {_one_line(str(exc))}\n")
         return 2
+    except KeyboardInterrupt:
+        # the output directory is replaced only as a whole, once everything is
+        # computed (files.write_tree): an interrupted design leaves it as it was
+        sys.stderr.write("host_design: interrupted\n")
+        return 130
     if not args.quiet:
         iss = result.issued
         sp = result.certificates["singular_perturbation"]

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -270,3 +272,25 @@ def test_writers_side_by_side_each_leave_a_whole_design(tmp_path, paper_files):
     assert errors == []
     assert {k: v for k, v in _tree(out).items() if v != "dir"} == paper_files
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("after", ["solvers loaded", "mid-design"])
+def test_ctrl_c_during_a_design_is_one_line_exit_130_and_writes_nothing(tmp_path, after):
+    """Even inside a solve, whose solver would take SIGINT for itself (host_design.__main__)."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "host_design", "design",
+         str(ROOT / "host_design" / "examples" / "multinode.toml"), "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    maps = Path(f"/proc/{proc.pid}/maps")
+    # the solvers are imported just before the design starts (host_design.cli)
+    while proc.poll() is None and "clarabel" not in maps.read_text():
+        time.sleep(0.02)
+    time.sleep(0.1 if after == "solvers loaded" else 3.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err == "host_design: interrupted\n"
+    assert not out.exists()

@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPTS = {
-    "spo-design": "host_design.cli:main",
+    "spo-design": "host_design.__main__:main",
     "spo-harness-demo": "spo_harness.demo:main",
     "spo-harness-live": "spo_harness.live:main",
     "spo-campaign": "spo_harness.campaign:main",
