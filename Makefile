@@ -31,13 +31,14 @@ APT_PACKAGES := build-essential libcmocka-dev libeigen3-dev gcc-arm-none-eabi \
                 default-jdk-headless qemu-system-arm
 
 # pytest: the slowest tests named at the end of every run, and the workers
-# of pytest-xdist (one per job).
+# of pytest-xdist (one per job); the tests that share a costly session fixture
+# carry an xdist_group (the suites' conftest.py), so that one worker computes it.
 PYTEST       := $(PY) -m pytest -q -p no:cacheprovider --durations=10 --durations-min=1.0
-PYTEST_JOBS  := -n $(JOBS)
+PYTEST_JOBS  := -n $(JOBS) --dist loadgroup
 
 .PHONY: all deps deps-apt deps-venv test test-parts check demo design designs firmware cross \
         bench soak fuzz lint live spy campaign clean help \
-        test-firmware test-cross test-pil pil test-host-design test-harness harness-all harness-lcmtypes fuzz-replay \
+        test-firmware test-cross test-pil pil test-host-design test-harness harness-all harness-common harness-lcmtypes firmware-lib fuzz-replay \
         test-designs check-parts check-firmware check-host-design check-harness
 
 all: firmware
@@ -92,8 +93,7 @@ $(VENV)/.stamp: requirements.txt pyproject.toml | deps-apt
 	@touch $@
 	@echo "deps: venv ready"
 
-firmware: deps
-	@$(MAKE) -C firmware lib
+firmware: firmware-lib
 
 cross: deps
 	@$(MAKE) -C firmware cross
@@ -130,7 +130,9 @@ test: deps-apt
 	@$(MAKE) -k -j$(JOBS) test-parts
 	@echo "make test: all passed"
 
-test-parts: test-firmware test-cross test-pil lint test-host-design fuzz-replay test-harness
+# The harness tests are the longest chain (venv, harness objects, designs,
+# the suite), so their prerequisites come first, for make to start them first.
+test-parts: test-harness test-firmware test-cross test-pil lint test-host-design fuzz-replay
 
 test-firmware: deps-apt
 	@$(MAKE) -C tests/firmware test
@@ -155,7 +157,16 @@ test-host-design: deps-venv
 harness-lcmtypes: deps-venv
 	@$(MAKE) -C harness lcmtypes
 
-harness-all: designs harness-lcmtypes
+# The harness objects no design changes build while the designs are computed;
+# the firmware archives are built once here, before the two harness builds
+# below would both ask for them.
+harness-common: harness-lcmtypes
+	@$(MAKE) -C harness common
+
+firmware-lib: deps-apt
+	@$(MAKE) -C firmware lib
+
+harness-all: designs harness-common firmware-lib
 	@$(MAKE) -C harness all
 
 # After harness-all: the replay build links the harness's own objects.
@@ -164,7 +175,7 @@ fuzz-replay: harness-all
 
 # The designs only the harness tests use (tests/harness/built_designs.py),
 # designed and built once per content into the campaign cache.
-test-designs: harness-all
+test-designs: harness-common firmware-lib
 	@$(PY) tests/harness/built_designs.py
 
 test-harness: harness-all test-designs

@@ -54,7 +54,25 @@ LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR) -lcrypto
 ALL_SRCS    := $(basename $(notdir $(wildcard $(HARNESS_DIR)/src/*.cpp)))
 FW_SRCS     := $(filter fw_%,$(ALL_SRCS))
 COMMON_SRCS := $(filter-out design fw_%,$(ALL_SRCS))
-COMMON_OBJS := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(COMMON_SRCS)))
+# The common sources in two groups: the command side (the command line, the
+# commands, and the datagram path the fuzz replay instruments: errors, LCM
+# decoding, the observer role) and the simulation side (everything else).
+CMD_SRCS    := $(filter main cli cmd_% errors lcm_io role_observer,$(COMMON_SRCS))
+SIM_SRCS    := $(filter-out $(CMD_SRCS),$(COMMON_SRCS))
+# Each group compiles as one translation unit (a unity build): nearly every
+# source includes Eigen and nlohmann/json, and parsing and instantiating them
+# once per group instead of once per file halves the build's CPU time (83 s ->
+# about 40 s), which is most of a fresh `make test`'s build. UNITY=0 compiles
+# file by file, for the edit-compile loop on one source.
+UNITY       ?= 1
+ifeq ($(UNITY),1)
+SIM_OBJS    := $(OBJ)/common/unity_sim.o
+CMD_OBJS    := $(OBJ)/common/unity_cmd.o
+else
+SIM_OBJS    := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(SIM_SRCS)))
+CMD_OBJS    := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(CMD_SRCS)))
+endif
+COMMON_OBJS := $(SIM_OBJS) $(CMD_OBJS)
 VARIANTS    := $(foreach d,$(DESIGNS),$(d)-f32 $(d)-q)
 BINS        := $(addprefix $(BIN)/spo-harness-,$(VARIANTS))
 STAMP       := $(GEN)/.stamp
@@ -64,8 +82,12 @@ SPEED       ?= 1
 LIVE_SCENARIO ?= $(HARNESS_DIR)/scenarios/live.toml
 LIVE_CASE   ?= u_ramp
 
-.PHONY: all lcmtypes firmware bins demo live spy jar bench soak clean
+.PHONY: all lcmtypes common firmware bins demo live spy jar bench soak clean
 all: lcmtypes bins $(GEN)/c/libspo_lcmtypes_c.a
+
+# The objects no design changes: `make test` builds them while the designs
+# are being computed.
+common: $(COMMON_OBJS)
 
 firmware:
 	$(MAKE) -C $(ROOT)/firmware lib
@@ -100,6 +122,19 @@ DEPFLAGS    := -MMD -MP
 $(OBJ)/common/%.o: $(HARNESS_DIR)/src/%.cpp | $(STAMP)
 	@mkdir -p $(@D)
 	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) -c $< -o $@
+
+# A unity source is rewritten only when its list of sources changes; the
+# sources it includes are in its .d file.
+define unity
+$(OBJ)/common/unity_$(1).cpp: FORCE
+	@mkdir -p $$(@D)
+	@printf '%s\n' $(foreach s,$(2),'#include "$(HARNESS_DIR)/src/$(s).cpp"') > $$@.tmp
+	@if cmp -s $$@.tmp $$@; then rm $$@.tmp; else mv $$@.tmp $$@; fi
+$(OBJ)/common/unity_$(1).o: $(OBJ)/common/unity_$(1).cpp | $(STAMP)
+	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) -c $$< -o $$@
+endef
+$(eval $(call unity,sim,$(SIM_SRCS)))
+$(eval $(call unity,cmd,$(CMD_SRCS)))
 
 # The path of a design's design.json is compiled into its design.o; the file
 # below holds the DESIGN_ROOT that object was built with and is rewritten only

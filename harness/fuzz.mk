@@ -74,9 +74,9 @@ endef
 # replay build therefore sets EIGEN_MALLOC_ALREADY_ALIGNED=1 as the plain
 # build has it (ASan's malloc on x86-64 aligns to 16 bytes as glibc's does).
 FUZZ_SRCS               := $(filter-out main cli cmd_%,$(COMMON_SRCS))
-FUZZ_SANITIZED_replay   := role_observer lcm_io errors
+FUZZ_SANITIZED_replay   := $(filter-out main cli cmd_%,$(CMD_SRCS))
 FUZZ_COMMON_replay      := $(addprefix $(FUZZ_DIR)/replay/common/,$(addsuffix .o,$(FUZZ_SANITIZED_replay)))
-FUZZ_LINKED_replay      := $(addprefix $(OBJ)/common/,$(addsuffix .o,$(filter-out $(FUZZ_SANITIZED_replay),$(FUZZ_SRCS))))
+FUZZ_LINKED_replay      := $(SIM_OBJS)
 FUZZ_COMMON_libfuzzer   := $(addprefix $(FUZZ_DIR)/libfuzzer/common/,$(addsuffix .o,$(FUZZ_SRCS)))
 FUZZ_LINKED_libfuzzer   :=
 

@@ -98,6 +98,18 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Harness:
     return Harness(tmp_path_factory.mktemp("harness_runs"))
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # Under pytest-xdist (`--dist loadgroup`) the tests of a module run on one
+    # worker, which computes the module's fixtures (a demo run, a set of runs)
+    # once, and the campaign tests on the session's cluster on one worker, which
+    # starts it once.
+    for item in items:
+        if "dask_scheduler" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("dask_scheduler"))
+        else:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+
+
 @pytest.fixture(scope="session")
 def dask_scheduler():
     """The address of one Dask LocalCluster (2 workers) that the campaign tests of a

@@ -33,15 +33,22 @@ RANDOM_PLANTS = {"rand1c": (1, True, False), "rand5": (5, False, False), "rand0n
 # than 3 s itself (marked where it is defined). `pytest -m "not slow"` leaves them out;
 # the paper's designs, seconds in all and used by most tests, are not among these.
 SLOW_FIXTURES = frozenset({"multinode", "random_cases", "random_designs"})
+# Under pytest-xdist (`--dist loadgroup`) the tests that share one of these session
+# designs run on one worker, which computes it once; spread over two workers, each
+# would compute it (a session fixture is per worker).
+XDIST_GROUPS = {"multinode": "multinode", "random_cases": "random", "random_designs": "random"}
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.is_relative_to(HERE) and SLOW_FIXTURES & set(
-            getattr(item, "fixturenames", ())
-        ):
+        if not item.path.is_relative_to(HERE):
+            continue
+        names = set(getattr(item, "fixturenames", ()))
+        if SLOW_FIXTURES & names:
             item.add_marker(pytest.mark.slow)
+        groups = sorted({XDIST_GROUPS[n] for n in names & XDIST_GROUPS.keys()})
+        item.add_marker(pytest.mark.xdist_group("+".join(groups) or item.path.stem))
 
 
 def design_case(plant: Plant, out: Path, conservatism: bool = False) -> dict[str, Any]:

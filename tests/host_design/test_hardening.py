@@ -283,6 +283,9 @@ def test_ctrl_c_during_a_design_is_one_line_exit_130_and_writes_nothing(tmp_path
         [sys.executable, "-m", "host_design", "design",
          str(ROOT / "host_design" / "examples" / "multinode.toml"), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # as from a terminal, also when the tests run as a shell's background
+        # job, which inherits SIGINT ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     maps = Path(f"/proc/{proc.pid}/maps")
     # the solvers are imported just before the design starts (host_design.cli)
