@@ -33,10 +33,9 @@ RANDOM_PLANTS = {"rand1c": (1, True, False), "rand5": (5, False, False), "rand0n
 # than 3 s itself (marked where it is defined). `pytest -m "not slow"` leaves them out;
 # the paper's designs, seconds in all and used by most tests, are not among these.
 SLOW_FIXTURES = frozenset({"multinode", "random_cases", "random_designs"})
-# Under pytest-xdist (`--dist loadgroup`) the tests that share one of these session
-# designs run on one worker, which computes it once; spread over two workers, each
-# would compute it (a session fixture is per worker).
-XDIST_GROUPS = {"multinode": "multinode", "random_cases": "random", "random_designs": "random"}
+# Under pytest-xdist (`--dist loadgroup`) the tests that need one of these designs run
+# on one worker, which computes each once (a session fixture is per worker; about a
+# third of the suite's CPU time); every other test runs on the worker of its module.
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m deselects by marker
@@ -47,8 +46,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         names = set(getattr(item, "fixturenames", ()))
         if SLOW_FIXTURES & names:
             item.add_marker(pytest.mark.slow)
-        groups = sorted({XDIST_GROUPS[n] for n in names & XDIST_GROUPS.keys()})
-        item.add_marker(pytest.mark.xdist_group("+".join(groups) or item.path.stem))
+        group = "slow_designs" if SLOW_FIXTURES & names else item.path.stem
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 def design_case(plant: Plant, out: Path, conservatism: bool = False) -> dict[str, Any]:
