@@ -13,6 +13,7 @@ FUZZ_DIR      := $(HB)/fuzz
 FUZZ_SEEDS    := $(ROOT)/tests/harness/corpus/fuzz
 FUZZ_SECONDS  ?= 120
 FUZZ_VARIANTS := paper-f32 paper-q multinode-f32
+FUZZ_DESIGNS  := $(sort $(foreach v,$(FUZZ_VARIANTS),$(word 1,$(subst -, ,$(v)))))
 CLANGXX       ?= clang++
 CLANG         ?= clang
 SAN           := $(DEBUG) -fno-omit-frame-pointer -fsanitize=address,undefined -fno-sanitize-recover=all
@@ -32,19 +33,28 @@ $(FUZZ_DIR)/$(1)/common/%.o: $(HARNESS_DIR)/src/%.cpp | $(STAMP)
 	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) -c $$< -o $$@
 endef
 
+# The objects that depend on the tool only, and on the tool and the design:
+# $(1) tool, $(2) C++ compiler, $(3) flags of the target object, $(4) flags
+# of the harness objects; $(5) design.
+define fuzztarget
+$(FUZZ_DIR)/$(1)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp | $(STAMP)
+	@mkdir -p $$(@D)
+	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(3) -c $$< -o $$@
+endef
+define fuzzdesign
+$(FUZZ_DIR)/$(1)/$(5)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(5)/harness/spo_model.h | $(STAMP)
+	@mkdir -p $$(@D)
+	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) -I$(DESIGN_ROOT)/$(5)/harness \
+	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(5)/design.json"' -c $$< -o $$@
+endef
+
 # $(1) tool, $(2) design, $(3) build, $(4) -DSPO_FIXED=1 or empty, $(5) C++,
-# $(6) C compiler, $(7) flags of the target object, $(8) link flags, $(9) driver object
+# $(6) C compiler, $(7) unused (the target object is fuzztarget's), $(8) link
+# flags, $(9) driver object, $(10) flags of the harness objects
 define fuzzvariant
 $(FUZZ_DIR)/$(1)/$(2)-$(3)/fw_%.o: $(HARNESS_DIR)/src/fw_%.cpp $(DESIGN_ROOT)/$(2)/firmware/spo_design.h | $(STAMP)
 	@mkdir -p $$(@D)
 	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) $(10) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(2)/harness/spo_model.h | $(STAMP)
-	@mkdir -p $$(@D)
-	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(10) -I$(DESIGN_ROOT)/$(2)/harness \
-	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(2)/design.json"' -c $$< -o $$@
-$(FUZZ_DIR)/$(1)/$(2)-$(3)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp | $(STAMP)
-	@mkdir -p $$(@D)
-	$(Q)$(5) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(7) -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo_design.o: $(DESIGN_ROOT)/$(2)/firmware/spo_design.c
 	@mkdir -p $$(@D)
 	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) -Wall -Wextra -Werror $(4) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(2)/firmware -c $$< -o $$@
@@ -52,7 +62,8 @@ $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS)
 	@mkdir -p $$(@D)
 	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(FUZZ_COMMON_$(1)) \
-    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) design.o fuzz_datagram.o spo_design.o spo.o) $(9) \
+    $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) spo_design.o spo.o) \
+    $(FUZZ_DIR)/$(1)/$(2)/design.o $(FUZZ_DIR)/$(1)/fuzz_datagram.o $(9) \
     $(FUZZ_LINKED_$(1))
 	$(Q)$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef
@@ -85,6 +96,8 @@ $(FUZZ_DIR)/replay/replay_main.o: $(HARNESS_DIR)/src/fuzz/replay_main.cpp
 	@mkdir -p $(@D)
 	$(Q)$(CXX) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_replay) -c $< -o $@
 $(eval $(call fuzztool,replay,$(CXX),$(CC),))
+$(eval $(call fuzztarget,replay,$(CXX),))
+$(foreach d,$(FUZZ_DESIGNS),$(eval $(call fuzzdesign,replay,$(CXX),,,$(d))))
 $(foreach v,$(FUZZ_VARIANTS),$(eval $(call fuzzvariant,replay,$(word 1,$(subst -, ,$(v))),$(word 2,$(subst -, ,$(v))),$(if $(findstring -q,$(v)),-DSPO_FIXED=1,),$(CXX),$(CC),,,$(FUZZ_DIR)/replay/replay_main.o,)))
 
 -include $(wildcard $(FUZZ_DIR)/*/*.d $(FUZZ_DIR)/*/*/*.d)
@@ -95,6 +108,8 @@ fuzz-replay: $(foreach v,$(FUZZ_VARIANTS),$(FUZZ_DIR)/replay/fuzz-$(v))
 # libFuzzer (clang): the target object with -fsanitize=fuzzer, the rest
 # instrumented for coverage without libFuzzer's main.
 $(eval $(call fuzztool,libfuzzer,$(CLANGXX),$(CLANG),-fsanitize=fuzzer-no-link))
+$(eval $(call fuzztarget,libfuzzer,$(CLANGXX),-fsanitize=fuzzer))
+$(foreach d,$(FUZZ_DESIGNS),$(eval $(call fuzzdesign,libfuzzer,$(CLANGXX),,-fsanitize=fuzzer-no-link,$(d))))
 $(foreach v,$(FUZZ_VARIANTS),$(eval $(call fuzzvariant,libfuzzer,$(word 1,$(subst -, ,$(v))),$(word 2,$(subst -, ,$(v))),$(if $(findstring -q,$(v)),-DSPO_FIXED=1,),$(CLANGXX),$(CLANG),-fsanitize=fuzzer,-fsanitize=fuzzer,,-fsanitize=fuzzer-no-link)))
 
 fuzz-build:
