@@ -57,6 +57,12 @@ int cmd_replay(const Options &o) {
     Bus bus("memq://");
     std::optional<StagedFile> out;
     if (o.log_out) {
+        // Committing the replay renames it over --log-out: were that the log
+        // being read, the recording would be lost for its replay.
+        std::error_code ec;
+        if (std::filesystem::equivalent(path, *o.log_out, ec)) {
+            throw HarnessError("--log-out " + *o.log_out + " is the log being replayed; name another file");
+        }
         out.emplace(*o.log_out);
         bus.open_log(out->path(), true);
     }

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <vector>
 
@@ -13,6 +14,41 @@
 namespace fs = std::filesystem;
 
 namespace spoh {
+
+namespace {
+
+// The process's umask, read without changing it: umask(2) can only be read
+// by setting it, and another thread creating a file in between would get
+// the temporary value. Linux reports it in /proc/self/status.
+mode_t current_umask() {
+    if (std::FILE *f = std::fopen("/proc/self/status", "r")) {
+        char line[256];
+        unsigned mask = 0;
+        bool found = false;
+        while (std::fgets(line, sizeof line, f)) {
+            if (std::sscanf(line, "Umask: %o", &mask) == 1) {
+                found = true;
+                break;
+            }
+        }
+        std::fclose(f);
+        if (found) return static_cast<mode_t>(mask);
+    }
+    const mode_t mask = ::umask(022);
+    ::umask(mask);
+    return mask;
+}
+
+// mkdtemp and mkstemp create private entries (0700, 0600), right while they
+// are being written; what is committed gets the mode any new folder or file
+// of the user's gets.
+void chmod_as_new(const fs::path &p, mode_t base) {
+    if (::chmod(p.c_str(), base & ~current_umask()) != 0) {
+        throw HarnessError("cannot set the mode of " + p.string() + ": " + std::strerror(errno));
+    }
+}
+
+}  // namespace
 
 StagedDir::StagedDir(const fs::path &dest) : dest_(dest) {
     if (dest_.filename().empty() || dest_.filename() == "." || dest_.filename() == "..") {
@@ -37,6 +73,7 @@ StagedDir::~StagedDir() {
 
 void StagedDir::commit() {
     if (committed_) return;
+    chmod_as_new(tmp_, 0777);
     std::error_code ec;
     const bool exists = fs::exists(fs::symlink_status(dest_, ec));
     if (exists) {
@@ -88,6 +125,7 @@ StagedFile::~StagedFile() {
 
 void StagedFile::commit() {
     if (committed_) return;
+    chmod_as_new(tmp_, 0666);
     std::error_code ec;
     fs::rename(tmp_, dest_, ec);  // replaces a file or a symlink itself, never its target
     if (ec) throw HarnessError("cannot write " + dest_.string() + ": " + ec.message());

@@ -6,6 +6,7 @@ run header, and a packet rate that would flood the run."""
 from __future__ import annotations
 
 import json
+import os
 import resource
 import signal
 import subprocess
@@ -380,3 +381,81 @@ def test_a_timing_that_would_flood_the_run_is_refused_with_the_number(harness, t
     path = scenario(tmp_path, PROFILES.replace('timing = "uniform"\n', limited))
     line = one_line_error(harness.cmd("run", "--scenario", str(path), "--case", "ramp_delay"))
     assert "more than max_packet_rate = 100" in line
+
+
+# ------------------------------------------------- outputs never eat the inputs
+
+
+def test_replay_refuses_to_write_over_the_log_it_replays(harness, tmp_path):
+    folder = harness.run_case(SCENARIOS / "paper_inputs.toml", "u_100", tmp_path / "r",
+                              "--duration", "5")  # fmt: skip
+    log = folder / "run.lcmlog"
+    recorded = log.read_bytes()
+    (tmp_path / "link.lcmlog").symlink_to(log)
+    for out in (log, tmp_path / "link.lcmlog", folder / ".." / folder.name / "run.lcmlog"):
+        line = one_line_error(harness.cmd("replay", str(log), "--log-out", str(out)))
+        assert f"--log-out {out} is the log being replayed; name another file" in line
+        assert log.read_bytes() == recorded
+    assert not [p for p in folder.iterdir() if p.name.startswith(".")]
+    # another file is written, and the replay equals the recording
+    proc = harness.cmd("replay", str(log), "--log-out", str(tmp_path / "replay.lcmlog"))
+    assert proc.returncode == 0, proc.stderr
+    assert "max |estimate - logged| = 0.000e+00" in proc.stdout
+    assert (tmp_path / "replay.lcmlog").stat().st_size > 0
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_results_get_the_mode_of_any_new_file_of_the_user(harness, tmp_path, umask):
+    # written privately while they are staged (mkdtemp, mkstemp), committed with the
+    # mode the user's umask gives every new folder and file
+    out = tmp_path / "r"
+    args = ["run", "--scenario", str(SCENARIOS / "paper_inputs.toml"), "--case", "u_100",
+            "--duration", "2", "--out", str(out)]  # fmt: skip
+    proc = subprocess.run([str(harness.exe("paper")), *args], capture_output=True, text=True,
+                          check=False, preexec_fn=lambda: os.umask(umask))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "u_100").stat().st_mode & 0o777 == 0o777 & ~umask
+    log = out / "u_100" / "run.lcmlog"
+    replayed = tmp_path / "replay.lcmlog"
+    proc = subprocess.run([str(harness.exe("paper")), "replay", str(log), "--log-out",
+                           str(replayed)], capture_output=True, text=True, check=False,
+                          preexec_fn=lambda: os.umask(umask))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert replayed.stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_python_writers_give_the_mode_of_any_new_file_of_the_user(tmp_path, umask):
+    from spo_harness.atomic import umask as read_umask
+    from spo_harness.atomic import write_bytes_atomic, write_text_atomic
+
+    old = os.umask(umask)
+    try:
+        assert read_umask() == umask
+        write_text_atomic(tmp_path / "a.md", "a\n")
+        write_bytes_atomic(tmp_path / "b.parquet", b"b")
+    finally:
+        os.umask(old)
+    for name in ("a.md", "b.parquet"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o666 & ~umask
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.md", "b.parquet"]
+
+
+def test_a_campaign_figure_never_follows_a_planted_link(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from spo_harness.campaign.report import _save
+
+    victim = tmp_path / "victim"
+    victim.write_text("mine\n")
+    for name in (".fig.png.tmp.png", "fig.png"):
+        (tmp_path / name).unlink(missing_ok=True)
+        (tmp_path / name).symlink_to(victim)
+        fig, ax = plt.subplots()
+        ax.plot([0, 1], [0, 1])
+        _save(fig, tmp_path / "fig.png")
+        assert victim.read_text() == "mine\n"
+        assert not (tmp_path / "fig.png").is_symlink()
+        assert (tmp_path / "fig.png").read_bytes().startswith(b"\x89PNG")

@@ -39,12 +39,13 @@ from typing import Any
 import numpy as np
 from scipy.optimize import differential_evolution
 
+from ..atomic import write_bytes_atomic
 from ..certified import check_diss
 from ..trace import load_run
 from .designs import Variant
 from .engine import Engine
 from .file import Adversarial, BaseCase, Campaign
-from .store import ResultStore, write_atomic
+from .store import ResultStore
 from .tasks import Run as CampaignRun
 from .tasks import build_tasks, case_for, make_run
 
@@ -327,7 +328,8 @@ def run_search(
                         file=sys.stderr,
                         flush=True,
                     )
-    write_atomic(store.out / "adversarial.json", (json.dumps(results, indent=2) + "\n").encode())
+    text = json.dumps(results, indent=2) + "\n"
+    write_bytes_atomic(store.out / "adversarial.json", text.encode())
     return n_tasks, n_runs
 
 
@@ -404,5 +406,5 @@ def replay_worst(variants: dict[Any, Variant], out: Path) -> list[dict[str, Any]
                 shutil.rmtree(folder)
             scen.rename(run_dir / "worst.toml")
             run_dir.rename(folder)
-    write_atomic(out / "adversarial.json", (json.dumps(results, indent=2) + "\n").encode())
+    write_bytes_atomic(out / "adversarial.json", (json.dumps(results, indent=2) + "\n").encode())
     return results

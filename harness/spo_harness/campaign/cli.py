@@ -27,10 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 
+from ..atomic import write_bytes_atomic
 from ..paths import BUILD, HarnessToolError
 from .designs import DEFAULT_CACHE, Variant, prepare
 from .file import DESIGN_AXES, Campaign, CampaignError, load_campaign
-from .store import ResultStore, check_dir, write_atomic
+from .store import ResultStore, check_dir
 from .tasks import build_runs, build_tasks
 
 if TYPE_CHECKING:
@@ -175,7 +176,7 @@ def run_campaign(
     with Engine(scheduler, workers, connect_timeout_s) as engine:
         store = ResultStore(out)
         t_ready = time.perf_counter()
-        write_atomic(
+        write_bytes_atomic(
             store.out / "campaign.json",
             (
                 json.dumps(

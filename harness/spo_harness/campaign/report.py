@@ -25,10 +25,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.ticker import MaxNLocator, NullFormatter
 
+from ..atomic import write_atomic, write_bytes_atomic
 from ..trace import load_run
 from .designs import Variant
 from .file import AXES, Campaign
-from .store import write_atomic
 
 XI = r"$|\xi|_{\mathcal{E}}$"
 UB = "ub_last_fifth"
@@ -55,11 +55,12 @@ def _label(v: Any) -> str:
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    write_atomic(path, tmp.read_bytes())
-    tmp.unlink()
+    # straight into the exclusively created temporary file: a fixed temporary
+    # name could be a symlink planted beforehand, which savefig would follow
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def _groups(values: list[Any], y: np.ndarray, ok: np.ndarray) -> tuple[list[Any], list[np.ndarray]]:
@@ -425,5 +426,5 @@ def write_report(
         lines += _adversarial_lines(results)
     lines += ["", "## Files", "", "- results.parquet: one row per run (parts/: one per task)"]
     lines += [f"- {p.name}" for p in figures]
-    write_atomic(out / "summary.md", ("\n".join(lines) + "\n").encode())
+    write_bytes_atomic(out / "summary.md", ("\n".join(lines) + "\n").encode())
     return figures

@@ -12,14 +12,13 @@ rewritten the same way whenever the campaign ends (completed or interrupted).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..atomic import write_bytes_atomic
 from .file import CampaignError
 from .run import WORKER_FAILURE
 
@@ -41,19 +40,6 @@ def safe_dir(path: Path) -> Path:
     path = check_dir(path)
     path.mkdir(parents=True, exist_ok=True)
     return path
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file beside it (a link at `path` is replaced,
-    never followed)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def rows_table(rows: list[dict[str, Any]]) -> pa.Table:
@@ -88,7 +74,7 @@ class ResultStore:
         return self.parts / f"{key}.parquet"
 
     def write(self, key: str, rows: list[dict[str, Any]]) -> None:
-        write_atomic(self.part(key), _parquet_bytes(rows_table(rows)))
+        write_bytes_atomic(self.part(key), _parquet_bytes(rows_table(rows)))
         self._cache = None
 
     _cache: dict[str, dict[str, Any]] | None = None
@@ -122,5 +108,5 @@ class ResultStore:
 
     def write_table(self, runs: list[dict[str, Any]]) -> pa.Table:
         table = self.table(runs)
-        write_atomic(self.table_path, _parquet_bytes(table))
+        write_bytes_atomic(self.table_path, _parquet_bytes(table))
         return table
