@@ -22,6 +22,15 @@ export ROOT BUILD VENV PY V
 # results are the same bit for bit.
 export OPENBLAS_NUM_THREADS := 1
 
+# Python keeps the bytecode of what it imports under build/pycache, for the
+# venv's packages and ours alike: nothing is written into the source tree or
+# the venv, and an environment that sets PYTHONDONTWRITEBYTECODE (as this
+# machine's does) no longer makes every process compile cvxpy, scipy, pandas
+# and dask from source again (7 s of imports instead of 2.6 s, in each of the
+# hundred-odd Python processes of `make test`).
+unexport PYTHONDONTWRITEBYTECODE
+export PYTHONPYCACHEPREFIX := $(BUILD)/pycache
+
 # Debian packages the project needs to build and test; the JDK builds the
 # Java LCM types lcm-spy decodes with, libssl-dev is the harness's libcrypto
 # (SHA-256), libcli11-dev its command-line parser.
