@@ -48,12 +48,15 @@ CXXFLAGS    := -std=c++17 -O2 $(DEBUG) -Wall -Wextra -Wpedantic -Wshadow -Werror
 CPPFLAGS    := -I$(HARNESS_DIR)/src -I$(GEN)/cpp -isystem /usr/include/eigen3 -isystem $(LCM_INC)
 LDLIBS      := -L$(LCM_LIBDIR) -llcm -Wl,-rpath,$(LCM_LIBDIR) -lcrypto
 
-# Every source in src/ is built once, except design.cpp (per design: the
+# Every source in src/ is built once, except design_model.cpp (per design: the
 # compiled-in design spo_model.h and the path of its design.json) and the
-# fw_*.cpp files that include spo.h (per design and firmware build).
+# fw_*.cpp files that include spo.h (per design and firmware build). None of
+# these parses Eigen (basics.hpp, model_table.hpp): a design's own objects
+# compile in about a second, so that a new design's binary links quickly
+# against the common objects.
 ALL_SRCS    := $(basename $(notdir $(wildcard $(HARNESS_DIR)/src/*.cpp)))
 FW_SRCS     := $(filter fw_%,$(ALL_SRCS))
-COMMON_SRCS := $(filter-out design fw_%,$(ALL_SRCS))
+COMMON_SRCS := $(filter-out design_model fw_%,$(ALL_SRCS))
 # The common sources in two groups: the command side (the command line, the
 # commands, and the datagram path the fuzz replay instruments: errors, LCM
 # decoding, the observer role) and the simulation side (everything else).
@@ -136,7 +139,7 @@ endef
 $(eval $(call unity,sim,$(SIM_SRCS)))
 $(eval $(call unity,cmd,$(CMD_SRCS)))
 
-# The path of a design's design.json is compiled into its design.o; the file
+# The path of a design's design.json is compiled into its design_model.o; the file
 # below holds the DESIGN_ROOT that object was built with and is rewritten only
 # when it changes, so that building the same design name from another
 # DESIGN_ROOT (as campaigns and tests do) rebuilds exactly that object.
@@ -147,7 +150,7 @@ $(OBJ)/$(1)/design_root: FORCE
 	@mkdir -p $$(@D)
 	@[ "$$$$(cat $$@ 2>/dev/null)" = "$(DESIGN_ROOT)" ] || echo "$(DESIGN_ROOT)" > $$@
 
-$(OBJ)/$(1)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(1)/harness/spo_model.h $(OBJ)/$(1)/design_root | $(STAMP)
+$(OBJ)/$(1)/design_model.o: $(HARNESS_DIR)/src/design_model.cpp $(DESIGN_ROOT)/$(1)/harness/spo_model.h $(OBJ)/$(1)/design_root | $(STAMP)
 	@mkdir -p $$(@D)
 	$(Q)$(CXX) $(CPPFLAGS) $(CXXFLAGS) $(DEPFLAGS) -I$(DESIGN_ROOT)/$(1)/harness \
 	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(1)/design.json"' -c $$< -o $$@
@@ -163,7 +166,7 @@ $(OBJ)/$(1)-$(2)/spo_design.o: $(DESIGN_ROOT)/$(1)/firmware/spo_design.c $(DESIG
 	@mkdir -p $$(@D)
 	$(Q)$(CC) $(SPO_STD) -O2 -Wall -Wextra -Werror $(DEPFLAGS) $(3) -I$(SPO_INC) -I$(DESIGN_ROOT)/$(1)/firmware -c $$< -o $$@
 
-$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4)
+$(BIN)/spo-harness-$(1)-$(2): $(COMMON_OBJS) $(OBJ)/$(1)/design_model.o $(addprefix $(OBJ)/$(1)-$(2)/,$(addsuffix .o,$(FW_SRCS))) $(OBJ)/$(1)-$(2)/spo_design.o $(4)
 	@mkdir -p $$(@D)
 	$(Q)$(CXX) $$(filter %.o,$$^) $(4) $(LDLIBS) -o $$@
 endef

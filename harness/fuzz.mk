@@ -42,7 +42,7 @@ $(FUZZ_DIR)/$(1)/fuzz_datagram.o: $(HARNESS_DIR)/src/fuzz/fuzz_datagram.cpp | $(
 	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(3) -c $$< -o $$@
 endef
 define fuzzdesign
-$(FUZZ_DIR)/$(1)/$(5)/design.o: $(HARNESS_DIR)/src/design.cpp $(DESIGN_ROOT)/$(5)/harness/spo_model.h | $(STAMP)
+$(FUZZ_DIR)/$(1)/$(5)/design_model.o: $(HARNESS_DIR)/src/design_model.cpp $(DESIGN_ROOT)/$(5)/harness/spo_model.h | $(STAMP)
 	@mkdir -p $$(@D)
 	$(Q)$(2) $(CPPFLAGS) $(FUZZ_CXXFLAGS) $(DEPFLAGS) $(SAN_$(1)) $(4) -I$(DESIGN_ROOT)/$(5)/harness \
 	  -DSPO_HARNESS_DESIGN_JSON='"$(DESIGN_ROOT)/$(5)/design.json"' -c $$< -o $$@
@@ -63,7 +63,7 @@ $(FUZZ_DIR)/$(1)/$(2)-$(3)/spo.o: $(SPO_SRCS)
 	$(Q)$(6) $(SPO_STD) $(DEPFLAGS) $(SAN_$(1)) $(10) $(SPO_WARN) $(4) -I$(SPO_INC) -c $$< -o $$@
 $(FUZZ_DIR)/$(1)/fuzz-$(2)-$(3): $(FUZZ_COMMON_$(1)) \
     $(addprefix $(FUZZ_DIR)/$(1)/$(2)-$(3)/,$(addsuffix .o,$(FW_SRCS)) spo_design.o spo.o) \
-    $(FUZZ_DIR)/$(1)/$(2)/design.o $(FUZZ_DIR)/$(1)/fuzz_datagram.o $(9) \
+    $(FUZZ_DIR)/$(1)/$(2)/design_model.o $(FUZZ_DIR)/$(1)/fuzz_datagram.o $(9) \
     $(FUZZ_LINKED_$(1))
 	$(Q)$(5) $(SAN_$(1)) $(8) $$^ $(LDLIBS) -o $$@
 endef

@@ -68,9 +68,9 @@ struct Design {
 Design compiled_design();
 
 // Where that design.json was when the binary was built: the default of
-// --design. Set per design at build time (SPO_HARNESS_DESIGN_JSON), here and
-// nowhere else, so that every other object of the harness is built once for
-// every design.
+// --design. Set per design at build time (SPO_HARNESS_DESIGN_JSON, in
+// design_model.cpp and nowhere else), so that every other object of the
+// harness is built once for every design.
 const char *default_design_json();
 
 // The compiled design, with sha256 set to that of the file at `path` (the

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "common.hpp"
+#include "basics.hpp"
 #include "spo_lcm/spo_estimate_t.hpp"
 
 namespace spoh {

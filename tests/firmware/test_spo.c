@@ -6,6 +6,7 @@
  * matrices of the configuration, never read back from the library.
  */
 #include <pthread.h>
+#include <sched.h>
 #include <string.h>
 
 #include "paper_config.h"
@@ -1130,7 +1131,9 @@ static void *producer(void *arg)
     for (i = 1; i <= c->n; i++) {
         const spo_real_t v[1] = {to_real((double)(i % 1000u))};
         while (spo_receive(c->obs, MN_FAST_A, 10u * i, v, 1u) == SPO_ERR_QUEUE_FULL) {
-            /* main is behind: retry, as a device would resend */
+            /* main is behind: retry, as a device would resend; yielding lets main
+             * run when the cores are shared with other work */
+            (void)sched_yield();
         }
         __atomic_store_n(&c->now, 10u * i, __ATOMIC_RELEASE);
     }
@@ -1152,7 +1155,11 @@ static void concurrent_receive_and_advance_lose_no_packet(void **state)
     c.done = 0;
     assert_int_equal(pthread_create(&th, NULL, producer, &c), 0);
     while (!__atomic_load_n(&c.done, __ATOMIC_ACQUIRE)) {
-        assert_int_equal(spo_advance(&o, __atomic_load_n(&c.now, __ATOMIC_ACQUIRE)), SPO_OK);
+        const uint32_t now = __atomic_load_n(&c.now, __ATOMIC_ACQUIRE);
+        assert_int_equal(spo_advance(&o, now), SPO_OK);
+        if (now == __atomic_load_n(&c.now, __ATOMIC_ACQUIRE)) {
+            (void)sched_yield(); /* nothing new: let the producer run */
+        }
     }
     assert_int_equal(pthread_join(th, NULL), 0);
     assert_int_equal(spo_advance(&o, 10u * c.n), SPO_OK);

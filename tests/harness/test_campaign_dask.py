@@ -233,6 +233,8 @@ def test_ctrl_c_stops_the_workers_and_keeps_every_finished_run(tmp_path, stop, s
     assert set(table.column("status").to_pylist()) == {"ok"}
     stored = sum(pq.read_metadata(p).num_rows for p in (out / "parts").glob("*.parquet"))
     assert stored == kept  # every finished part is in the table, and nothing else
+    if stop != "ctrl_c":
+        return  # what is kept is the same after either signal: resumed once, below
     proc2 = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False, timeout=300)
     assert proc2.returncode == 0, proc2.stderr
     assert f"({40 - kept} run now" in proc2.stdout and f"{kept} from stored results" in proc2.stdout

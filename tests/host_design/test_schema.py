@@ -116,6 +116,6 @@ def test_the_cpp_harness_parses_no_design_json():
     for path in sorted(src.glob("*.[ch]pp")):
         text = path.read_text()
         assert "json::parse" not in text and "json.parse" not in text, path.name
-    design_cpp = (src / "design.cpp").read_text()
-    assert '#include "spo_model.h"' in design_cpp and "nlohmann" not in design_cpp
+    design_model = (src / "design_model.cpp").read_text()
+    assert '#include "spo_model.h"' in design_model and "nlohmann" not in design_model
     assert "nlohmann" not in (src / "errors.cpp").read_text()
