@@ -38,9 +38,13 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
     miati_f_ = std::min(mati_f_ / 2, static_cast<int64_t>(std::llround(miati_f * 1e6)));
     if (miati_f_ < 1 || miati_s_ < 1) throw HarnessError("network: the MIATIs must be at least 1 us");
     if (mati_s_ < mati_f_ + 2 * miati_f_) {
-        throw HarnessError("network: tau_mati_s = " + std::to_string(mati_s_ * 1e-6) + " s is below tau_mati_f + 2 tau_miati_f = " +
-                           std::to_string((mati_f_ + 2 * miati_f_) * 1e-6) +
-                           " s: no fast instant fits between two slow ones under eqn: Stefan timer - Observer");
+        if (d.needs_miati) {
+            throw HarnessError("network: tau_mati_s = " + std::to_string(mati_s_ * 1e-6) + " s is below tau_mati_f + 2 tau_miati_f = " +
+                               std::to_string((mati_f_ + 2 * miati_f_) * 1e-6) +
+                               " s: no fast instant fits between two slow ones under eqn: Stefan timer - Observer, "
+                               "which the design's certificate rests on");
+        }
+        independent_ = true;
     }
     period_[kSlow] = n.slow_period_s ? s_to_us(*n.slow_period_s) : mati_s_;
     period_[kFast] = n.fast_period_s ? s_to_us(*n.fast_period_s) : mati_f_;
@@ -69,6 +73,7 @@ OutputSchedule::OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t s
         }
     }
     next_s_ = draw_slow();
+    if (independent_) next_f_ = draw_fast();
 }
 
 int64_t OutputSchedule::draw(Channel ch, int64_t last) {
@@ -96,7 +101,7 @@ double OutputSchedule::max_rate(Channel ch) const {
 void OutputSchedule::emit(int64_t t, Channel ch) {
     // Re-check eqn: Stefan timer - Observer against the previous instants
     // (t = 0 is the initial synchronisation of every node).
-    if (t - prev_any_ < miati_f_) throw HarnessError("network: internal error, eqn: timer eqn3 - Observer violated");
+    if (!independent_ && t - prev_any_ < miati_f_) throw HarnessError("network: internal error, eqn: timer eqn3 - Observer violated");
     if (ch == kSlow) {
         const int64_t dt = t - prev_s_;
         if (dt < miati_s_ || dt > mati_s_) throw HarnessError("network: internal error, eqn: timer eqn1 - Observer violated");
@@ -118,6 +123,18 @@ void OutputSchedule::emit(int64_t t, Channel ch) {
 // Reachable from p: p itself and [p + miati_f, inf), because with
 // mati_f >= 2 miati_f every length >= miati_f splits into admissible gaps.
 void OutputSchedule::iterate() {
+    if (independent_) {
+        if (next_s_ <= next_f_) {
+            emit(next_s_, kSlow);
+            last_s_ = next_s_;
+            next_s_ = draw_slow();
+        } else {
+            emit(next_f_, kFast);
+            last_f_ = next_f_;
+            next_f_ = draw_fast();
+        }
+        return;
+    }
     const int64_t p = last_f_, ts = next_s_;
     const int64_t f_lo = ts - mati_f_ + miati_f_, f_hi = ts - miati_f_, g_hi = ts - 2 * miati_f_;
     auto ok = [&](int64_t x) { return (x >= f_lo && x <= f_hi) || x <= g_hi; };

@@ -26,6 +26,15 @@ struct Instant {
 //   eqn: timer eqn3 - Observer   tau_miati^f <= t_{k+1} - t_k  (any two)
 // hold; slow and fast never coincide. Every emitted instant is re-checked
 // against these bounds (an internal error is raised if one ever failed).
+//
+// That model needs tau_mati^s >= tau_mati^f + 2 tau_miati^f (a fast instant
+// between two slow ones). A certificate that does not rest on it (the direct
+// certificate, design.json `certificate.needs_miati` false: it holds for every
+// interleaving of the two channels, docs/theory.md A12) may certify MATIs
+// below that limit; the two channels are then scheduled independently, each
+// by eqn1 / eqn2 alone (eqn3 dropped, a slow and a fast instant may coincide:
+// the slow one is sent first), so that the harness runs every timing the
+// issued certificate covers.
 class OutputSchedule {
   public:
     OutputSchedule(const Design &d, const NetworkSpec &n, uint64_t seed);
@@ -38,6 +47,8 @@ class OutputSchedule {
     // channel (from its shortest interval; the fast channel also gets the
     // instant it may have to insert before each slow one).
     double max_rate(Channel ch) const;
+    // Whether the channels are scheduled independently (see above).
+    bool independent() const { return independent_; }
 
   private:
     // The instant after `last` in the timing mode: `period`, the MATI,
@@ -54,7 +65,8 @@ class OutputSchedule {
     std::vector<int64_t> intervals_[2];  // schedule mode, microseconds
     size_t next_interval_[2] = {0, 0};
     Rng rng_;
-    int64_t last_s_ = 0, last_f_ = 0, next_s_ = 0;
+    bool independent_ = false;
+    int64_t last_s_ = 0, last_f_ = 0, next_s_ = 0, next_f_ = 0;
     int64_t prev_any_ = 0, prev_s_ = 0, prev_f_ = 0;
     std::deque<Instant> out_;
 };

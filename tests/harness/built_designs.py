@@ -9,6 +9,12 @@ once per content: `make test` builds them beside the other parts
   tau_mati_s = 5 ms, whose observer diverges beyond that MATI.
 * ``paper_uncertified``: the paper plant at eps = 0.02 with the singular-perturbation
   chain forced, which does not certify it (method none).
+* ``paper_chain``: the paper plant with the singular-perturbation chain forced, which
+  certifies it at its eps = 0.016 (below the repaired chain's eps* = 0.0167): a
+  certificate that rests on the paper's timer model (it needs the MIATIs).
+* ``paper_eps03``: the paper plant at eps = 0.3, certified by the direct certificate
+  with a fast MATI above the slow one (no fast instant fits between two slow ones
+  under the paper's timer model, which that certificate does not need).
 """
 
 from __future__ import annotations
@@ -57,10 +63,24 @@ def _paper_uncertified() -> dict[str, Any]:
     return doc
 
 
+def _paper_chain() -> dict[str, Any]:
+    doc = tomllib.loads(_paper_text())
+    doc["design"]["method"] = "singular_perturbation"
+    return doc
+
+
+def _paper_eps03() -> dict[str, Any]:
+    doc = tomllib.loads(_paper_text())
+    doc["epsilon"] = 0.3
+    return doc
+
+
 PLANTS = {
     "paper_exact": (_paper_exact, ["f32", "q"]),
     "paper_unstable": (_paper_unstable, ["f32"]),
     "paper_uncertified": (_paper_uncertified, ["f32"]),
+    "paper_chain": (_paper_chain, ["f32"]),
+    "paper_eps03": (_paper_eps03, ["f32"]),
 }
 
 

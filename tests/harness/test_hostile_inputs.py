@@ -88,11 +88,6 @@ SCENARIO_ERRORS = {
         "tau_miati_f = 0.005",
         "tau_miati_f = 0.005000 s exceeds tau_mati_f / 2",
     ),
-    "slow MATI too short": (
-        TIMING,
-        TIMING + "tau_mati_s = 0.01\ntau_miati_s = 0.005\n",
-        "no fast instant fits between two slow ones under eqn: Stefan timer - Observer",
-    ),
     "negative MATI": ("tau_mati_f = 0.007", "tau_mati_f = -0.007", "tau_mati_f must be > 0"),
     "MATI above the design's": ("tau_mati_f = 0.007", "tau_mati_f = 0.5", "exceeds the design's"),
     "period outside [MIATI, MATI]": (
