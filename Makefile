@@ -134,9 +134,14 @@ lint: deps-venv
 	@echo "lint: ruff check and format passed"
 
 # --- make test: every part, as a graph that `make -j` runs side by side ---
-# The firmware tests need no venv, so they build while it installs.
+# The firmware tests need no venv, so they build while it installs. They run
+# as one serial lane of their own (a make outside the graph's job server,
+# -j1), one slot more than the cores: in the graph's job server their many
+# short jobs took every slot that came free, so the harness objects, the
+# longest chain, waited for them (measured: the harness suite started 60 s
+# later); the other JOBS slots run the chain and the Python suites.
 test: deps-apt
-	@$(MAKE) -k -j$(JOBS) test-parts
+	@$(MAKE) -k -j$$(($(JOBS) + 1)) test-parts
 	@echo "make test: all passed"
 
 # The harness tests are the longest chain (venv, harness objects, designs,
@@ -144,7 +149,7 @@ test: deps-apt
 test-parts: test-harness test-firmware test-cross test-pil lint test-host-design fuzz-replay
 
 test-firmware: deps-apt
-	@$(MAKE) -C tests/firmware test
+	@MAKEFLAGS= $(MAKE) --no-print-directory -k -j1 -C tests/firmware test V=$(V)
 
 test-cross: deps
 	@$(MAKE) -C firmware cross
