@@ -103,24 +103,25 @@ def test_small_campaign_on_two_workers_matches_individual_runs(tmp_path, dask_sc
 
 
 def test_a_failing_run_is_recorded_with_its_reason_and_the_others_run(tmp_path, dask_scheduler):
-    """A fast MATI of 20x the certified one cannot be scheduled under the slow MATI
-    (eqn: Stefan timer - Observer): the harness refuses that run; the batch it shares
-    with two good runs is split and they still run."""
+    """A slow period of 0.5 s lies outside the design's [tau_miati_s, tau_mati_s]: the
+    harness refuses that run; the batch it shares with two good runs is split and they
+    still run."""
     path = tmp_path / "mixed.toml"
     path.write_text(
         f'name = "mixed"\ndesign = "paper"\nbatch = 3\n[scenario]\n'
         f'file = "{SCENARIOS / "paper_inputs.toml"}"\ncases = ["u_t"]\n'
-        "[axes]\nfast_mati = { values = [0.5, 20.0, 1.0], relative = true }\n"
+        '[axes]\ntiming = ["periodic"]\nslow_period = [0.15, 0.5, 0.1495]\n'
     )
     o = run_campaign(path, tmp_path / "out", scheduler=dask_scheduler, quiet=True)
     rows = o.table.to_pylist()
     assert [r["status"] == "ok" for r in rows] == [True, False, True]
     bad = rows[1]
-    assert bad["status"].startswith("failed: network: tau_mati_s = 0.150000 s is below")
-    assert "eqn: Stefan timer - Observer" in bad["status"] and bad["ub_last_fifth"] is None
+    assert bad["status"].startswith("failed: network: slow_period_s must lie in")
+    assert "[tau_miati_s, tau_mati_s]" in bad["status"] and bad["ub_last_fifth"] is None
     assert rows[0]["ub_last_fifth"] > 0 and rows[2]["ub_last_fifth"] > 0
     summary = (o.out / "summary.md").read_text()
-    assert "runs: 3; ok: 2; failed: 1" in summary and "| 1 | failed: network: tau_mati_s" in summary
+    assert "runs: 3; ok: 2; failed: 1" in summary
+    assert "| 1 | failed: network: slow_period_s" in summary
 
 
 @pytest.mark.slow
