@@ -95,7 +95,8 @@ double OutputSchedule::max_rate(Channel ch) const {
     if (mode_ == "worst_case") shortest = ch == kSlow ? mati_s_ : mati_f_;
     if (mode_ == "schedule") shortest = *std::min_element(intervals_[ch].begin(), intervals_[ch].end());
     const double rate = 1e6 / static_cast<double>(shortest);
-    return ch == kFast ? rate + max_rate(kSlow) : rate;
+    // the instant inserted before each slow one exists only under the timer model
+    return ch == kFast && !independent_ ? rate + max_rate(kSlow) : rate;
 }
 
 void OutputSchedule::emit(int64_t t, Channel ch) {

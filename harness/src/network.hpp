@@ -44,8 +44,8 @@ class OutputSchedule {
     int64_t miati_f_us() const { return miati_f_; }
     int64_t mati_f_us() const { return mati_f_; }
     // Most instants per simulated second the timing mode can produce on a
-    // channel (from its shortest interval; the fast channel also gets the
-    // instant it may have to insert before each slow one).
+    // channel (from its shortest interval; under the timer model the fast
+    // channel also gets the instant it may have to insert before each slow one).
     double max_rate(Channel ch) const;
     // Whether the channels are scheduled independently (see above).
     bool independent() const { return independent_; }

@@ -8,13 +8,11 @@ chain) is still refused such timings, with a message that says why."""
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import pytest
 from built_designs import built
 from conftest import one_line_error
-from spo_harness import paths
 
 SCENARIO = """\
 name = "timing"
@@ -43,13 +41,12 @@ u = {{ kind = "constant", value = 100.0 }}
 """
 
 
-def _run(exe: Path, tmp_path: Path, network: str = "") -> subprocess.CompletedProcess[str]:
+def _run(harness, design: str, tmp_path: Path, network: str = ""):
     scenario = tmp_path / "timing.toml"
     scenario.write_text(SCENARIO.format(network=network))
-    return subprocess.run(
-        [str(exe), "run", "--scenario", str(scenario), "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, check=False,
-    )  # fmt: skip
+    return harness.cmd(
+        "run", "--scenario", str(scenario), "--out", str(tmp_path / "out"), design=design
+    )
 
 
 def _figures(tmp_path: Path) -> dict[str, object]:
@@ -57,14 +54,14 @@ def _figures(tmp_path: Path) -> dict[str, object]:
 
 
 @pytest.mark.slow
-def test_a_direct_certificate_whose_fast_mati_exceeds_the_slow_one_runs_covered(tmp_path):
+def test_a_direct_certificate_whose_fast_mati_exceeds_the_slow_one_runs_covered(harness, tmp_path):
     b = built("paper_eps03")
     doc = json.loads(b.design_json.read_text())
     cert, tm = doc["certificate"], doc["timing"]
     assert cert["method"] == "direct" and not cert["needs_miati"]
     # what the paper's timer model cannot schedule (and the harness once refused)
     assert tm["tau_mati_s"] < tm["tau_mati_f"] + 2 * tm["tau_miati_f"]
-    proc = _run(b.binaries["f32"], tmp_path)
+    proc = _run(harness, harness.use("paper_eps03"), tmp_path)
     assert proc.returncode == 0, proc.stderr
     fig = _figures(tmp_path)
     assert fig["diss_covered"] and fig["diss_bound_held"], fig
@@ -72,12 +69,11 @@ def test_a_direct_certificate_whose_fast_mati_exceeds_the_slow_one_runs_covered(
     assert fig["packets"]["fast"] >= 30.0 / tm["tau_mati_f"]
 
 
-def test_a_slow_mati_below_the_timer_models_limit_on_the_paper_design_is_covered(tmp_path):
+def test_a_slow_mati_below_the_timer_models_limit_on_the_paper_design_is_covered(harness, tmp_path):
     # the paper design's certificate is the direct one: a 10 ms slow MATI (below
     # tau_mati_f + 2 tau_miati_f = 14 ms) is inside what it covers
-    exe = paths.BIN_DIR / "spo-harness-paper-f32"
     network = "tau_mati_s = 0.01\ntau_miati_s = 0.005\ntau_mati_f = 0.007\ntau_miati_f = 0.0035"
-    proc = _run(exe, tmp_path, network)
+    proc = _run(harness, "paper", tmp_path, network)
     assert proc.returncode == 0, proc.stderr
     fig = _figures(tmp_path)
     assert fig["diss_covered"] and fig["diss_bound_held"], fig
@@ -85,12 +81,14 @@ def test_a_slow_mati_below_the_timer_models_limit_on_the_paper_design_is_covered
 
 
 @pytest.mark.slow
-def test_a_certificate_that_needs_the_timer_model_refuses_what_it_cannot_schedule(tmp_path):
+def test_a_certificate_that_needs_the_timer_model_refuses_what_it_cannot_schedule(
+    harness, tmp_path
+):
     b = built("paper_chain")
     cert = json.loads(b.design_json.read_text())["certificate"]
     assert cert["method"] == "singular_perturbation" and cert["needs_miati"]
     network = "tau_mati_s = 0.01\ntau_miati_s = 0.005"
-    proc = _run(b.binaries["f32"], tmp_path, network)
+    proc = _run(harness, harness.use("paper_chain"), tmp_path, network)
     assert proc.returncode == 2
     assert one_line_error(proc).endswith(
         "timing.toml: case 'u_100': network: tau_mati_s = 0.010000 s is below tau_mati_f + 2 "
